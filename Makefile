@@ -1,0 +1,34 @@
+# Every target sets itself up on a fresh machine: .venv is created when missing
+# and the package is (re)installed with its dev extras when pyproject.toml changes.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+export JAX_COMPILATION_CACHE_DIR ?= $(CURDIR)/.cache/jax
+
+.PHONY: setup test lint reproduce bench clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+lint: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks
+
+test: lint
+	$(BIN)/python -m pytest
+
+reproduce: $(STAMP)
+	$(BIN)/actionspace reproduce --quick --out results
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_linreg.py --out benchmarks/latest.csv
+
+clean:
+	rm -rf results .pytest_cache .ruff_cache .cache

@@ -1,0 +1,240 @@
+"""The Python API: build a validated config from the presets, run it, return the table.
+
+    >>> import actionspace
+    >>> df = actionspace.run("linreg", dim=10, methods=["sgd", "ars_v2t"], seeds=2,
+    ...                      budget=20_000, out="results/demo")      # doctest: +SKIP
+
+Data flows one way: preset -> validated config -> runs (vmapped over seeds) -> store.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import platform
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+import pandas as pd
+
+from .config import (
+    ConfigError,
+    LinRegProtocol,
+    RunConfig,
+    config_hash,
+    evaluation_seeds,
+    load_preset,
+    parse_sets,
+    replace_fields,
+)
+from .methods import METHODS, get_method
+from .problems.linreg import LinReg
+from .store import Store
+from .train import KEY_INSTANCE, Runner, sample_grid, samples_per_update, seed_key, stack_instances
+
+EXPERIMENTS = ("linreg",)
+PROTOCOLS = ("faithful", "corrected")
+
+
+def _nearest_preset_dim(preset: dict, dim: int) -> int:
+    dims = sorted(int(k[1:]) for k in preset if k.startswith("d") and k[1:].isdigit())
+    return min(dims, key=lambda d: abs(math.log(d) - math.log(dim)))
+
+
+def linreg_config(dim: int, methods: Sequence[str] | None = None, seeds: int | Sequence[int] = 10,
+                  budget: int | None = None, protocol: str = "faithful",
+                  sets: Sequence[str] | Sequence[tuple[str, str, Any]] = (),
+                  grid: str | None = None, grid_points: int | None = None,
+                  preset: str = "linreg", xscale: str | None = None) -> RunConfig:
+    """Resolve the linear-regression preset for ``dim`` into a validated RunConfig."""
+    if not isinstance(dim, int) or isinstance(dim, bool) or dim < 1:
+        raise ConfigError("dim", dim, "must be a positive integer")
+    if protocol not in PROTOCOLS:
+        raise ConfigError("protocol", protocol, "allowed: " + ", ".join(PROTOCOLS))
+    p = load_preset(preset)
+    pdim = _nearest_preset_dim(p, dim)
+    table = p[f"d{pdim}"]
+    fig = p.get("figure", {}).get(f"d{pdim}", {})
+    exp = p.get("experiment", {})
+    if methods is None:
+        methods = list(fig.get("methods", ["sgd", "reinforce", "ars_v2t"]))
+    if isinstance(methods, str):
+        methods = [m.strip() for m in methods.split(",") if m.strip()]
+    if not methods:
+        raise ConfigError("methods", "", "name at least one method; allowed: " + ", ".join(METHODS))
+    for m in methods:
+        if m not in METHODS:
+            raise ConfigError("methods", m, "unknown method; allowed: " + ", ".join(METHODS))
+    if len(set(methods)) != len(methods):
+        raise ConfigError("methods", ",".join(methods), "each method at most once")
+
+    proto = replace_fields(LinRegProtocol(), p["protocol"][protocol], "protocol")
+    overrides = p.get("protocol_overrides", {}).get(protocol, {}).get(f"d{pdim}", {})
+    hps: dict[str, Any] = {}
+    for m in methods:
+        spec = get_method(m)
+        values = dict(table.get(spec.preset_key, {}))
+        values.update(overrides.get(spec.preset_key, {}))
+        hp = replace_fields(spec.params_cls(), values, m)
+        if spec.preset_key == "ars" and not m.endswith("t"):
+            hp = dataclasses.replace(hp, num_top_directions=hp.num_directions)
+        hps[m] = hp
+
+    top: dict[str, Any] = {}
+    parsed = [s if isinstance(s, tuple) else None for s in sets]
+    if any(x is None for x in parsed):
+        parsed = parse_sets(list(sets))
+    for section, key, value in parsed:
+        if section == "protocol":
+            proto = replace_fields(proto, {key: value}, "protocol")
+        elif section in hps:
+            hps[section] = replace_fields(hps[section], {key: value}, section)
+        elif section == "run":
+            top[key] = value
+        elif section in METHODS:
+            raise ConfigError(f"--set {section}.{key}", value,
+                              f"method {section} is not in --methods ({', '.join(methods)})")
+        else:
+            raise ConfigError(f"--set {section}.{key}", value,
+                              "unknown section; allowed: protocol, run, " + ", ".join(methods))
+
+    if isinstance(seeds, int) and not isinstance(seeds, bool):
+        seed_list = evaluation_seeds(seeds)
+    else:
+        seed_list = tuple(int(s) for s in seeds)
+        if not seed_list:
+            raise ConfigError("seeds", list(seeds), "name at least one seed")
+    allowed_top = {"divergence_factor", "dtype"}
+    for k in top:
+        if k not in allowed_top:
+            raise ConfigError(f"--set run.{k}", top[k], "allowed: " + ", ".join(sorted(allowed_top)))
+    cfg = RunConfig(
+        experiment="linreg", dim=dim, protocol_name=protocol, protocol=proto, methods=hps,
+        seeds=seed_list,
+        budget=budget if budget is not None else int(exp.get("budget", 300_000)),
+        grid=grid or exp.get("grid", "log"),
+        grid_points=grid_points if grid_points is not None else int(exp.get("grid_points", 100)),
+        xscale=xscale or fig.get("xscale", "log"),
+        extra={"preset_dim": pdim},
+        **top,
+    )
+    cfg.validate()
+    return cfg
+
+
+def versions() -> dict[str, str]:
+    import matplotlib
+    import optax
+
+    from . import __version__
+
+    return {"actionspace": __version__, "python": sys.version.split()[0], "jax": jax.__version__,
+            "optax": optax.__version__, "numpy": np.__version__, "pandas": pd.__version__,
+            "matplotlib": matplotlib.__version__, "machine": platform.machine(),
+            "processor": platform.processor() or platform.machine()}
+
+
+def make_problem(cfg: RunConfig):
+    return LinReg(cfg.dim, cfg.protocol, cfg.dtype)
+
+
+def _instance_key(cfg: RunConfig, seed: int):
+    s = cfg.protocol.instance_seed if cfg.protocol.instance_seed is not None else seed
+    return jax.random.fold_in(seed_key(s), KEY_INSTANCE)
+
+
+def experiment_id(cfg: RunConfig) -> str:
+    return f"{cfg.experiment}-d{cfg.dim}"
+
+
+def run_config(cfg: RunConfig, out: str | Path, progress: Callable | None = None,
+               log: Callable[[str], None] | None = None) -> pd.DataFrame:
+    """Run every method of ``cfg`` over its seeds; skip finished runs; return the table."""
+    cfg.validate()
+    store = Store(out)
+    problem = make_problem(cfg)
+    grid = sample_grid(cfg.budget, cfg.grid_points, cfg.grid)
+    exp_id = experiment_id(cfg)
+    instances: dict[int, Any] = {}
+    say = log or (lambda s: None)
+
+    def instance(seed):
+        if seed not in instances:
+            instances[seed] = problem.make_instance(_instance_key(cfg, seed))
+        return instances[seed]
+
+    for method in cfg.methods:
+        mcfg = cfg.method_config(method)
+        chash = config_hash(mcfg)
+        todo = [s for s in cfg.seeds
+                if not store.has_run(exp_id, cfg.protocol_name, method, s, chash)]
+        if not todo:
+            say(f"{method}: all {len(cfg.seeds)} seeds already finished, skipped")
+            continue
+        spec = get_method(method)
+        est, opt = spec.build(problem, cfg.methods[method], cfg.protocol)
+        insts = stack_instances([instance(s) for s in todo])
+        keys = np.stack([np.asarray(jax.random.key_data(seed_key(s))) for s in todo])
+        per_update = samples_per_update(problem, est, instance(todo[0]),
+                                        problem.init_params(jax.random.key(0), instance(todo[0])))
+        runner = Runner(problem, est, opt, cfg.divergence_factor)
+        batch_id = f"{exp_id}-{cfg.protocol_name}-{method}-{chash}-{config_hash(list(todo))}"
+        resume = store.load_partial(batch_id)
+        treedef = jax.tree_util.tree_structure(jax.eval_shape(runner._init, insts, keys))
+
+        def checkpoint(next_chunk, carry, outputs, _b=batch_id):
+            leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(carry)]
+            store.save_partial(_b, next_chunk, leaves, outputs)
+
+        t0 = time.time()
+        say(f"{method}: {len(todo)} seed(s), {per_update} samples per update"
+            + (f", resuming at chunk {resume[0]}" if resume else ""))
+        on_chunk = progress(method, len(todo), cfg.budget) if progress else None
+        metric, samples, carry = runner.run(insts, keys, grid, per_update, on_chunk=on_chunk,
+                                            checkpoint=checkpoint, resume=_resume_tree(resume,
+                                                                                        treedef))
+        wall = time.time() - t0
+        diverged = np.asarray(carry.diverged)
+        diverged_at = np.asarray(carry.diverged_at)
+        for i, s in enumerate(todo):
+            vals = [None if not np.isfinite(v) else float(v) for v in metric[i]]
+            store.write_run({
+                "experiment": cfg.experiment, "experiment_id": exp_id,
+                "coords": problem.coords(), "protocol": cfg.protocol_name, "method": method,
+                "seed": int(s), "config_hash": chash, "config": mcfg,
+                "status": "diverged" if diverged[i] else "finished",
+                "diverged_at": int(diverged_at[i]) if diverged[i] else None,
+                "samples_per_update": per_update, "metric": problem.metric,
+                "samples": [int(g) for g in grid], "samples_used": [int(x) for x in samples[i]],
+                "values": vals, "wall_s": wall / len(todo), "batch_seeds": len(todo),
+                "versions": versions(),
+            })
+        store.drop_partial(batch_id)
+        n_div = int(diverged.sum())
+        say(f"{method}: done in {wall:.1f}s" + (f"; {n_div} seed(s) diverged" if n_div else ""))
+    return store.write_tables()
+
+
+def _resume_tree(part, treedef):
+    if part is None:
+        return None
+    next_chunk, leaves, outputs = part
+    carry = jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(x) for x in leaves])
+    return next_chunk, carry, list(outputs)
+
+
+def run(experiment: str = "linreg", *, out: str | Path = "results/run", dim: int = 100,
+        methods: Sequence[str] | str | None = None, seeds: int | Sequence[int] = 10,
+        budget: int | None = None, protocol: str = "faithful", sets: Sequence[str] = (),
+        grid: str | None = None, grid_points: int | None = None,
+        progress: Callable | None = None, log: Callable | None = None) -> pd.DataFrame:
+    """Run an experiment and return its tidy curves table (also written to ``out``)."""
+    if experiment not in EXPERIMENTS:
+        raise ConfigError("experiment", experiment, "allowed: " + ", ".join(EXPERIMENTS))
+    cfg = linreg_config(dim, methods, seeds, budget, protocol, sets, grid, grid_points)
+    return run_config(cfg, out, progress=progress, log=log)

@@ -1,0 +1,337 @@
+"""Configuration as data: validated dataclasses, TOML presets and ``--set`` overrides.
+
+Every setting a user can change is a field of a frozen dataclass.  A bad value is
+rejected by :class:`ConfigError` *before any work starts*; the message names the
+setting, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from importlib import resources
+from typing import Any
+
+# PROTOCOL 0.2: the authors' ten evaluation seeds are floor(1e4 * u) for the first
+# uniforms of numpy's legacy RNG seeded with 0; more seeds continue that stream.
+PAPER_SEEDS = (5488, 7151, 6027, 5448, 4236, 6458, 4375, 8917, 9636, 3834)
+TUNING_SEEDS = (283, 457, 623)
+
+
+class ConfigError(ValueError):
+    """A setting has a value that is not allowed.  ``str(err)`` is one line."""
+
+    def __init__(self, setting: str, value: Any, allowed: str):
+        self.setting, self.value, self.allowed = setting, value, allowed
+        super().__init__(f"{setting} = {value!r}: {allowed}")
+
+
+def evaluation_seeds(n: int) -> tuple[int, ...]:
+    """The first ``n`` evaluation seeds: the paper's ten, then the same stream onward."""
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise ConfigError("seeds", n, "must be a positive integer count of seeds")
+    if n <= len(PAPER_SEEDS):
+        return PAPER_SEEDS[:n]
+    import numpy as np
+
+    out: list[int] = []
+    rng = np.random.RandomState(0)
+    while len(out) < n:
+        s = int(math.floor(1e4 * rng.rand()))
+        if s not in out and s not in TUNING_SEEDS:
+            out.append(s)
+    return tuple(out)
+
+
+# --------------------------------------------------------------------------------------
+# Field helpers
+
+
+def _choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ConfigError(name, value, "allowed: " + ", ".join(allowed))
+
+
+def _positive(name: str, value: Any, integer: bool = False) -> None:
+    kind = int if integer else (int, float)
+    ok = isinstance(value, kind) and not isinstance(value, bool)
+    if not ok or not math.isfinite(value) or value <= 0:
+        what = "a positive integer" if integer else "a positive finite number"
+        raise ConfigError(name, value, f"must be {what}")
+
+
+def _nonnegative(name: str, value: Any) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not ok or not math.isfinite(value) or value < 0:
+        raise ConfigError(name, value, "must be a non-negative finite number")
+
+
+# --------------------------------------------------------------------------------------
+# Linear-regression protocol: one field per quirk of PROTOCOL section 9 (Q9 to Q19).
+
+
+@dataclass(frozen=True)
+class LinRegProtocol:
+    """The quirks of the authors' linear-regression code, one field each.
+
+    ``faithful`` sets every field to what the authors' code did, ``corrected`` to the
+    paper's text with the mathematical defects fixed.  Flip any one alone with
+    ``--set protocol.FIELD=VALUE``.
+    """
+
+    # Q9: "train_batch" = a fresh test batch of the method's training batch size at
+    # every evaluation (code); "heldout" = a fixed held-out set of ``test_size`` points
+    # per seed; "expected" = the exact expected loss (w - w*)' E[x x'] (w - w*) + noise.
+    test_set: str = "expected"
+    test_size: int = 10_000
+    # Q10: one label-noise scalar per batch (code) or per example (paper).
+    label_noise: str = "per_example"
+    noise_std: float = 0.001
+    # Q11: "half" = 1/2 (y_hat - y)^2 in rewards, gradients and the metric (code);
+    # "full" = (y_hat - y)^2 (paper's text).
+    loss: str = "full"
+    # Q12: order of the eigenvalues that are doubled/halved: numpy ``eig`` order
+    # (code) or ``eigh`` sorted descending (deterministic fix).
+    covariance_order: str = "sorted"
+    # Q13: None = a new problem instance (w*, C) for every seed (code); an integer
+    # fixes one instance for all seeds so the spread is the algorithm's alone.
+    instance_seed: int | None = None
+    # Q14: "code" drops REINFORCE's 1/beta^2 score factor; "exact" keeps it.
+    reinforce_score: str = "exact"
+    # Q14: no baseline (code and paper) or the batch-mean reward as a baseline.
+    reinforce_baseline: str = "none"
+    # Q15: "kl" = code's step sqrt(kappa_t / g'F^-1 g), kappa_t = lr/sqrt(t);
+    # "sgd" = paper's text, w -= lr/sqrt(t) * F^-1 g.
+    natural_step: str = "kl"
+    # Q15: "code" Fisher X'X/n (1/beta^2 dropped); "exact" X'X/(n beta^2).
+    natural_fisher: str = "exact"
+
+    def validate(self) -> None:
+        _choice("protocol.test_set", self.test_set, ("train_batch", "heldout", "expected"))
+        _positive("protocol.test_size", self.test_size, integer=True)
+        _choice("protocol.label_noise", self.label_noise, ("per_batch", "per_example"))
+        _nonnegative("protocol.noise_std", self.noise_std)
+        _choice("protocol.loss", self.loss, ("half", "full"))
+        _choice("protocol.covariance_order", self.covariance_order, ("eig", "sorted"))
+        if self.instance_seed is not None and (
+            not isinstance(self.instance_seed, int) or isinstance(self.instance_seed, bool)
+        ):
+            raise ConfigError("protocol.instance_seed", self.instance_seed,
+                              "must be an integer seed or omitted")
+        _choice("protocol.reinforce_score", self.reinforce_score, ("code", "exact"))
+        _choice("protocol.reinforce_baseline", self.reinforce_baseline, ("none", "batch_mean"))
+        _choice("protocol.natural_step", self.natural_step, ("kl", "sgd"))
+        _choice("protocol.natural_fisher", self.natural_fisher, ("code", "exact"))
+
+    @property
+    def loss_scale(self) -> float:
+        return 0.5 if self.loss == "half" else 1.0
+
+
+# --------------------------------------------------------------------------------------
+# Method hyperparameters (the paper's Tables II to IV live in presets/linreg.toml).
+
+
+@dataclass(frozen=True)
+class SGDParams:
+    """Supervised minibatch SGD on the mean loss (paper section III-B)."""
+
+    lr: float = 0.1
+    batch_size: int = 64
+
+    def validate(self, m: str) -> None:
+        _positive(f"{m}.lr", self.lr)
+        _positive(f"{m}.batch_size", self.batch_size, integer=True)
+
+
+@dataclass(frozen=True)
+class NewtonParams:
+    """Newton's method on a minibatch: w -= (H + ridge I)^-1 g, full step (PROTOCOL 2.4)."""
+
+    batch_size: int = 64
+    ridge: float = 1e-8
+
+    def validate(self, m: str) -> None:
+        _positive(f"{m}.batch_size", self.batch_size, integer=True)
+        _positive(f"{m}.ridge", self.ridge)
+
+
+@dataclass(frozen=True)
+class ReinforceParams:
+    """Gaussian REINFORCE with Adam (paper Table III, PROTOCOL 2.5)."""
+
+    lr: float = 0.03
+    batch_size: int = 512
+    exploration_std: float = 0.5
+
+    def validate(self, m: str) -> None:
+        _positive(f"{m}.lr", self.lr)
+        _positive(f"{m}.batch_size", self.batch_size, integer=True)
+        _positive(f"{m}.exploration_std", self.exploration_std)
+
+
+@dataclass(frozen=True)
+class NaturalReinforceParams:
+    """Natural REINFORCE: Fisher solve and a decaying step (paper Table IV, PROTOCOL 2.6)."""
+
+    lr: float = 2.0
+    batch_size: int = 512
+    exploration_std: float = 0.5
+    damping: float = 1e-3
+
+    def validate(self, m: str) -> None:
+        _positive(f"{m}.lr", self.lr)
+        _positive(f"{m}.batch_size", self.batch_size, integer=True)
+        _positive(f"{m}.exploration_std", self.exploration_std)
+        _nonnegative(f"{m}.damping", self.damping)
+
+
+@dataclass(frozen=True)
+class ARSParams:
+    """Augmented random search (Mania et al.; PROTOCOL 0.5): alpha, N, b, nu."""
+
+    step_size: float = 0.03
+    num_directions: int = 10
+    num_top_directions: int = 10
+    perturbation: float = 0.02
+
+    def validate(self, m: str) -> None:
+        _positive(f"{m}.step_size", self.step_size)
+        _positive(f"{m}.num_directions", self.num_directions, integer=True)
+        _positive(f"{m}.num_top_directions", self.num_top_directions, integer=True)
+        _positive(f"{m}.perturbation", self.perturbation)
+        if self.num_top_directions > self.num_directions:
+            raise ConfigError(f"{m}.num_top_directions", self.num_top_directions,
+                              f"must be <= {m}.num_directions ({self.num_directions})")
+        if not m.endswith("t") and self.num_top_directions != self.num_directions:
+            raise ConfigError(f"{m}.num_top_directions", self.num_top_directions,
+                              f"{m} uses every direction: must equal num_directions "
+                              f"({self.num_directions}); use {m}t for top-b selection")
+
+
+# --------------------------------------------------------------------------------------
+# The whole run
+
+
+GRID_KINDS = ("log", "linear")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One experiment invocation: problem coordinates, protocol, methods, seeds, budget."""
+
+    experiment: str
+    dim: int
+    protocol_name: str
+    protocol: LinRegProtocol
+    methods: dict[str, Any]
+    seeds: tuple[int, ...]
+    budget: int = 300_000
+    grid: str = "log"
+    grid_points: int = 100
+    divergence_factor: float = 1e6
+    xscale: str = "log"
+    dtype: str = "float64"
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def validate(self) -> None:
+        _positive("dim", self.dim, integer=True)
+        _positive("budget", self.budget, integer=True)
+        _choice("grid", self.grid, GRID_KINDS)
+        _positive("grid_points", self.grid_points, integer=True)
+        if self.grid_points < 2:
+            raise ConfigError("grid_points", self.grid_points, "must be at least 2")
+        _positive("divergence_factor", self.divergence_factor)
+        _choice("xscale", self.xscale, ("log", "linear"))
+        _choice("dtype", self.dtype, ("float64", "float32"))
+        if not self.methods:
+            raise ConfigError("methods", "", "name at least one method")
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ConfigError("seeds", list(self.seeds), "seeds must be distinct")
+        self.protocol.validate()
+        for name, hp in self.methods.items():
+            hp.validate(name)
+
+    def method_config(self, method: str) -> dict[str, Any]:
+        """Everything that determines one method's curves (hashed into run ids)."""
+        return {
+            "experiment": self.experiment,
+            "dim": self.dim,
+            "protocol_name": self.protocol_name,
+            "protocol": dataclasses.asdict(self.protocol),
+            "method": method,
+            "hyperparameters": dataclasses.asdict(self.methods[method]),
+            "budget": self.budget,
+            "grid": self.grid,
+            "grid_points": self.grid_points,
+            "divergence_factor": self.divergence_factor,
+            "dtype": self.dtype,
+        }
+
+
+def config_hash(cfg: dict[str, Any]) -> str:
+    blob = json.dumps(cfg, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:10]
+
+
+# --------------------------------------------------------------------------------------
+# Presets and overrides
+
+
+def load_preset(name: str) -> dict[str, Any]:
+    """Read a shipped preset (``presets/NAME.toml``) or a TOML file path."""
+    if name.endswith(".toml"):
+        with open(name, "rb") as fh:
+            return tomllib.load(fh)
+    text = resources.files("actionspace.presets").joinpath(f"{name}.toml").read_text()
+    return tomllib.loads(text)
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: a TOML literal (number, bool, string, array) or a bare string."""
+    if text.lower() in ("none", "null"):
+        return None
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_sets(items: list[str]) -> list[tuple[str, str, Any]]:
+    """``["ars_v2t.step_size=0.02", ...]`` -> ``[("ars_v2t", "step_size", 0.02), ...]``."""
+    out = []
+    for item in items:
+        if "=" not in item:
+            raise ConfigError("--set", item, "expected SECTION.KEY=VALUE, e.g. ars_v2t.step_size=0.02")
+        key, raw = item.split("=", 1)
+        if "." not in key:
+            raise ConfigError("--set", item, "expected SECTION.KEY=VALUE, e.g. protocol.loss=half")
+        section, name = key.strip().split(".", 1)
+        out.append((section, name.strip(), parse_value(raw.strip())))
+    return out
+
+
+def _coerce(setting: str, cls_field: dataclasses.Field, value: Any) -> Any:
+    """Accept ints for float fields (``lr=1``); reject everything else mismatched later."""
+    ftype = str(cls_field.type)
+    if ftype == "float" and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if ftype == "int" and isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+def replace_fields(obj: Any, updates: dict[str, Any], section: str) -> Any:
+    """``dataclasses.replace`` with unknown keys reported as a ConfigError."""
+    known = {f.name: f for f in fields(obj)}
+    clean = {}
+    for key, value in updates.items():
+        if key not in known:
+            raise ConfigError(f"{section}.{key}", value,
+                              "unknown key; allowed: " + ", ".join(sorted(known)))
+        clean[key] = _coerce(f"{section}.{key}", known[key], value)
+    return dataclasses.replace(obj, **clean)

@@ -1,0 +1,99 @@
+"""Action-space estimators: the learner sees x and the reward of its own action.
+
+They use the policy's Jacobian d mu / d theta (here through ``jax.vjp`` of the model),
+which is exactly the structure parameter-space search ignores.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ..config import LinRegProtocol, NaturalReinforceParams, ReinforceParams
+from .linalg import solve_gram
+
+
+class Empty(NamedTuple):
+    pass
+
+
+def gaussian_policy_gradient(key, params, oracle, batch: int, beta: float, exact_score: bool,
+                             baseline: str):
+    """Monte-Carlo REINFORCE gradient (descent direction of -E[r]) and its feedback.
+
+    a_i ~ N(mu_i, beta^2) with mu_i = f(theta, x_i); paper eq. J(w):
+    grad E[r] = E[r (a - mu)/beta^2 d mu/d theta]  ("code" drops the 1/beta^2, Q14).
+    """
+
+    def act(k, x):
+        mu = oracle.apply(params, x)
+        return mu + beta * jax.random.normal(k, mu.shape, jnp.float32).astype(mu.dtype), mu
+
+    fb = oracle.query(key, batch, act)
+    r = fb.reward
+    if baseline == "batch_mean":
+        r = r - jnp.mean(r)
+    coef = (fb.action - fb.aux) / (beta**2 if exact_score else 1.0)
+    weights = -(r * coef) / batch  # g = J' weights, J = d mu / d theta
+    _, vjp = jax.vjp(lambda p: oracle.apply(p, fb.x), params)
+    (g,) = vjp(weights)
+    return g, weights, fb
+
+
+class Reinforce:
+    """Gaussian REINFORCE without baseline (PROTOCOL 2.5); pair it with Adam."""
+
+    level = "action"
+
+    def __init__(self, hp: ReinforceParams, protocol: LinRegProtocol):
+        self.hp, self.protocol = hp, protocol
+        self.test_batch = hp.batch_size
+
+    def init(self, params):
+        return Empty()
+
+    def obs_norm(self, state):
+        return None
+
+    def estimate(self, key, params, state, oracle):
+        g, _, fb = gaussian_policy_gradient(
+            key, params, oracle, self.hp.batch_size, self.hp.exploration_std,
+            self.protocol.reinforce_score == "exact", self.protocol.reinforce_baseline)
+        return g, state, fb.samples
+
+
+class NaturalReinforce:
+    """Natural REINFORCE: u = F^-1 g with the Gaussian policy's Fisher (PROTOCOL 2.6, Q15).
+
+    F = X'X/(n beta^2) + damping I ("exact"; "code" drops 1/beta^2), i.e. whitening of
+    the input features.  ``natural_step="kl"`` (code) returns u / sqrt(g'u), so the
+    optimizer's rate sqrt(lr/sqrt(t)) gives the code's step sqrt(kappa_t/(g'u)) u
+    with kappa_t = lr/sqrt(t); ``"sgd"`` (paper's text) returns u for the rate lr/sqrt(t).
+    """
+
+    level = "action"
+
+    def __init__(self, hp: NaturalReinforceParams, protocol: LinRegProtocol):
+        self.hp, self.protocol = hp, protocol
+        self.test_batch = hp.batch_size
+
+    def init(self, params):
+        return Empty()
+
+    def obs_norm(self, state):
+        return None
+
+    def estimate(self, key, params, state, oracle):
+        hp, beta = self.hp, self.hp.exploration_std
+        g, weights, fb = gaussian_policy_gradient(
+            key, params, oracle, hp.batch_size, beta,
+            self.protocol.reinforce_score == "exact", self.protocol.reinforce_baseline)
+        n = fb.x.shape[0]
+        fisher_scale = 1.0 / (n * (beta**2 if self.protocol.natural_fisher == "exact" else 1.0))
+        # F u = g with g = X' weights (linear model: the Jacobian is X), solved exactly
+        u = solve_gram(fb.x, weights, fisher_scale, hp.damping)
+        if self.protocol.natural_step == "kl":
+            u = u / jnp.sqrt(g @ u)
+        return u, state, fb.samples

@@ -1,0 +1,109 @@
+"""Parameter-space estimators: the learner sees only the return of what it proposes."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ..config import ARSParams
+
+
+class RunningStat(NamedTuple):
+    """Per-coordinate running mean/variance (the authors' Welford filter, PROTOCOL 0.5).
+
+    With no data the mean is 0; while n <= 1 the std is 1; afterwards var = S/(n-1)
+    and coordinates of zero variance get variance 1.
+    """
+
+    n: jax.Array
+    mean: jax.Array
+    m2: jax.Array
+
+    @staticmethod
+    def create(shape, dtype) -> RunningStat:
+        return RunningStat(jnp.zeros((), dtype), jnp.zeros(shape, dtype), jnp.zeros(shape, dtype))
+
+    def push(self, batch: jax.Array) -> RunningStat:
+        """Push the rows of ``batch``: equal to pushing them one at a time (Chan et al.)."""
+        nb = jnp.asarray(batch.shape[0], self.n.dtype)
+        mean_b = jnp.mean(batch, axis=0)
+        m2_b = jnp.sum((batch - mean_b) ** 2, axis=0)
+        n = self.n + nb
+        delta = mean_b - self.mean
+        mean = self.mean + delta * nb / n
+        m2 = self.m2 + m2_b + delta**2 * self.n * nb / n
+        return RunningStat(n, mean, m2)
+
+    def std(self) -> jax.Array:
+        var = self.m2 / jnp.maximum(self.n - 1, 1)
+        var = jnp.where(var == 0, 1.0, var)
+        return jnp.where(self.n > 1, jnp.sqrt(var), jnp.ones_like(var))
+
+
+class ARSState(NamedTuple):
+    filter: RunningStat
+
+
+class ARS:
+    """Augmented random search V1 / V1-t / V2 / V2-t (Mania et al.; PROTOCOL 0.5, 2.7).
+
+    Per update: N Gaussian directions delta_k; theta +/- nu delta_k each scored on one
+    fresh context (2N samples); keep the b directions with the largest
+    max(r+, r-) (ties broken by the lower index, Q6); sigma_R = std of the 2b kept
+    returns (1 if 0).  Ascent step (Mania et al., Alg. 2 line 7):
+        theta <- theta + alpha / (b sigma_R) * sum_top (r+_k - r-_k) delta_k.
+    The estimator returns the negated sum so optax.sgd(alpha) applies it.
+
+    V2 variants standardise the policy input with a running filter: the snapshot taken
+    before the update normalises this update's contexts, which are pushed afterwards,
+    once each (Q19).  ``skip`` leading input coordinates (the bias) are not normalised.
+    """
+
+    level = "parameter"
+
+    def __init__(self, hp: ARSParams, apply, obs_dim: int, skip: int, use_filter: bool,
+                 top: bool, dtype):
+        self.hp, self.apply = hp, apply
+        self.obs_dim, self.skip = obs_dim, skip
+        self.use_filter, self.top = use_filter, top
+        self.dtype = dtype
+        self.test_batch = hp.num_directions
+
+    def init(self, params):
+        return ARSState(RunningStat.create((self.obs_dim - self.skip,), self.dtype))
+
+    def obs_norm(self, state):
+        if not self.use_filter:
+            return None
+        return state.filter.mean, state.filter.std()
+
+    def normalise(self, x, mean, std):
+        s = self.skip
+        return jnp.concatenate([x[..., :s], (x[..., s:] - mean) / std], axis=-1)
+
+    def estimate(self, key, params, state, oracle):
+        hp = self.hp
+        k_dir, k_query = jax.random.split(key)
+        deltas = jax.random.normal(k_dir, (hp.num_directions,) + params.shape,
+                                   jnp.float32).astype(params.dtype)
+        mean, std = state.filter.mean, state.filter.std()  # the snapshot
+
+        def policy(theta, x, _key):
+            if self.use_filter:
+                x = self.normalise(x, mean, std)
+            return self.apply(theta, x)
+
+        pairs = params + hp.perturbation * jnp.stack([deltas, -deltas], axis=1)  # (N, 2, P)
+        fb = oracle.query(k_query, pairs, policy)
+        r_plus, r_minus = fb.reward[:, 0], fb.reward[:, 1]
+        new_filter = state.filter.push(fb.obs[:, self.skip:]) if self.use_filter else state.filter
+        if self.top:
+            order = jnp.argsort(-jnp.maximum(r_plus, r_minus), stable=True)
+            idx = order[: hp.num_top_directions]
+            r_plus, r_minus, deltas = r_plus[idx], r_minus[idx], deltas[idx]
+        sigma = jnp.std(jnp.stack([r_plus, r_minus]))
+        sigma = jnp.where(sigma == 0, 1.0, sigma)
+        step = jnp.tensordot(r_plus - r_minus, deltas, axes=1) / (hp.num_top_directions * sigma)
+        return -step, ARSState(new_filter), fb.samples

@@ -1,0 +1,1 @@
+"""Shipped TOML presets: the paper's experiments and hyperparameter tables."""

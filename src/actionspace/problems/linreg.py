@@ -1,0 +1,141 @@
+"""Linear regression as a one-step contextual bandit (paper III-B, PROTOCOL 2.1-2.2).
+
+Instance per seed (PROTOCOL 2.1): w* = randn(d+1)/sqrt(d+1); C0 = G'G with G a
+(d+1)x(d+1) Gaussian; the first floor(d/2) eigenvalues (in ``covariance_order``) are
+doubled and the rest halved.  A context is x = (1, z/sqrt(d)) with z the last d
+coordinates of N(0, C), i.e. the non-bias features are N(0, C[1:,1:]/d): the code's
+draw-then-overwrite and Q12's block draw are equal in distribution.  The target is
+y = w*'x + eps, eps ~ N(0, noise_std^2), one scalar per batch (code) or per example.
+
+The loss of a prediction is ``scale * (y_hat - y)^2`` with scale 1/2 (code) or 1.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..config import LinRegProtocol
+from .base import Problem
+
+
+class LinRegInstance(NamedTuple):
+    w_star: jax.Array  # (d+1,) true weights, bias first
+    chol: jax.Array  # (d, d) lower Cholesky factor of the feature covariance C[1:,1:]/d
+    heldout_key: jax.Array  # raw key data of this seed's fixed held-out test set
+
+
+def covariance(key: jax.Array, dim: int, order: str) -> np.ndarray:
+    """The (d+1)x(d+1) covariance C of PROTOCOL 2.1 step 2 (host side, float64)."""
+    p = dim + 1
+    g = np.asarray(jax.random.normal(key, (p, p), dtype=jnp.float64))
+    c0 = g.T @ g
+    if order == "eig":  # the code: numpy eig's own order (about descending)
+        s, u = np.linalg.eig(c0)
+        s, u = s.real.copy(), u.real
+    else:  # Q12's deterministic fix: eigh, sorted descending
+        s, u = np.linalg.eigh(c0)
+        idx = np.argsort(-s, kind="stable")
+        s, u = s[idx], u[:, idx]
+    half = dim // 2
+    s[:half] *= 2.0
+    s[half:] /= 2.0
+    c = (u * s) @ u.T
+    return 0.5 * (c + c.T)
+
+
+class LinReg(Problem):
+    """Single-output linear regression in d dimensions plus a bias feature."""
+
+    name = "linreg"
+    metric = "test_loss"
+    higher_is_better = False
+
+    def __init__(self, dim: int, protocol: LinRegProtocol, dtype: str = "float64"):
+        self.dim = dim
+        self.n_params = dim + 1
+        self.protocol = protocol
+        self.dtype = jnp.dtype(dtype)
+        self.scale = protocol.loss_scale
+
+    def coords(self) -> dict:
+        return {"dim": self.dim}
+
+    # instance (host side, once per seed) ---------------------------------------------
+    def make_instance(self, key: jax.Array) -> LinRegInstance:
+        k_w, k_c, k_test = jax.random.split(key, 3)
+        p = self.n_params
+        w_star = np.asarray(jax.random.normal(k_w, (p,), dtype=jnp.float64)) / np.sqrt(p)
+        c = covariance(k_c, self.dim, self.protocol.covariance_order)
+        feat_cov = c[1:, 1:] / self.dim
+        chol = np.linalg.cholesky(feat_cov)
+        return LinRegInstance(
+            w_star=jnp.asarray(w_star, self.dtype),
+            chol=jnp.asarray(chol, self.dtype),
+            heldout_key=jax.random.key_data(k_test),
+        )
+
+    def init_params(self, key: jax.Array, inst: LinRegInstance) -> jax.Array:
+        """w0 = 5 randn(d+1)/sqrt(d+1) (PROTOCOL 2.1 step 5)."""
+        p = self.n_params
+        return 5.0 * jax.random.normal(key, (p,), dtype=jnp.float32).astype(self.dtype) / np.sqrt(p)
+
+    # the world -------------------------------------------------------------------------
+    def draw(self, inst: LinRegInstance, key: jax.Array, n: int, noise: str | None = None):
+        """n contexts x (n, d+1) and their hidden targets y (n,)."""
+        k_z, k_e = jax.random.split(key)
+        # float32 normals (2.4x faster to generate on CPU), arithmetic in self.dtype
+        z = jax.random.normal(k_z, (n, self.dim), dtype=jnp.float32).astype(self.dtype)
+        feats = z @ inst.chol.T
+        x = jnp.concatenate([jnp.ones((n, 1), self.dtype), feats], axis=1)
+        mode = noise or self.protocol.label_noise
+        shape = (1,) if mode == "per_batch" else (n,)
+        eps = self.protocol.noise_std * jax.random.normal(k_e, shape, jnp.float32).astype(self.dtype)
+        return x, x @ inst.w_star + eps
+
+    def apply(self, params: jax.Array, x: jax.Array) -> jax.Array:
+        """The linear predictor's output (the mean action)."""
+        return x @ params
+
+    def loss(self, pred: jax.Array, y: jax.Array) -> jax.Array:
+        return self.scale * (pred - y) ** 2
+
+    def reward(self, action: jax.Array, y: jax.Array) -> jax.Array:
+        """r = -loss (PROTOCOL 2.2; r = -(y_hat - y)^2 in the paper's text)."""
+        return -self.loss(action, y)
+
+    # evaluation (never counted as samples) --------------------------------------------
+    @staticmethod
+    def effective_weights(params: jax.Array, obs_norm) -> jax.Array:
+        """Raw-feature weights of x~'theta with x~ = (1, (x[1:] - mean)/std)."""
+        if obs_norm is None:
+            return params
+        mean, std = obs_norm
+        w = params[1:] / std
+        return jnp.concatenate([(params[0] - w @ mean)[None], w])
+
+    def expected_loss(self, inst: LinRegInstance, w: jax.Array) -> jax.Array:
+        """E[loss] = scale * ((w - w*)' E[x x'] (w - w*) + noise_std^2), exactly."""
+        delta = w - inst.w_star
+        quad = delta[0] ** 2 + jnp.sum((inst.chol.T @ delta[1:]) ** 2)
+        return self.scale * (quad + self.protocol.noise_std**2)
+
+    def evaluate(self, inst: LinRegInstance, key, params, obs_norm, test_batch: int):
+        """The test metric of PROTOCOL 2.2 under ``protocol.test_set`` (Q9)."""
+        w = self.effective_weights(params, obs_norm)
+        mode = self.protocol.test_set
+        if mode == "expected":
+            return self.expected_loss(inst, w)
+        if mode == "heldout":
+            k = jax.random.wrap_key_data(inst.heldout_key)
+            x, y = self.draw(inst, k, self.protocol.test_size, noise="per_example")
+        else:  # "train_batch": a fresh batch of the training batch size (the code)
+            x, y = self.draw(inst, key, test_batch)
+        return jnp.mean(self.loss(x @ w, y))
+
+    def optimum(self, inst: LinRegInstance) -> jax.Array:
+        """The least-squares solution w* (its expected loss is the noise floor)."""
+        return inst.w_star

@@ -1,0 +1,170 @@
+"""The generic training loop: jitted between evaluation points, vmapped over seeds.
+
+One seed's run is ``lax.scan`` over the segments between evaluation points, each a
+``lax.fori_loop`` of updates; a run of many seeds is that function under ``jax.vmap``.
+Randomness: every seed has its own key; update ``i`` uses ``fold_in(alg_key, i)`` and
+evaluation ``j`` uses ``fold_in(eval_key, j)``, so no number depends on how runs are
+batched or chunked.  The host drives the scan in chunks of evaluation points, which
+gives a progress display and a checkpoint after each chunk (resume is exact).
+
+Divergence: after each segment, a non-finite metric or parameter, or a cost above
+``divergence_factor`` times the initial cost, marks the seed diverged at its sample
+count; its later metrics are NaN and it stops updating.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jax import lax
+
+# purposes of the keys derived from a seed (PROTOCOL Q27: separate streams)
+KEY_INSTANCE, KEY_INIT, KEY_ALGORITHM, KEY_EVAL = 0, 1, 2, 3
+
+
+def seed_key(seed: int) -> jax.Array:
+    return jax.random.key(seed)
+
+
+def sample_grid(budget: int, points: int, kind: str) -> np.ndarray:
+    """Evaluation points shared by every method and seed: 0, then ``points`` up to budget."""
+    if kind == "log":
+        lo = min(10, budget)
+        g = np.geomspace(lo, budget, points)
+    else:
+        g = np.linspace(budget / points, budget, points)
+    g = np.unique(np.round(g).astype(np.int64))
+    return np.concatenate([[0], g[g > 0]])
+
+
+class Carry(NamedTuple):
+    params: Any
+    est_state: Any
+    opt_state: Any
+    iteration: jax.Array
+    samples: jax.Array
+    diverged: jax.Array
+    diverged_at: jax.Array
+    ref_metric: jax.Array
+
+
+def samples_per_update(problem, estimator, inst, params) -> int:
+    """The samples one update draws, as counted by its oracle (traced abstractly)."""
+    seen: list[int] = []
+
+    def one(inst_, params_):
+        oracle = problem.oracle(estimator.level, inst_)
+        state = estimator.init(params_)
+        g, _, n = estimator.estimate(jax.random.key(0), params_, state, oracle)
+        seen.append(int(n))
+        return g
+
+    jax.eval_shape(one, inst, params)
+    return seen[0]
+
+
+class Runner:
+    """A compiled, vmapped training run of one method over a batch of seeds."""
+
+    def __init__(self, problem, estimator, optimizer: optax.GradientTransformation,
+                 divergence_factor: float, chunk: int = 10):
+        self.problem, self.est, self.opt = problem, estimator, optimizer
+        self.divergence_factor = divergence_factor
+        self.chunk = chunk
+        self._init = jax.jit(jax.vmap(self._init_one))
+        self._chunk = jax.jit(jax.vmap(self._chunk_one, in_axes=(0, 0, 0, None, None)))
+
+    # one seed ------------------------------------------------------------------------
+    def _init_one(self, inst, key_data):
+        key = jax.random.wrap_key_data(key_data)
+        params = self.problem.init_params(jax.random.fold_in(key, KEY_INIT), inst)
+        zero = jnp.zeros((), jnp.int64)
+        return Carry(params, self.est.init(params), self.opt.init(params), zero, zero,
+                     jnp.zeros((), bool), zero - 1, jnp.full((), jnp.nan, self.problem.dtype))
+
+    def _update(self, inst, alg_key, i, state):
+        params, est_state, opt_state, samples = state
+        oracle = self.problem.oracle(self.est.level, inst)
+        g, est_state, n = self.est.estimate(jax.random.fold_in(alg_key, i), params, est_state,
+                                            oracle)
+        updates, opt_state = self.opt.update(g, opt_state, params)
+        return optax.apply_updates(params, updates), est_state, opt_state, samples + n
+
+    def _chunk_one(self, inst, key_data, carry: Carry, seg_iters, seg_index):
+        key = jax.random.wrap_key_data(key_data)
+        alg_key = jax.random.fold_in(key, KEY_ALGORITHM)
+        eval_key = jax.random.fold_in(key, KEY_EVAL)
+        higher = self.problem.higher_is_better
+
+        def segment(c: Carry, xs):
+            n_it, j = xs
+            n = jnp.where(c.diverged, 0, n_it).astype(jnp.int64)
+            start = c.iteration
+
+            def body(i, s):
+                return self._update(inst, alg_key, i, s)
+
+            params, est_state, opt_state, samples = lax.fori_loop(
+                start, start + n, body, (c.params, c.est_state, c.opt_state, c.samples))
+            metric = self.problem.evaluate(inst, jax.random.fold_in(eval_key, j), params,
+                                           self.est.obs_norm(est_state), self.est.test_batch)
+            ref = jnp.where(j == 0, metric, c.ref_metric)
+            finite = jnp.isfinite(metric) & jnp.all(jnp.stack(
+                [jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree_util.tree_leaves(params)]))
+            bad = ~finite
+            if not higher:
+                bad = bad | (metric > self.divergence_factor * jnp.maximum(jnp.abs(ref), 1e-12))
+            newly = bad & ~c.diverged
+            diverged = c.diverged | bad
+            out = Carry(params, est_state, opt_state, start + n, samples, diverged,
+                        jnp.where(newly, samples, c.diverged_at), ref)
+            return out, (jnp.where(diverged, jnp.nan, metric), samples)
+
+        return lax.scan(segment, carry, (seg_iters, seg_index))
+
+    # many seeds, driven in chunks ---------------------------------------------------------
+    def schedule(self, grid: np.ndarray, per_update: int) -> np.ndarray:
+        """Updates to run before each evaluation point: all that fit in its budget."""
+        cumulative = grid // per_update
+        return np.diff(np.concatenate([[0], cumulative])).astype(np.int64)
+
+    def run(self, instances, key_data, grid: np.ndarray, per_update: int,
+            on_chunk: Callable[[int, int], None] | None = None,
+            checkpoint: Callable[[int, Any, list], None] | None = None,
+            resume: tuple[int, Any, list] | None = None):
+        """Run every seed over the whole grid; returns (metrics, samples, final carry).
+
+        ``checkpoint(next_chunk, carry, outputs)`` is called after each chunk;
+        ``resume`` is such a triple, from which the run continues exactly.
+        """
+        seg = self.schedule(grid, per_update)
+        n_grid = len(grid)
+        n_chunks = -(-n_grid // self.chunk)
+        pad = n_chunks * self.chunk - n_grid
+        seg = np.concatenate([seg, np.zeros(pad, np.int64)])
+        index = np.arange(len(seg), dtype=np.int64)
+        if resume is not None:
+            start, carry, outputs = resume
+        else:
+            start, carry, outputs = 0, self._init(instances, key_data), []
+        for c in range(start, n_chunks):
+            sl = slice(c * self.chunk, (c + 1) * self.chunk)
+            carry, (metric, samples) = self._chunk(instances, key_data, carry,
+                                                   jnp.asarray(seg[sl]), jnp.asarray(index[sl]))
+            outputs.append((np.asarray(metric), np.asarray(samples)))
+            if checkpoint is not None:
+                checkpoint(c + 1, carry, outputs)
+            if on_chunk is not None:
+                on_chunk(c + 1, n_chunks)
+        metric = np.concatenate([m for m, _ in outputs], axis=1)[:, :n_grid]
+        samples = np.concatenate([s for _, s in outputs], axis=1)[:, :n_grid]
+        return metric, samples, carry
+
+
+def stack_instances(instances: list) -> Any:
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *instances)

@@ -112,7 +112,8 @@ def linreg_config(dim: int, methods: Sequence[str] | None = None, seeds: int | S
     allowed_top = {"divergence_factor", "dtype"}
     for k in top:
         if k not in allowed_top:
-            raise ConfigError(f"--set run.{k}", top[k], "allowed: " + ", ".join(sorted(allowed_top)))
+            raise ConfigError(f"--set run.{k}", top[k],
+                              "allowed: " + ", ".join(sorted(allowed_top)))
     cfg = RunConfig(
         experiment="linreg", dim=dim, protocol_name=protocol, protocol=proto, methods=hps,
         seeds=seed_list,

@@ -306,7 +306,8 @@ def parse_sets(items: list[str]) -> list[tuple[str, str, Any]]:
     out = []
     for item in items:
         if "=" not in item:
-            raise ConfigError("--set", item, "expected SECTION.KEY=VALUE, e.g. ars_v2t.step_size=0.02")
+            raise ConfigError("--set", item,
+                              "expected SECTION.KEY=VALUE, e.g. ars_v2t.step_size=0.02")
         key, raw = item.split("=", 1)
         if "." not in key:
             raise ConfigError("--set", item, "expected SECTION.KEY=VALUE, e.g. protocol.loss=half")

@@ -83,7 +83,8 @@ class ARS:
         s = self.skip
         return jnp.concatenate([x[..., :s], (x[..., s:] - mean) / std], axis=-1)
 
-    def estimate(self, key, params, state, oracle):
+    def probe(self, key, params, state, oracle):
+        """Score theta +/- nu delta_k, one fresh context per direction: (r+, r-, deltas, fb)."""
         hp = self.hp
         k_dir, k_query = jax.random.split(key)
         deltas = jax.random.normal(k_dir, (hp.num_directions,) + params.shape,
@@ -97,13 +98,20 @@ class ARS:
 
         pairs = params + hp.perturbation * jnp.stack([deltas, -deltas], axis=1)  # (N, 2, P)
         fb = oracle.query(k_query, pairs, policy)
-        r_plus, r_minus = fb.reward[:, 0], fb.reward[:, 1]
-        new_filter = state.filter.push(fb.obs[:, self.skip:]) if self.use_filter else state.filter
+        return fb.reward[:, 0], fb.reward[:, 1], deltas, fb
+
+    def combine(self, r_plus, r_minus, deltas):
+        """The ascent step sum_top (r+ - r-) delta / (b sigma_R) of PROTOCOL 0.5."""
+        b = self.hp.num_top_directions
         if self.top:
             order = jnp.argsort(-jnp.maximum(r_plus, r_minus), stable=True)
-            idx = order[: hp.num_top_directions]
+            idx = order[:b]
             r_plus, r_minus, deltas = r_plus[idx], r_minus[idx], deltas[idx]
         sigma = jnp.std(jnp.stack([r_plus, r_minus]))
         sigma = jnp.where(sigma == 0, 1.0, sigma)
-        step = jnp.tensordot(r_plus - r_minus, deltas, axes=1) / (hp.num_top_directions * sigma)
-        return -step, ARSState(new_filter), fb.samples
+        return jnp.tensordot(r_plus - r_minus, deltas, axes=1) / (b * sigma)
+
+    def estimate(self, key, params, state, oracle):
+        r_plus, r_minus, deltas, fb = self.probe(key, params, state, oracle)
+        new_filter = state.filter.push(fb.obs[:, self.skip:]) if self.use_filter else state.filter
+        return -self.combine(r_plus, r_minus, deltas), ARSState(new_filter), fb.samples

@@ -25,6 +25,7 @@ from .base import Problem
 class LinRegInstance(NamedTuple):
     w_star: jax.Array  # (d+1,) true weights, bias first
     chol: jax.Array  # (d, d) lower Cholesky factor of the feature covariance C[1:,1:]/d
+    chol32: jax.Array  # the same in float32: samples are drawn in float32 (see ``draw``)
     heldout_key: jax.Array  # raw key data of this seed's fixed held-out test set
 
 
@@ -75,6 +76,7 @@ class LinReg(Problem):
         return LinRegInstance(
             w_star=jnp.asarray(w_star, self.dtype),
             chol=jnp.asarray(chol, self.dtype),
+            chol32=jnp.asarray(chol, jnp.float32),
             heldout_key=jax.random.key_data(k_test),
         )
 
@@ -87,13 +89,15 @@ class LinReg(Problem):
     def draw(self, inst: LinRegInstance, key: jax.Array, n: int, noise: str | None = None):
         """n contexts x (n, d+1) and their hidden targets y (n,)."""
         k_z, k_e = jax.random.split(key)
-        # float32 normals (2.4x faster to generate on CPU), arithmetic in self.dtype
-        z = jax.random.normal(k_z, (n, self.dim), dtype=jnp.float32).astype(self.dtype)
-        feats = z @ inst.chol.T
+        # Contexts are *drawn* in float32 (normals 2.4x and the d^2 matmul 2x faster on
+        # CPU; relative error 1e-7 in a random sample), then learned on in self.dtype.
+        z = jax.random.normal(k_z, (n, self.dim), dtype=jnp.float32)
+        feats = (z @ inst.chol32.T).astype(self.dtype)
         x = jnp.concatenate([jnp.ones((n, 1), self.dtype), feats], axis=1)
         mode = noise or self.protocol.label_noise
         shape = (1,) if mode == "per_batch" else (n,)
-        eps = self.protocol.noise_std * jax.random.normal(k_e, shape, jnp.float32).astype(self.dtype)
+        eps = jax.random.normal(k_e, shape, jnp.float32).astype(self.dtype)
+        eps = self.protocol.noise_std * eps
         return x, x @ inst.w_star + eps
 
     def apply(self, params: jax.Array, x: jax.Array) -> jax.Array:

@@ -1,0 +1,220 @@
+"""The command line: parses, validates, calls the API.  Exit status 2 on bad input."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from contextlib import contextmanager
+
+from . import __version__
+from .config import ConfigError
+
+EPILOG = """examples:
+  actionspace run linreg --dim 100                      the paper's d = 100 figure
+  actionspace run linreg --dim 1000 --seeds 3 --budget 200000 --out results/d1000
+  actionspace run linreg --dim 10 --methods sgd,ars_v2t --set ars_v2t.step_size=0.02
+  actionspace run linreg --dim 100 --protocol corrected --set protocol.loss=half
+  actionspace plot results/d1000 --xscale log
+  actionspace reproduce --quick --out results
+  actionspace methods
+"""
+
+
+def _int(text: str) -> int:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if not v.is_integer():
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}")
+    return int(v)
+
+
+def _seeds(text: str):
+    """``10`` = the first 10 evaluation seeds; ``5488,7151`` = exactly these seeds."""
+    if "," in text:
+        try:
+            return [int(s) for s in text.split(",") if s.strip()]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a count or a comma list, got {text!r}") \
+                from None
+    return _int(text)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="actionspace",
+        description="When does exploring in action space (REINFORCE) beat exploring in "
+                    "parameter space (ARS)?  Reproduce 'Exploration in Action Space' and run "
+                    "the same comparison on your own settings.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"actionspace {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    r = sub.add_parser("run", help="run one experiment (all methods, all seeds)",
+                       description="Run one experiment; finished runs in --out are skipped, "
+                                   "interrupted ones resume.  Writes curves.csv, runs.csv, "
+                                   "runs/**.json and the figure into --out.",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    r.add_argument("experiment", choices=["linreg"], help="which experiment")
+    r.add_argument("--dim", type=_int, default=100,
+                   help="input dimension d (presets exist for 10, 100, 1000; other d use the "
+                        "nearest)")
+    r.add_argument("--methods", default=None,
+                   help="comma list of methods (default: those of the paper's figure for d); "
+                        "see `actionspace methods`")
+    r.add_argument("--seeds", type=_seeds, default=10,
+                   help="a count (the paper's evaluation seeds 5488, 7151, ... in order) or a "
+                        "comma list of seeds")
+    r.add_argument("--budget", type=_int, default=None,
+                   help="samples per run (default: the paper's, 300000)")
+    r.add_argument("--protocol", default="faithful", choices=["faithful", "corrected"],
+                   help="faithful = what the authors' code did; corrected = the paper's text "
+                        "with the defects fixed")
+    r.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one setting, repeatable: METHOD.KEY (e.g. ars_v2t.step_size="
+                        "0.02), protocol.FIELD (e.g. protocol.test_set=expected), run.KEY "
+                        "(divergence_factor, dtype)")
+    r.add_argument("--grid", choices=["log", "linear"], default=None,
+                   help="spacing of the evaluation points (default log)")
+    r.add_argument("--grid-points", type=_int, default=None,
+                   help="number of evaluation points after 0 (default 100)")
+    r.add_argument("--xscale", choices=["log", "linear"], default=None,
+                   help="x axis of the figure (default: the paper's for that d)")
+    r.add_argument("--out", default=None, help="output directory (default results/linreg-dD)")
+    r.add_argument("--quiet", action="store_true", help="no progress display or log lines")
+
+    pl = sub.add_parser("plot", help="(re)draw the figures of an output directory",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    pl.add_argument("dir", help="an output directory of `actionspace run`")
+    pl.add_argument("--xscale", choices=["log", "linear"], default=None,
+                    help="x axis (default: the paper's for each d)")
+
+    rp = sub.add_parser("reproduce", help="reproduce every experiment: figures, tables, report",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    size = rp.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_true", default=True,
+                      help="reduced seeds and budgets (minutes on a laptop)")
+    size.add_argument("--paper", action="store_true",
+                      help="the paper's budgets and 10 seeds")
+    rp.add_argument("--protocol", choices=["faithful", "corrected", "both"], default="both")
+    rp.add_argument("--out", default="results", help="output directory")
+    rp.add_argument("--quiet", action="store_true", help="no progress display or log lines")
+
+    sub.add_parser("methods", help="list the methods, their information level and presets")
+    return p
+
+
+@contextmanager
+def progress_display(enabled: bool):
+    """A rich progress bar per method (samples done of the budget, rate, time left)."""
+    if not enabled or not sys.stderr.isatty():
+        yield None
+        return
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("samples"), TextColumn("{task.fields[rate]}"), TimeElapsedColumn(),
+                  TimeRemainingColumn(), transient=False) as bar:
+        def factory(method: str, n_seeds: int, budget: int):
+            task = bar.add_task(f"{method} x{n_seeds}", total=budget, rate="")
+            t0 = time.time()
+
+            def on_chunk(done: int, total: int):
+                s = budget * done / total
+                rate = n_seeds * s / max(time.time() - t0, 1e-9)
+                bar.update(task, completed=int(s), rate=f"{rate:,.0f}/s")
+
+            return on_chunk
+
+        yield factory
+
+
+def _log(quiet: bool):
+    if quiet:
+        return None
+    return lambda msg: print(msg, file=sys.stderr, flush=True)
+
+
+def cmd_run(args) -> int:
+    from .api import linreg_config, run_config
+    from .plots import plot_store
+
+    cfg = linreg_config(args.dim, args.methods, args.seeds, args.budget, args.protocol, args.sets,
+                        args.grid, args.grid_points, xscale=args.xscale)
+    out = args.out or f"results/linreg-d{args.dim}"
+    log = _log(args.quiet)
+    if log and cfg.extra.get("preset_dim") != cfg.dim:
+        log(f"no preset for d = {cfg.dim}: using the hyperparameters of d = "
+            f"{cfg.extra['preset_dim']}")
+    with progress_display(not args.quiet) as prog:
+        run_config(cfg, out, progress=prog, log=log)
+    for path in plot_store(out, xscale=cfg.xscale):
+        if log:
+            log(f"wrote {path}")
+    if log:
+        log(f"wrote {out}/curves.csv and {out}/runs.csv")
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from pathlib import Path
+
+    from .plots import plot_store
+
+    if not (Path(args.dir) / "runs").exists():
+        raise ConfigError("dir", args.dir, "no runs/ folder there: not an output directory of "
+                                           "`actionspace run`")
+    for path in plot_store(args.dir, xscale=args.xscale):
+        print(path)
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from .report import reproduce
+
+    log = _log(args.quiet)
+    with progress_display(not args.quiet) as prog:
+        path = reproduce(args.out, quick=not args.paper, protocol=args.protocol, progress=prog,
+                         log=log)
+    print(path)
+    return 0
+
+
+def cmd_methods(args) -> int:
+    from .methods import METHODS
+
+    print(f"{'method':<19} {'level':<10} summary")
+    for m in METHODS.values():
+        print(f"{m.name:<19} {m.level:<10} {m.summary}")
+    print("\nlevels: full = sees x and y; action = sees x and its own action's reward; "
+          "parameter = sees only the return of proposed parameters")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handlers = {"run": cmd_run, "plot": cmd_plot, "reproduce": cmd_reproduce,
+                "methods": cmd_methods}
+    try:
+        return handlers[args.command](args)
+    except ConfigError as err:
+        print(f"actionspace: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\nactionspace: interrupted; finished runs are saved, rerun the same command to "
+              "resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,116 @@
+"""Figures in the paper's style (PROTOCOL 0.3 and 2.9).
+
+Mean over seeds at each sample count, with a band of one population standard
+deviation clipped to the per-x min and max over seeds.  A seed that diverged is not
+averaged as if it were a number: the mean line stops where the first seed diverged,
+an ``x`` marks each divergence, and the legend says how many seeds diverged.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+# the authors' colours: ars red, reinforce blue, sgd green, n_reinforce black, newton magenta
+COLORS = {"ars_v2t": "tab:red", "ars_v2": "salmon", "ars_v1t": "darkred", "ars_v1": "orange",
+          "reinforce": "tab:blue", "sgd": "tab:green", "natural_reinforce": "black",
+          "newton": "magenta"}
+LABELS = {"ars_v2t": "ARS V2-t", "ars_v2": "ARS V2", "ars_v1t": "ARS V1-t", "ars_v1": "ARS V1",
+          "reinforce": "REINFORCE", "sgd": "SGD", "natural_reinforce": "natural REINFORCE",
+          "newton": "Newton"}
+METRIC_LABELS = {"test_loss": "test squared loss", "accuracy": "test accuracy"}
+
+
+def band_stats(wide: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-x mean, std (ddof 0), and the clipped band of PROTOCOL 0.3 over seed rows."""
+    mean = wide.mean(axis=0)
+    std = wide.std(axis=0)
+    lo = np.maximum(wide.min(axis=0), mean - std)
+    hi = np.minimum(wide.max(axis=0), mean + std)
+    return {"mean": mean, "std": std, "lo": lo, "hi": hi}
+
+
+def plot_curves(df: pd.DataFrame, path: str | Path, title: str = "", xscale: str = "log",
+                ylim: tuple[float, float] | None = None) -> Path:
+    """One panel: every (method, config) in ``df`` (one experiment and protocol)."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=110)
+    groups = list(df.groupby(["method", "config"], sort=False))
+    multi_cfg = df.groupby("method")["config"].nunique().max() > 1
+    for (method, chash), g in groups:
+        wide = g.pivot_table(index="seed", columns="samples", values="value", dropna=False)
+        x = wide.columns.to_numpy(dtype=float)
+        vals = wide.to_numpy(dtype=float)
+        n_seeds = vals.shape[0]
+        bad = ~np.isfinite(vals)
+        first_bad = int(np.argmax(bad.any(axis=0))) if bad.any() else len(x)
+        keep = slice(0, first_bad)
+        color = COLORS.get(method, None)
+        label = LABELS.get(method, method) + (f" [{chash[:6]}]" if multi_cfg else "")
+        n_div = int(bad.any(axis=1).sum())
+        if n_div:
+            label += f" ({n_div}/{n_seeds} diverged)"
+        xs = x[keep]
+        if xscale == "log":
+            pos = xs > 0
+        else:
+            pos = np.ones_like(xs, dtype=bool)
+        if first_bad > 0:
+            st = band_stats(vals[:, keep])
+            ax.plot(xs[pos], st["mean"][pos], color=color, label=label, lw=1.8)
+            ax.fill_between(xs[pos], st["lo"][pos], st["hi"][pos], color=color, alpha=0.2, lw=0)
+        else:
+            ax.plot([], [], color=color, label=label)
+        if n_div:
+            for row in vals:
+                rb = ~np.isfinite(row)
+                if rb.any():
+                    i = int(np.argmax(rb))
+                    last = row[i - 1] if i > 0 else np.nan
+                    ax.plot([x[max(i - 1, 0)]], [last], marker="x", color=color, ms=8, mew=2)
+    ax.set_xscale(xscale)
+    ax.set_xlabel("samples")
+    metric = df["metric"].iloc[0] if len(df) else ""
+    ax.set_ylabel(METRIC_LABELS.get(metric, metric))
+    if ylim:
+        ax.set_ylim(*ylim)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_store(root: str | Path, xscale: str | None = None) -> list[Path]:
+    """Write ``linreg-d{d}.png`` (one per dim and protocol) for every run in ``root``."""
+    from .store import Store
+
+    root = Path(root)
+    df = Store(root).curves()
+    out = []
+    if df.empty:
+        return out
+    protocols = df["protocol"].unique()
+    for (exp, dim, protocol), g in df.groupby(["experiment", "dim", "protocol"]):
+        xs = xscale or _default_xscale(int(dim))
+        suffix = "" if len(protocols) == 1 else f"-{protocol}"
+        name = f"{exp}-d{int(dim)}{suffix}.png"
+        title = f"linear regression, d = {int(dim)} ({protocol}, {g['seed'].nunique()} seeds)"
+        out.append(plot_curves(g, root / name, title=title, xscale=xs))
+    return out
+
+
+def _default_xscale(dim: int) -> str:
+    from .config import load_preset
+
+    fig = load_preset("linreg").get("figure", {}).get(f"d{dim}", {})
+    return fig.get("xscale", "log")

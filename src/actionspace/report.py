@@ -1,0 +1,180 @@
+"""``actionspace reproduce``: every experiment that exists, figures, tables, a report.
+
+Every number in the report is computed from this run's store; the published numbers
+(presets/published.toml, read off the authors' PNGs) are shown beside ours, labelled.
+"""
+
+from __future__ import annotations
+
+import math
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .api import linreg_config, run_config, versions
+from .config import load_preset
+from .plots import LABELS, band_stats, plot_curves
+from .store import Store, atomic_write_text
+
+# (seeds, budget) per d.  Quick: minutes on 2 cores.  Paper: PROTOCOL 0.1 budgets.
+QUICK = {10: (3, 150_000), 100: (3, 100_000), 1000: (3, 100_000)}
+PAPER = {10: (10, 300_000), 100: (10, 300_000), 1000: (10, 300_000)}
+
+
+def mean_at(df: pd.DataFrame, samples: float) -> tuple[float, float, int]:
+    """Mean and std over seeds of the curve value at ``samples`` (linear interpolation)."""
+    wide = df.pivot_table(index="seed", columns="samples", values="value", dropna=False)
+    x = wide.columns.to_numpy(dtype=float)
+    if samples > x.max():
+        return math.nan, math.nan, 0
+    vals = np.array([np.interp(samples, x, row) for row in wide.to_numpy(dtype=float)])
+    if not np.all(np.isfinite(vals)):
+        return math.nan, math.nan, int(np.sum(np.isfinite(vals)))
+    return float(vals.mean()), float(vals.std()), len(vals)
+
+
+def _fmt(m: float, s: float) -> str:
+    if not math.isfinite(m):
+        return "n/a"
+    return f"{m:.3g} ± {s:.2g}"
+
+
+def comparison_table(df: pd.DataFrame, published: dict, methods: list[str]) -> str:
+    xs = published["samples"]
+    head = "| method | " + " | ".join(f"{x:,}" for x in xs) + " |"
+    rows = [head, "|" + "---|" * (len(xs) + 1)]
+    for m in methods:
+        g = df[df.method == m]
+        if g.empty:
+            continue
+        ours = [_fmt(*mean_at(g, x)[:2]) for x in xs]
+        rows.append(f"| {LABELS.get(m, m)} (ours) | " + " | ".join(ours) + " |")
+        if m in published:
+            pub = ["–" if (isinstance(v, float) and math.isnan(v)) else f"{v:g}"
+                   for v in published[m]]
+            rows.append(f"| {LABELS.get(m, m)} (published) | " + " | ".join(pub) + " |")
+    return "\n".join(rows)
+
+
+def ordering_check(df: pd.DataFrame, samples: float, order: list[str]) -> str:
+    """'holds' if the mean metrics at ``samples`` are increasing in ``order``."""
+    means = []
+    for m in order:
+        g = df[df.method == m]
+        if g.empty:
+            return f"not run ({m} missing)"
+        means.append(mean_at(g, samples)[0])
+    if not all(math.isfinite(v) for v in means):
+        return "undetermined (budget too small or a run diverged)"
+    text = " < ".join(f"{LABELS.get(m, m)} {v:.3g}" for m, v in zip(order, means))
+    ok = all(a < b for a, b in zip(means, means[1:]))
+    return ("holds: " if ok else "does not hold: ") + text
+
+
+def final_table(df: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for (proto, dim, method), g in df.groupby(["protocol", "dim", "method"]):
+        wide = g.pivot_table(index="seed", columns="samples", values="value", dropna=False)
+        vals = wide.to_numpy(dtype=float)
+        finite = np.all(np.isfinite(vals), axis=1)
+        last = vals[finite, -1]
+        st = band_stats(vals[finite]) if finite.any() else None
+        rows.append({"protocol": proto, "dim": int(dim), "method": method,
+                     "seeds": vals.shape[0], "diverged": int((~finite).sum()),
+                     "budget": int(wide.columns.max()),
+                     "final_mean": float(last.mean()) if len(last) else math.nan,
+                     "final_std": float(st["std"][-1]) if st else math.nan,
+                     "final_min": float(last.min()) if len(last) else math.nan,
+                     "final_max": float(last.max()) if len(last) else math.nan})
+    return pd.DataFrame(rows)
+
+
+def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "both",
+              progress=None, log=None, sizes: dict | None = None) -> Path:
+    """Run every experiment; write figures, ``summary.csv`` and ``report.md`` into ``out``."""
+    out = Path(out)
+    t0 = time.time()
+    sizes = sizes or (QUICK if quick else PAPER)
+    protocols = ["faithful", "corrected"] if protocol == "both" else [protocol]
+    store_dir = out / "linreg"
+    for proto in protocols:
+        for dim, (seeds, budget) in sizes.items():
+            cfg = linreg_config(dim, None, seeds, budget, proto)
+            if log:
+                log(f"== linreg d = {dim}, {proto}: {seeds} seeds, budget {budget:,}")
+            run_config(cfg, store_dir, progress=progress, log=log)
+    df = Store(store_dir).curves()
+    figures = []
+    for (dim, proto), g in df.groupby(["dim", "protocol"]):
+        cfg = linreg_config(int(dim), None, 1, None, proto)
+        path = out / f"linreg-d{int(dim)}-{proto}.png"
+        plot_curves(g, path, xscale=cfg.xscale,
+                    title=f"linear regression, d = {int(dim)} ({proto}, "
+                          f"{g['seed'].nunique()} seeds)")
+        figures.append((int(dim), proto, path))
+    summary = final_table(df)
+    atomic_write_text(out / "summary.csv", summary.to_csv(index=False))
+    wall = time.time() - t0
+    report = _report_md(df, summary, figures, sizes, protocols, wall, quick)
+    path = out / "report.md"
+    atomic_write_text(path, report)
+    return path
+
+
+def _report_md(df, summary, figures, sizes, protocols, wall, quick) -> str:
+    pub = load_preset("published")["linreg"]
+    v = versions()
+    lines = ["# actionspace reproduction report", "",
+             f"Command: `{' '.join(shlex.quote(a) for a in sys.argv)}`  ",
+             f"Mode: {'quick' if quick else 'paper'}; protocols: {', '.join(protocols)}; "
+             f"wall time {wall:.0f} s.  ",
+             "Versions: " + ", ".join(f"{k} {val}" for k, val in v.items()) + ".", "",
+             "Losses are the test metric of each protocol: `faithful` reports the code's half "
+             "squared loss on a fresh test batch of the training batch size (so they can be "
+             "laid on the published PNGs); `corrected` reports the exact expected full squared "
+             "loss (twice the half loss).  Published numbers were read off the authors' PNGs "
+             "(PROTOCOL section 7, about ±0.3) and are comparable with `faithful` only.", ""]
+    lines += ["## Headline checks (computed from this run)", ""]
+    for proto in protocols:
+        d100 = df[(df.dim == 100) & (df.protocol == proto)]
+        d1000 = df[(df.dim == 1000) & (df.protocol == proto)]
+        lines.append(f"- {proto}, d = 100 at 5e4 samples, SGD < REINFORCE < ARS V2-t: "
+                     + ordering_check(d100, 5e4, ["sgd", "reinforce", "ars_v2t"]))
+        if not d1000.empty:
+            a0, _, _ = mean_at(d1000[d1000.method == "ars_v2t"], 0)
+            a1, _, _ = mean_at(d1000[d1000.method == "ars_v2t"], 1e5)
+            r1, _, _ = mean_at(d1000[d1000.method == "reinforce"], 1e5)
+            r0, _, _ = mean_at(d1000[d1000.method == "reinforce"], 0)
+            lines.append(f"- {proto}, d = 1000 by 1e5 samples: ARS V2-t went from {a0:.3g} to "
+                         f"{a1:.3g} ({100 * (1 - a1 / a0):.0f}% lower), REINFORCE from {r0:.3g} "
+                         f"to {r1:.3g} ({100 * (1 - r1 / r0):.0f}% lower)")
+    lines.append("")
+    for dim, proto, path in sorted(figures):
+        g = df[(df.dim == dim) & (df.protocol == proto)]
+        methods = list(dict.fromkeys(g.method))
+        lines += [f"## Linear regression, d = {dim} ({proto})", "",
+                  f"![d = {dim}, {proto}]({path.name})", ""]
+        p = pub.get(f"d{dim}")
+        if p:
+            lines += [f"Mean ± std over seeds at the published sample counts "
+                      f"(published: `{p['source']}`):", "", comparison_table(g, p, methods), ""]
+    lines += ["## Final metrics", "", markdown_table(summary), ""]
+    lines += ["Tables: `summary.csv` (final metrics), `linreg/curves.csv` (every curve), "
+              "`linreg/runs.csv` (one row per run), `linreg/runs/**.json` (each run's config "
+              "and curve)."]
+    return "\n".join(lines) + "\n"
+
+
+def markdown_table(df: pd.DataFrame) -> str:
+    def cell(v):
+        if isinstance(v, float):
+            return "n/a" if math.isnan(v) else f"{v:.4g}"
+        return str(v)
+
+    rows = ["| " + " | ".join(df.columns) + " |", "|" + "---|" * len(df.columns)]
+    rows += ["| " + " | ".join(cell(v) for v in rec) + " |" for rec in df.itertuples(index=False)]
+    return "\n".join(rows)

@@ -1,0 +1,116 @@
+"""End to end through the CLI: outputs, skipping finished work, resume, validation."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from actionspace.api import linreg_config, run_config
+from actionspace.cli import main
+from actionspace.store import Store
+
+SMALL = ["run", "linreg", "--dim", "6", "--seeds", "2", "--budget", "3000", "--grid-points",
+         "10", "--methods", "sgd,reinforce,ars_v2t", "--quiet"]
+
+
+def test_run_writes_every_output_and_a_second_run_does_no_work(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(SMALL + ["--out", str(out)]) == 0
+    curves = pd.read_csv(out / "curves.csv")
+    for col in ["experiment", "protocol", "method", "seed", "samples", "metric", "value", "dim"]:
+        assert col in curves.columns
+    assert set(curves.method) == {"sgd", "reinforce", "ars_v2t"}
+    assert curves.groupby(["method", "seed"]).size().eq(11).all()  # 0 + 10 grid points
+    assert (out / "linreg-d6.png").stat().st_size > 1000
+    runs = sorted((out / "runs").rglob("*.json"))
+    assert len(runs) == 6
+    rec = json.loads(runs[0].read_text())
+    assert rec["config"]["hyperparameters"] and rec["status"] == "finished"
+    mtimes = {p: p.stat().st_mtime_ns for p in runs}
+    # second invocation: nothing is recomputed
+    assert main(SMALL[:-1] + ["--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert err.count("already finished, skipped") == 3
+    assert {p: p.stat().st_mtime_ns for p in runs} == mtimes
+
+
+def test_interrupted_run_resumes_exactly(tmp_path):
+    cfg = linreg_config(6, ["ars_v2t"], [21, 22], 6000, "faithful", grid_points=40)
+    ref = run_config(cfg, tmp_path / "ref")
+
+    calls = []
+
+    def interrupting(method, n, budget):
+        def on_chunk(done, total):
+            calls.append(done)
+            if done == 2:
+                raise KeyboardInterrupt
+        return on_chunk
+
+    with pytest.raises(KeyboardInterrupt):
+        run_config(cfg, tmp_path / "cut", progress=interrupting)
+    assert list((tmp_path / "cut" / "partial").glob("*.npz")), "no checkpoint was left"
+    assert not Store(tmp_path / "cut").read_runs()
+    resumed = run_config(cfg, tmp_path / "cut")
+    assert not list((tmp_path / "cut" / "partial").glob("*.npz"))
+    key = ["method", "seed", "samples"]
+    a = ref.sort_values(key)["value"].to_numpy()
+    b = resumed.sort_values(key)["value"].to_numpy()
+    np.testing.assert_array_equal(a, b)
+
+
+def test_divergence_is_recorded_not_plotted(tmp_path):
+    cfg = linreg_config(6, ["sgd"], 2, 2000, "faithful", ["sgd.lr=50"], grid_points=10)
+    df = run_config(cfg, tmp_path)
+    runs = Store(tmp_path).read_runs()
+    assert all(r["status"] == "diverged" and r["diverged_at"] > 0 for r in runs)
+    assert df["value"].isna().any()
+    first_nan = df[df["value"].isna()]["samples_used"].min()
+    assert first_nan == min(r["diverged_at"] for r in runs)
+
+
+BAD = [
+    (["--methods", "sgd,foo"], "methods = 'foo': unknown method"),
+    (["--set", "ars_v2t.stepsize=0.1", "--methods", "ars_v2t"], "ars_v2t.stepsize"),
+    (["--set", "ars_v2t.num_top_directions=20", "--methods", "ars_v2t"],
+     "must be <= ars_v2t.num_directions (10)"),
+    (["--budget", "0"], "budget = 0: must be a positive integer"),
+    (["--budget", "-5"], "budget = -5"),
+    (["--set", "sgd.lr=-1", "--methods", "sgd"], "sgd.lr = -1.0: must be a positive"),
+    (["--set", "ars_v2t.step_size=0", "--methods", "ars_v2t"], "ars_v2t.step_size = 0.0"),
+    (["--set", "protocol.loss=quarter"], "protocol.loss = 'quarter': allowed: half, full"),
+    (["--set", "reinforce.lr=0.1", "--methods", "sgd"], "not in --methods"),
+    (["--set", "nonsense"], "expected SECTION.KEY=VALUE"),
+    (["--set", "ars_v1.num_top_directions=5", "--methods", "ars_v1"], "use ars_v1t"),
+    (["--dim", "0"], "dim = 0"),
+]
+
+
+@pytest.mark.parametrize("extra,message", BAD)
+def test_bad_input_names_setting_value_and_allowed(tmp_path, capsys, extra, message):
+    dim = [] if "--dim" in extra else ["--dim", "6"]
+    args = ["run", "linreg", "--out", str(tmp_path / "x"), "--quiet"] + dim + extra
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err
+    assert len(err.splitlines()) == 1
+    assert not (tmp_path / "x").exists()  # rejected before any work started
+
+
+def test_cli_help_and_argparse_errors_exit_2():
+    exe = [sys.executable, "-m", "actionspace.cli"]
+    help_ = subprocess.run(exe + ["run", "--help"], capture_output=True, text=True)
+    assert help_.returncode == 0
+    for word in ["--dim", "--methods", "--seeds", "--budget", "--protocol", "--set", "--out"]:
+        assert word in help_.stdout
+    bad = subprocess.run(exe + ["run", "linreg", "--protocol", "nope"], capture_output=True,
+                         text=True)
+    assert bad.returncode == 2 and "invalid choice: 'nope'" in bad.stderr
+
+
+def test_plot_command(tmp_path, capsys):
+    assert main(["plot", str(tmp_path)]) == 2
+    assert "not an output directory" in capsys.readouterr().err

@@ -1,0 +1,31 @@
+"""Same seed, same curve; a seed alone equals that seed vmapped among others."""
+
+import numpy as np
+
+from actionspace.api import linreg_config, run_config
+
+METHODS = ["sgd", "natural_reinforce", "ars_v2t"]
+
+
+def curves(path, seeds, protocol="faithful"):
+    cfg = linreg_config(6, METHODS, seeds, 4000, protocol, grid_points=12)
+    df = run_config(cfg, path)
+    return {(m, s): g.sort_values("samples")["value"].to_numpy()
+            for (m, s), g in df.groupby(["method", "seed"])}
+
+
+def test_rerun_is_bit_identical(tmp_path):
+    a = curves(tmp_path / "a", [11, 12])
+    b = curves(tmp_path / "b", [11, 12])
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_alone_equals_vmapped(tmp_path):
+    alone = curves(tmp_path / "alone", [12])
+    batch = curves(tmp_path / "batch", [11, 12, 13])
+    for m in METHODS:
+        np.testing.assert_allclose(alone[(m, 12)], batch[(m, 12)], rtol=1e-6)
+    # and different seeds really differ
+    assert not np.allclose(batch[("sgd", 11)], batch[("sgd", 12)])

@@ -118,7 +118,7 @@ def linreg_config(dim: int, methods: Sequence[str] | None = None, seeds: int | S
         experiment="linreg", dim=dim, protocol_name=protocol, protocol=proto, methods=hps,
         seeds=seed_list,
         budget=budget if budget is not None else int(exp.get("budget", 300_000)),
-        grid=grid or exp.get("grid", "log"),
+        grid=grid or fig.get("grid") or exp.get("grid", "log"),
         grid_points=grid_points if grid_points is not None else int(exp.get("grid_points", 100)),
         xscale=xscale or fig.get("xscale", "log"),
         extra={"preset_dim": pdim},

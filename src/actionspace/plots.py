@@ -3,7 +3,8 @@
 Mean over seeds at each sample count, with a band of one population standard
 deviation clipped to the per-x min and max over seeds.  A seed that diverged is not
 averaged as if it were a number: the mean line stops where the first seed diverged,
-an ``x`` marks each divergence, and the legend says how many seeds diverged.
+an ``x`` on the top edge marks each divergence (at its sample count), and the legend
+says how many seeds diverged.
 """
 
 from __future__ import annotations
@@ -42,6 +43,8 @@ def plot_curves(df: pd.DataFrame, path: str | Path, title: str = "", xscale: str
     fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=110)
     groups = list(df.groupby(["method", "config"], sort=False))
     multi_cfg = df.groupby("method")["config"].nunique().max() > 1
+    marks = []  # (x, color) of each divergence, drawn at the top edge
+    starts = []
     for (method, chash), g in groups:
         wide = g.pivot_table(index="seed", columns="samples", values="value", dropna=False)
         x = wide.columns.to_numpy(dtype=float)
@@ -49,36 +52,37 @@ def plot_curves(df: pd.DataFrame, path: str | Path, title: str = "", xscale: str
         n_seeds = vals.shape[0]
         bad = ~np.isfinite(vals)
         first_bad = int(np.argmax(bad.any(axis=0))) if bad.any() else len(x)
-        keep = slice(0, first_bad)
         color = COLORS.get(method, None)
         label = LABELS.get(method, method) + (f" [{chash[:6]}]" if multi_cfg else "")
         n_div = int(bad.any(axis=1).sum())
         if n_div:
             label += f" ({n_div}/{n_seeds} diverged)"
-        xs = x[keep]
-        if xscale == "log":
-            pos = xs > 0
-        else:
-            pos = np.ones_like(xs, dtype=bool)
+        xs = x[:first_bad]
+        pos = xs > 0 if xscale == "log" else np.ones_like(xs, dtype=bool)
         if first_bad > 0:
-            st = band_stats(vals[:, keep])
+            st = band_stats(vals[:, :first_bad])
+            starts.append(st["hi"][0])
             ax.plot(xs[pos], st["mean"][pos], color=color, label=label, lw=1.8)
             ax.fill_between(xs[pos], st["lo"][pos], st["hi"][pos], color=color, alpha=0.2, lw=0)
         else:
             ax.plot([], [], color=color, label=label)
-        if n_div:
-            for row in vals:
-                rb = ~np.isfinite(row)
-                if rb.any():
-                    i = int(np.argmax(rb))
-                    last = row[i - 1] if i > 0 else np.nan
-                    ax.plot([x[max(i - 1, 0)]], [last], marker="x", color=color, ms=8, mew=2)
-    ax.set_xscale(xscale)
-    ax.set_xlabel("samples")
+        for row in vals:
+            rb = ~np.isfinite(row)
+            if rb.any():
+                marks.append((x[int(np.argmax(rb))], color))
     metric = df["metric"].iloc[0] if len(df) else ""
-    ax.set_ylabel(METRIC_LABELS.get(metric, metric))
+    higher = metric == "accuracy"
+    if ylim is None and starts and not higher:
+        # a loss plot: keep the axis on the learning curves, not on a diverging one
+        ylim = (0.0, 1.25 * max(v for v in starts if np.isfinite(v)))
     if ylim:
         ax.set_ylim(*ylim)
+    top = ax.get_ylim()[1]
+    for xm, color in marks:
+        ax.plot([xm], [top], marker="x", color=color, ms=9, mew=2, clip_on=False)
+    ax.set_xscale(xscale)
+    ax.set_xlabel("samples")
+    ax.set_ylabel(METRIC_LABELS.get(metric, metric))
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)

@@ -1,0 +1,210 @@
+"""Linear-regression throughput: actionspace against a plain NumPy loop, in one process.
+
+For each method at d = 100 and d = 1000 this measures samples per second of
+
+* actionspace: the jitted, vmapped training run (one seed; compile excluded by a
+  warm-up run of the same shapes), with evaluation on the shared 100-point grid;
+* reference: a NumPy loop that does what the authors' scripts do (PROTOCOL 2): every
+  batch is drawn with ``np.random.multivariate_normal`` (which refactors C every call),
+  ARS draws one example per direction, and the test loss is computed on a fresh batch
+  after every update.  It runs for a fixed wall time and its rate is measured.
+
+It also measures 10 vmapped seeds against 1 seed, and the d^2-flop bound on drawing
+one example (PROTOCOL/issue 2: matmul GFLOP/s / d^2).  Writes a CSV with the columns
+benchmark, problem, method, setting, samples_per_s, reference_samples_per_s, ratio.
+
+    python benchmarks/bench_linreg.py --out benchmarks/latest.csv [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pandas as pd
+
+import actionspace  # noqa: F401  (float64)
+from actionspace.api import linreg_config, make_problem
+from actionspace.methods import get_method
+from actionspace.train import Runner, sample_grid, samples_per_update, seed_key, stack_instances
+
+COLUMNS = ["benchmark", "problem", "method", "setting", "samples_per_s",
+           "reference_samples_per_s", "ratio"]
+METHODS = ["sgd", "newton", "reinforce", "natural_reinforce", "ars_v2t"]
+
+
+# ---- actionspace ---------------------------------------------------------------------------
+
+def ours(dim: int, method: str, budget: int, n_seeds: int = 1, protocol: str = "faithful"):
+    """Samples per second (all seeds together) of one jitted, vmapped run."""
+    cfg = linreg_config(dim, [method], n_seeds, budget, protocol)
+    problem = make_problem(cfg)
+    est, opt = get_method(method).build(problem, cfg.methods[method], cfg.protocol)
+    insts = [problem.make_instance(jax.random.fold_in(seed_key(s), 0)) for s in cfg.seeds]
+    stacked = stack_instances(insts)
+    keys = np.stack([np.asarray(jax.random.key_data(seed_key(s))) for s in cfg.seeds])
+    per = samples_per_update(problem, est, insts[0], problem.init_params(jax.random.key(0),
+                                                                         insts[0]))
+    runner = Runner(problem, est, opt, cfg.divergence_factor)
+    warm = sample_grid(per * 10, cfg.grid_points, cfg.grid)
+    runner.run(stacked, keys, warm, per)  # compile (same shapes as the timed run)
+    grid = sample_grid(budget, cfg.grid_points, cfg.grid)
+    t0 = time.perf_counter()
+    _, samples, _ = runner.run(stacked, keys, grid, per)
+    dt = time.perf_counter() - t0
+    return float(samples[:, -1].sum()) / dt
+
+
+# ---- the authors' way, in NumPy ------------------------------------------------------------
+
+class RefEnv:
+    """PROTOCOL 2.1 as the authors' code does it (multivariate_normal at every batch)."""
+
+    def __init__(self, d: int, rng: np.random.RandomState):
+        self.d, self.rng = d, rng
+        self.w = rng.randn(d + 1) / np.sqrt(d + 1)
+        g = rng.randn(d + 1, d + 1)
+        s, u = np.linalg.eig(g.T @ g)
+        s, u = s.real, u.real
+        s[: d // 2] *= 2
+        s[d // 2:] /= 2
+        self.cov = (u * s) @ u.T
+        self.mean = np.zeros(d + 1)
+
+    def batch(self, n: int):
+        x = self.rng.multivariate_normal(self.mean, self.cov, size=n) / np.sqrt(self.d)
+        x[:, 0] = 1.0
+        y = x @ self.w + 0.001 * self.rng.randn()
+        return x, y
+
+
+def reference(dim: int, method: str, hp, seconds: float) -> float:
+    """Samples per second of the authors'-style loop, run for about ``seconds``."""
+    rng = np.random.RandomState(0)
+    env = RefEnv(dim, rng)
+    w = 5 * rng.randn(dim + 1) / np.sqrt(dim + 1)
+    samples, t0 = 0, time.perf_counter()
+    m = v = np.zeros(dim + 1)
+    t = 0
+    n_stat, s_mean, s_m2 = 0, np.zeros(dim), np.zeros(dim)
+    while time.perf_counter() - t0 < seconds:
+        t += 1
+        if method in ("sgd", "newton"):
+            x, y = env.batch(hp.batch_size)
+            g = x.T @ (x @ w - y) / len(y)
+            if method == "sgd":
+                w = w - hp.lr * g
+            else:
+                hess = x.T @ x / len(y) + hp.ridge * np.eye(dim + 1)
+                w = w - np.linalg.inv(hess) @ g
+            samples += len(y)
+            test_n = hp.batch_size
+        elif method in ("reinforce", "natural_reinforce"):
+            x, y = env.batch(hp.batch_size)
+            mu = x @ w
+            a = mu + hp.exploration_std * rng.randn(len(y))
+            r = -0.5 * (a - y) ** 2
+            g = -(x.T @ (r * (a - mu))) / len(y)
+            if method == "reinforce":  # numpy Adam (PROTOCOL 0.4)
+                m = 0.9 * m + 0.1 * g
+                v = 0.999 * v + 0.001 * g**2
+                w = w - hp.lr * (m / (1 - 0.9**t)) / (np.sqrt(v / (1 - 0.999**t)) + 1e-8)
+            else:
+                fisher = x.T @ x / len(y) + hp.damping * np.eye(dim + 1)
+                u = np.linalg.lstsq(fisher, g, rcond=None)[0]
+                w = w - np.sqrt(hp.lr / np.sqrt(t) / (g @ u)) * u
+            samples += len(y)
+            test_n = hp.batch_size
+        else:  # ARS V2-t, one direction and one example at a time
+            n_dir, b, nu = hp.num_directions, hp.num_top_directions, hp.perturbation
+            deltas = rng.randn(n_dir, dim + 1)
+            mean = s_mean.copy()
+            std = np.sqrt(s_m2 / (n_stat - 1)) if n_stat > 1 else np.ones(dim)
+            std = np.where(std == 0, 1.0, std)
+            rets = np.zeros((n_dir, 2))
+            for k in range(n_dir):
+                x, y = env.batch(1)
+                n_stat += 1
+                delta = x[0, 1:] - s_mean
+                s_mean = s_mean + delta / n_stat
+                s_m2 = s_m2 + delta * (x[0, 1:] - s_mean)
+                xn = x.copy()
+                xn[0, 1:] = (x[0, 1:] - mean) / std
+                for j, sign in enumerate((1, -1)):
+                    rets[k, j] = -0.5 * ((xn @ (w + sign * nu * deltas[k]))[0] - y[0]) ** 2
+            top = np.argsort(rets.max(axis=1))[-b:]
+            sig = rets[top].std() or 1.0
+            w = w + hp.step_size / (b * sig) * (rets[top, 0] - rets[top, 1]) @ deltas[top]
+            samples += 2 * n_dir
+            test_n = n_dir
+        xt, yt = env.batch(test_n)  # evaluation after every update, fresh test batch
+        float(np.mean(0.5 * (xt @ w - yt) ** 2))
+    return samples / (time.perf_counter() - t0)
+
+
+def matmul_gflops(dtype=np.float64, n: int = 2000) -> float:
+    a = np.random.default_rng(0).standard_normal((n, n)).astype(dtype)
+    a @ a
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        a @ a
+        best = min(best, time.perf_counter() - t0)
+    return 2 * n**3 / best / 1e9
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default="benchmarks/latest.csv")
+    ap.add_argument("--quick", action="store_true", help="shorter runs (for a smoke test)")
+    ap.add_argument("--dims", default="100,1000")
+    ap.add_argument("--ref-seconds", type=float, default=4.0)
+    args = ap.parse_args(argv)
+    dims = [int(d) for d in args.dims.split(",")]
+    budgets = {100: 300_000, 1000: 100_000}
+    if args.quick:
+        budgets = {100: 30_000, 1000: 10_000}
+        args.ref_seconds = min(args.ref_seconds, 1.0)
+    rows = []
+    gf = matmul_gflops()
+    print(f"numpy float64 matmul: {gf:.1f} GFLOP/s; jax {jax.__version__}; "
+          f"{platform.processor() or platform.machine()}", file=sys.stderr)
+    for dim in dims:
+        budget = budgets.get(dim, 100_000)
+        rows.append({"benchmark": "bound", "problem": f"linreg-d{dim}", "method": "draw_x",
+                     "setting": f"matmul {gf:.1f} GFLOP/s / d^2 flops per example",
+                     "samples_per_s": gf * 1e9 / dim**2, "reference_samples_per_s": np.nan,
+                     "ratio": np.nan})
+        for method in METHODS:
+            cfg = linreg_config(dim, [method], 1, budget, "faithful")
+            hp = cfg.methods[method]
+            one = ours(dim, method, budget)
+            ref = reference(dim, method, hp, args.ref_seconds)
+            rows.append({"benchmark": "throughput", "problem": f"linreg-d{dim}", "method": method,
+                         "setting": f"1 seed, {budget:,} samples, faithful preset",
+                         "samples_per_s": one, "reference_samples_per_s": ref,
+                         "ratio": one / ref})
+            ten = ours(dim, method, budget, n_seeds=10)
+            rows.append({"benchmark": "seeds", "problem": f"linreg-d{dim}", "method": method,
+                         "setting": "10 seeds vmapped vs 1 seed (reference = 1 seed)",
+                         "samples_per_s": ten, "reference_samples_per_s": one,
+                         "ratio": ten / one})
+            print(f"d={dim:<5} {method:<18} ours {one:>12,.0f}/s  ref {ref:>10,.0f}/s  "
+                  f"x{one / ref:>7.1f}   10 seeds {ten:>12,.0f}/s (x{ten / one:.1f})",
+                  file=sys.stderr)
+    df = pd.DataFrame(rows, columns=COLUMNS)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    df.to_csv(out, index=False, float_format="%.6g")
+    with pd.option_context("display.width", 200, "display.max_colwidth", 60):
+        print(df.to_string(index=False, float_format=lambda v: f"{v:,.1f}"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

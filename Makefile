@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 export JAX_COMPILATION_CACHE_DIR ?= $(CURDIR)/.cache/jax
 
-.PHONY: setup test lint reproduce bench clean
+.PHONY: setup test lint reproduce figures bench clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -26,6 +26,10 @@ test: lint
 
 reproduce: $(STAMP)
 	$(BIN)/actionspace reproduce --quick --out results
+
+figures: reproduce
+	mkdir -p docs
+	cp results/linreg-d*-faithful.png docs/
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_linreg.py --out benchmarks/latest.csv

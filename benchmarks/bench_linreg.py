@@ -6,8 +6,8 @@ For each method at d = 100 and d = 1000 this measures samples per second of
   warm-up run of the same shapes), with evaluation on the shared 100-point grid;
 * reference: a NumPy loop that does what the authors' scripts do (PROTOCOL 2): every
   batch is drawn with ``np.random.multivariate_normal`` (which refactors C every call),
-  ARS draws one example per direction, and the test loss is computed on a fresh batch
-  after every update.  It runs for a fixed wall time and its rate is measured.
+  ARS scores one direction on one example at a time, and the test loss is computed on a
+  fresh batch after every update.  It runs for a fixed wall time and its rate is measured.
 
 It also measures 10 vmapped seeds against 1 seed, and the d^2-flop bound on drawing
 one example (PROTOCOL/issue 2: matmul GFLOP/s / d^2).  Writes a CSV with the columns
@@ -40,9 +40,16 @@ METHODS = ["sgd", "newton", "reinforce", "natural_reinforce", "ars_v2t"]
 
 # ---- actionspace ---------------------------------------------------------------------------
 
-def ours(dim: int, method: str, budget: int, n_seeds: int = 1, protocol: str = "faithful"):
+def bench_config(dim: int, method: str, n_seeds: int, budget: int):
+    """The faithful preset, except SGD at d >= 1000 uses the paper's lr 0.01: the code's
+    0.1 diverges there (every seed), and a stopped run would not measure throughput."""
+    sets = ["sgd.lr=0.01"] if method == "sgd" and dim >= 1000 else []
+    return linreg_config(dim, [method], n_seeds, budget, "faithful", sets)
+
+
+def ours(dim: int, method: str, budget: int, n_seeds: int = 1):
     """Samples per second (all seeds together) of one jitted, vmapped run."""
-    cfg = linreg_config(dim, [method], n_seeds, budget, protocol)
+    cfg = bench_config(dim, method, n_seeds, budget)
     problem = make_problem(cfg)
     est, opt = get_method(method).build(problem, cfg.methods[method], cfg.protocol)
     insts = [problem.make_instance(jax.random.fold_in(seed_key(s), 0)) for s in cfg.seeds]
@@ -120,15 +127,16 @@ def reference(dim: int, method: str, hp, seconds: float) -> float:
                 w = w - np.sqrt(hp.lr / np.sqrt(t) / (g @ u)) * u
             samples += len(y)
             test_n = hp.batch_size
-        else:  # ARS V2-t, one direction and one example at a time
+        else:  # ARS V2-t: an env batch of N examples, then one direction at a time
             n_dir, b, nu = hp.num_directions, hp.num_top_directions, hp.perturbation
             deltas = rng.randn(n_dir, dim + 1)
             mean = s_mean.copy()
             std = np.sqrt(s_m2 / (n_stat - 1)) if n_stat > 1 else np.ones(dim)
             std = np.where(std == 0, 1.0, std)
             rets = np.zeros((n_dir, 2))
+            xb, yb = env.batch(n_dir)
             for k in range(n_dir):
-                x, y = env.batch(1)
+                x, y = xb[k:k + 1], yb[k:k + 1]
                 n_stat += 1
                 delta = x[0, 1:] - s_mean
                 s_mean = s_mean + delta / n_stat
@@ -181,12 +189,12 @@ def main(argv=None) -> int:
                      "samples_per_s": gf * 1e9 / dim**2, "reference_samples_per_s": np.nan,
                      "ratio": np.nan})
         for method in METHODS:
-            cfg = linreg_config(dim, [method], 1, budget, "faithful")
-            hp = cfg.methods[method]
+            hp = bench_config(dim, method, 1, budget).methods[method]
             one = ours(dim, method, budget)
             ref = reference(dim, method, hp, args.ref_seconds)
             rows.append({"benchmark": "throughput", "problem": f"linreg-d{dim}", "method": method,
-                         "setting": f"1 seed, {budget:,} samples, faithful preset",
+                         "setting": f"1 seed, {budget:,} samples, faithful preset"
+                                    + (", lr 0.01" if method == "sgd" and dim >= 1000 else ""),
                          "samples_per_s": one, "reference_samples_per_s": ref,
                          "ratio": one / ref})
             ten = ours(dim, method, budget, n_seeds=10)

@@ -119,13 +119,13 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
     summary = final_table(df)
     atomic_write_text(out / "summary.csv", summary.to_csv(index=False))
     wall = time.time() - t0
-    report = _report_md(df, summary, figures, sizes, protocols, wall, quick)
+    report = _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir)
     path = out / "report.md"
     atomic_write_text(path, report)
     return path
 
 
-def _report_md(df, summary, figures, sizes, protocols, wall, quick) -> str:
+def _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir) -> str:
     pub = load_preset("published")["linreg"]
     v = versions()
     lines = ["# actionspace reproduction report", "",
@@ -153,6 +153,18 @@ def _report_md(df, summary, figures, sizes, protocols, wall, quick) -> str:
                          f"{a1:.3g} ({100 * (1 - a1 / a0):.0f}% lower), REINFORCE from {r0:.3g} "
                          f"to {r1:.3g} ({100 * (1 - r1 / r0):.0f}% lower)")
     lines.append("")
+    runs = Store(store_dir).runs_table()
+    div = runs[runs.status == "diverged"] if not runs.empty else runs
+    if len(div):
+        lines += ["## Diverged runs", "",
+                  "Stopped at the first evaluation with a NaN, inf or a loss 1e6 times its "
+                  "start; they are not averaged into any number above.", ""]
+        for (proto, dim, method), g in div.groupby(["protocol", "dim", "method"]):
+            n = len(runs[(runs.protocol == proto) & (runs.dim == dim) & (runs.method == method)])
+            at = ", ".join(f"{int(v):,}" for v in sorted(g.diverged_at))
+            lines.append(f"- {proto}, d = {int(dim)}, {LABELS.get(method, method)}: {len(g)} of "
+                         f"{n} seeds diverged, at {at} samples")
+        lines.append("")
     for dim, proto, path in sorted(figures):
         g = df[(df.dim == dim) & (df.protocol == proto)]
         methods = list(dict.fromkeys(g.method))

@@ -22,6 +22,7 @@ import jax
 import numpy as np
 import pandas as pd
 
+from . import rng
 from .config import (
     ConfigError,
     LinRegProtocol,
@@ -109,7 +110,7 @@ def linreg_config(dim: int, methods: Sequence[str] | None = None, seeds: int | S
         seed_list = tuple(int(s) for s in seeds)
         if not seed_list:
             raise ConfigError("seeds", list(seeds), "name at least one seed")
-    allowed_top = {"divergence_factor", "dtype"}
+    allowed_top = {"divergence_factor", "dtype", "rng"}
     for k in top:
         if k not in allowed_top:
             raise ConfigError(f"--set run.{k}", top[k],
@@ -157,6 +158,11 @@ def run_config(cfg: RunConfig, out: str | Path, progress: Callable | None = None
                log: Callable[[str], None] | None = None) -> pd.DataFrame:
     """Run every method of ``cfg`` over its seeds; skip finished runs; return the table."""
     cfg.validate()
+    with rng.use(cfg.rng):  # everything is traced inside: one generator per run
+        return _run_config(cfg, out, progress, log)
+
+
+def _run_config(cfg: RunConfig, out, progress, log) -> pd.DataFrame:
     store = Store(out)
     problem = make_problem(cfg)
     grid = sample_grid(cfg.budget, cfg.grid_points, cfg.grid)
@@ -197,8 +203,8 @@ def run_config(cfg: RunConfig, out: str | Path, progress: Callable | None = None
             + (f", resuming at chunk {resume[0]}" if resume else ""))
         on_chunk = progress(method, len(todo), cfg.budget) if progress else None
         metric, samples, carry = runner.run(insts, keys, grid, per_update, on_chunk=on_chunk,
-                                            checkpoint=checkpoint, resume=_resume_tree(resume,
-                                                                                        treedef))
+                                            checkpoint=checkpoint,
+                                            resume=_resume_tree(resume, treedef))
         wall = time.time() - t0
         diverged = np.asarray(carry.diverged)
         diverged_at = np.asarray(carry.diverged_at)

@@ -75,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one setting, repeatable: METHOD.KEY (e.g. ars_v2t.step_size="
                         "0.02), protocol.FIELD (e.g. protocol.test_set=expected), run.KEY "
-                        "(divergence_factor, dtype)")
+                        "(divergence_factor, dtype, rng)")
     r.add_argument("--grid", choices=["log", "linear"], default=None,
                    help="spacing of the evaluation points (default log)")
     r.add_argument("--grid-points", type=_int, default=None,

@@ -236,6 +236,7 @@ class RunConfig:
     divergence_factor: float = 1e6
     xscale: str = "log"
     dtype: str = "float64"
+    rng: str = "philox"
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -248,6 +249,7 @@ class RunConfig:
         _positive("divergence_factor", self.divergence_factor)
         _choice("xscale", self.xscale, ("log", "linear"))
         _choice("dtype", self.dtype, ("float64", "float32"))
+        _choice("rng", self.rng, ("philox", "threefry"))
         if not self.methods:
             raise ConfigError("methods", "", "name at least one method")
         if len(set(self.seeds)) != len(self.seeds):
@@ -270,6 +272,7 @@ class RunConfig:
             "grid_points": self.grid_points,
             "divergence_factor": self.divergence_factor,
             "dtype": self.dtype,
+            "rng": self.rng,
         }
 
 

@@ -11,6 +11,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from .. import rng
 from ..config import LinRegProtocol, NaturalReinforceParams, ReinforceParams
 from .linalg import solve_gram
 
@@ -29,7 +30,7 @@ def gaussian_policy_gradient(key, params, oracle, batch: int, beta: float, exact
 
     def act(k, x):
         mu = oracle.apply(params, x)
-        return mu + beta * jax.random.normal(k, mu.shape, jnp.float32).astype(mu.dtype), mu
+        return mu + beta * rng.normal(k, mu.shape, mu.dtype), mu
 
     fb = oracle.query(key, batch, act)
     r = fb.reward

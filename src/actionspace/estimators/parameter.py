@@ -7,6 +7,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from .. import rng
 from ..config import ARSParams
 
 
@@ -87,8 +88,7 @@ class ARS:
         """Score theta +/- nu delta_k, one fresh context per direction: (r+, r-, deltas, fb)."""
         hp = self.hp
         k_dir, k_query = jax.random.split(key)
-        deltas = jax.random.normal(k_dir, (hp.num_directions,) + params.shape,
-                                   jnp.float32).astype(params.dtype)
+        deltas = rng.normal(k_dir, (hp.num_directions,) + params.shape, params.dtype)
         mean, std = state.filter.mean, state.filter.std()  # the snapshot
 
         def policy(theta, x, _key):

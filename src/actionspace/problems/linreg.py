@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import rng
 from ..config import LinRegProtocol
 from .base import Problem
 
@@ -83,7 +84,7 @@ class LinReg(Problem):
     def init_params(self, key: jax.Array, inst: LinRegInstance) -> jax.Array:
         """w0 = 5 randn(d+1)/sqrt(d+1) (PROTOCOL 2.1 step 5)."""
         p = self.n_params
-        return 5.0 * jax.random.normal(key, (p,), dtype=jnp.float32).astype(self.dtype) / np.sqrt(p)
+        return 5.0 * rng.normal(key, (p,), self.dtype) / np.sqrt(p)
 
     # the world -------------------------------------------------------------------------
     def draw(self, inst: LinRegInstance, key: jax.Array, n: int, noise: str | None = None):
@@ -91,12 +92,12 @@ class LinReg(Problem):
         k_z, k_e = jax.random.split(key)
         # Contexts are *drawn* in float32 (normals 2.4x and the d^2 matmul 2x faster on
         # CPU; relative error 1e-7 in a random sample), then learned on in self.dtype.
-        z = jax.random.normal(k_z, (n, self.dim), dtype=jnp.float32)
+        z = rng.normal(k_z, (n, self.dim))
         feats = (z @ inst.chol32.T).astype(self.dtype)
         x = jnp.concatenate([jnp.ones((n, 1), self.dtype), feats], axis=1)
         mode = noise or self.protocol.label_noise
         shape = (1,) if mode == "per_batch" else (n,)
-        eps = jax.random.normal(k_e, shape, jnp.float32).astype(self.dtype)
+        eps = rng.normal(k_e, shape, self.dtype)
         eps = self.protocol.noise_std * eps
         return x, x @ inst.w_star + eps
 

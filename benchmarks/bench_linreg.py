@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 import actionspace  # noqa: F401  (float64)
+from actionspace import rng
 from actionspace.api import linreg_config, make_problem
 from actionspace.methods import get_method
 from actionspace.train import Runner, sample_grid, samples_per_update, seed_key, stack_instances
@@ -40,16 +41,25 @@ METHODS = ["sgd", "newton", "reinforce", "natural_reinforce", "ars_v2t"]
 
 # ---- actionspace ---------------------------------------------------------------------------
 
+RNG = ["philox"]
+
+
 def bench_config(dim: int, method: str, n_seeds: int, budget: int):
     """The faithful preset, except SGD at d >= 1000 uses the paper's lr 0.01: the code's
     0.1 diverges there (every seed), and a stopped run would not measure throughput."""
     sets = ["sgd.lr=0.01"] if method == "sgd" and dim >= 1000 else []
+    sets.append(f"run.rng={RNG[0]}")
     return linreg_config(dim, [method], n_seeds, budget, "faithful", sets)
 
 
 def ours(dim: int, method: str, budget: int, n_seeds: int = 1):
     """Samples per second (all seeds together) of one jitted, vmapped run."""
     cfg = bench_config(dim, method, n_seeds, budget)
+    with rng.use(cfg.rng):
+        return _ours(cfg, dim, method, budget)
+
+
+def _ours(cfg, dim, method, budget):
     problem = make_problem(cfg)
     est, opt = get_method(method).build(problem, cfg.methods[method], cfg.protocol)
     insts = [problem.make_instance(jax.random.fold_in(seed_key(s), 0)) for s in cfg.seeds]
@@ -172,7 +182,13 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="shorter runs (for a smoke test)")
     ap.add_argument("--dims", default="100,1000")
     ap.add_argument("--ref-seconds", type=float, default=4.0)
+    ap.add_argument("--rng", choices=rng.GENERATORS, default="philox",
+                    help="the generator of actionspace's runs")
+    ap.add_argument("--methods", default=",".join(METHODS))
+    ap.add_argument("--no-seeds", action="store_true", help="skip the 10-seed runs")
+    ap.add_argument("--no-reference", action="store_true", help="skip the NumPy loop")
     args = ap.parse_args(argv)
+    RNG[0] = args.rng
     dims = [int(d) for d in args.dims.split(",")]
     budgets = {100: 300_000, 1000: 100_000}
     if args.quick:
@@ -188,20 +204,21 @@ def main(argv=None) -> int:
                      "setting": f"matmul {gf:.1f} GFLOP/s / d^2 flops per example",
                      "samples_per_s": gf * 1e9 / dim**2, "reference_samples_per_s": np.nan,
                      "ratio": np.nan})
-        for method in METHODS:
+        for method in args.methods.split(","):
             hp = bench_config(dim, method, 1, budget).methods[method]
             one = ours(dim, method, budget)
-            ref = reference(dim, method, hp, args.ref_seconds)
+            ref = np.nan if args.no_reference else reference(dim, method, hp, args.ref_seconds)
             rows.append({"benchmark": "throughput", "problem": f"linreg-d{dim}", "method": method,
-                         "setting": f"1 seed, {budget:,} samples, faithful preset"
+                         "setting": f"1 seed, {budget:,} samples, faithful preset, {args.rng}"
                                     + (", lr 0.01" if method == "sgd" and dim >= 1000 else ""),
                          "samples_per_s": one, "reference_samples_per_s": ref,
                          "ratio": one / ref})
-            ten = ours(dim, method, budget, n_seeds=10)
-            rows.append({"benchmark": "seeds", "problem": f"linreg-d{dim}", "method": method,
-                         "setting": "10 seeds vmapped vs 1 seed (reference = 1 seed)",
-                         "samples_per_s": ten, "reference_samples_per_s": one,
-                         "ratio": ten / one})
+            ten = np.nan if args.no_seeds else ours(dim, method, budget, n_seeds=10)
+            if not args.no_seeds:
+                rows.append({"benchmark": "seeds", "problem": f"linreg-d{dim}", "method": method,
+                             "setting": "10 seeds vmapped vs 1 seed (reference = 1 seed)",
+                             "samples_per_s": ten, "reference_samples_per_s": one,
+                             "ratio": ten / one})
             print(f"d={dim:<5} {method:<18} ours {one:>12,.0f}/s  ref {ref:>10,.0f}/s  "
                   f"x{one / ref:>7.1f}   10 seeds {ten:>12,.0f}/s (x{ten / one:.1f})",
                   file=sys.stderr)

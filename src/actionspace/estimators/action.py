@@ -6,18 +6,13 @@ which is exactly the structure parameter-space search ignores.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 
 from .. import rng
 from ..config import LinRegProtocol, NaturalReinforceParams, ReinforceParams
+from .base import Stateless
 from .linalg import solve_gram
-
-
-class Empty(NamedTuple):
-    pass
 
 
 def gaussian_policy_gradient(key, params, oracle, batch: int, beta: float, exact_score: bool,
@@ -43,20 +38,13 @@ def gaussian_policy_gradient(key, params, oracle, batch: int, beta: float, exact
     return g, weights, fb
 
 
-class Reinforce:
+class Reinforce(Stateless):
     """Gaussian REINFORCE without baseline (PROTOCOL 2.5); pair it with Adam."""
 
     level = "action"
 
     def __init__(self, hp: ReinforceParams, protocol: LinRegProtocol):
         self.hp, self.protocol = hp, protocol
-        self.test_batch = hp.batch_size
-
-    def init(self, params):
-        return Empty()
-
-    def obs_norm(self, state):
-        return None
 
     def estimate(self, key, params, state, oracle):
         g, _, fb = gaussian_policy_gradient(
@@ -65,7 +53,7 @@ class Reinforce:
         return g, state, fb.samples
 
 
-class NaturalReinforce:
+class NaturalReinforce(Stateless):
     """Natural REINFORCE: u = F^-1 g with the Gaussian policy's Fisher (PROTOCOL 2.6, Q15).
 
     F = X'X/(n beta^2) + damping I ("exact"; "code" drops 1/beta^2), i.e. whitening of
@@ -78,13 +66,6 @@ class NaturalReinforce:
 
     def __init__(self, hp: NaturalReinforceParams, protocol: LinRegProtocol):
         self.hp, self.protocol = hp, protocol
-        self.test_batch = hp.batch_size
-
-    def init(self, params):
-        return Empty()
-
-    def obs_norm(self, state):
-        return None
 
     def estimate(self, key, params, state, oracle):
         hp, beta = self.hp, self.hp.exploration_std

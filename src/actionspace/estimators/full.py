@@ -2,33 +2,21 @@
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 
 from ..config import NewtonParams, SGDParams
+from .base import Stateless
 from .linalg import solve_gram
 
 
-class Empty(NamedTuple):
-    pass
-
-
-class SGD:
+class SGD(Stateless):
     """Minibatch gradient of the mean loss: g = grad (1/n) sum_i loss(w'x_i, y_i)."""
 
     level = "full"
 
     def __init__(self, hp: SGDParams):
         self.hp = hp
-        self.test_batch = hp.batch_size
-
-    def init(self, params):
-        return Empty()
-
-    def obs_norm(self, state):
-        return None
 
     def estimate(self, key, params, state, oracle):
         ex = oracle.examples(key, self.hp.batch_size)
@@ -39,7 +27,7 @@ class SGD:
         return jax.grad(mean_loss)(params), state, ex.samples
 
 
-class Newton:
+class Newton(Stateless):
     """Newton step on a minibatch of the (quadratic) loss (PROTOCOL 2.4, Q16).
 
     Direction (H + ridge I)^-1 g with H = 2 s X'X / n the batch Hessian of the mean loss
@@ -52,13 +40,6 @@ class Newton:
     def __init__(self, hp: NewtonParams, loss_scale: float):
         self.hp = hp
         self.scale = loss_scale
-        self.test_batch = hp.batch_size
-
-    def init(self, params):
-        return Empty()
-
-    def obs_norm(self, state):
-        return None
 
     def estimate(self, key, params, state, oracle):
         ex = oracle.examples(key, self.hp.batch_size)

@@ -114,3 +114,13 @@ def test_cli_help_and_argparse_errors_exit_2():
 def test_plot_command(tmp_path, capsys):
     assert main(["plot", str(tmp_path)]) == 2
     assert "not an output directory" in capsys.readouterr().err
+
+
+def test_float32_runs(tmp_path):
+    cfg = linreg_config(6, ["newton", "ars_v2t"], 1, 2000, "faithful", ["run.dtype=float32"],
+                        grid_points=5)
+    df = run_config(cfg, tmp_path)
+    assert df["value"].notna().all()
+    first = df.sort_values("samples").groupby("method")["value"].first()
+    last = df.sort_values("samples").groupby("method")["value"].last()
+    assert (last < first).all()

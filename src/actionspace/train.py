@@ -113,6 +113,7 @@ class Runner:
                 start, start + n, body, (c.params, c.est_state, c.opt_state, c.samples))
             metric = self.problem.evaluate(inst, jax.random.fold_in(eval_key, j), params,
                                            self.est.obs_norm(est_state), self.est.test_batch)
+            metric = metric.astype(c.ref_metric.dtype)
             ref = jnp.where(j == 0, metric, c.ref_metric)
             finite = jnp.isfinite(metric) & jnp.all(jnp.stack(
                 [jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree_util.tree_leaves(params)]))

@@ -84,7 +84,7 @@ class LinReg(Problem):
     def init_params(self, key: jax.Array, inst: LinRegInstance) -> jax.Array:
         """w0 = 5 randn(d+1)/sqrt(d+1) (PROTOCOL 2.1 step 5)."""
         p = self.n_params
-        return 5.0 * rng.normal(key, (p,), self.dtype) / np.sqrt(p)
+        return (5.0 / float(np.sqrt(p))) * rng.normal(key, (p,), self.dtype)
 
     # the world -------------------------------------------------------------------------
     def draw(self, inst: LinRegInstance, key: jax.Array, n: int, noise: str | None = None):

@@ -117,7 +117,7 @@ def test_plot_command(tmp_path, capsys):
 
 
 def test_float32_runs(tmp_path):
-    cfg = linreg_config(6, ["newton", "ars_v2t"], 1, 2000, "faithful", ["run.dtype=float32"],
+    cfg = linreg_config(6, ["newton", "ars_v2t"], 1, 20000, "corrected", ["run.dtype=float32"],
                         grid_points=5)
     df = run_config(cfg, tmp_path)
     assert df["value"].notna().all()

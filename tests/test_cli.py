@@ -124,3 +124,10 @@ def test_float32_runs(tmp_path):
     first = df.sort_values("samples").groupby("method")["value"].first()
     last = df.sort_values("samples").groupby("method")["value"].last()
     assert (last < first).all()
+
+
+def test_ars_without_top_b_uses_every_direction():
+    cfg = linreg_config(10, ["ars_v1", "ars_v2t"], 1, 1000, "faithful",
+                        ["ars_v1.num_directions=20", "ars_v2t.num_top_directions=5"])
+    assert cfg.methods["ars_v1"].num_top_directions == 20
+    assert cfg.methods["ars_v2t"].num_top_directions == 5

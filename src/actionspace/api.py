@@ -81,15 +81,11 @@ def linreg_config(dim: int, methods: Sequence[str] | None = None, seeds: int | S
         spec = get_method(m)
         values = dict(table.get(spec.preset_key, {}))
         values.update(overrides.get(spec.preset_key, {}))
-        hp = replace_fields(spec.params_cls(), values, m)
-        if spec.preset_key == "ars" and not m.endswith("t"):
-            hp = dataclasses.replace(hp, num_top_directions=hp.num_directions)
-        hps[m] = hp
+        hps[m] = replace_fields(spec.params_cls(), values, m)
 
     top: dict[str, Any] = {}
-    parsed = [s if isinstance(s, tuple) else None for s in sets]
-    if any(x is None for x in parsed):
-        parsed = parse_sets(list(sets))
+    parsed = [s for s in sets if isinstance(s, tuple)]
+    parsed += parse_sets([s for s in sets if not isinstance(s, tuple)])
     for section, key, value in parsed:
         if section == "protocol":
             proto = replace_fields(proto, {key: value}, "protocol")
@@ -103,6 +99,12 @@ def linreg_config(dim: int, methods: Sequence[str] | None = None, seeds: int | S
         else:
             raise ConfigError(f"--set {section}.{key}", value,
                               "unknown section; allowed: protocol, run, " + ", ".join(methods))
+
+    explicit = {(section, key) for section, key, _ in parsed}
+    for m, hp in hps.items():  # ARS V1/V2 use every direction: b follows N
+        if get_method(m).preset_key == "ars" and not m.endswith("t") \
+                and (m, "num_top_directions") not in explicit:
+            hps[m] = dataclasses.replace(hp, num_top_directions=hp.num_directions)
 
     if isinstance(seeds, int) and not isinstance(seeds, bool):
         seed_list = evaluation_seeds(seeds)

@@ -143,8 +143,6 @@ class Runner:
         ``checkpoint(next_chunk, carry, outputs)`` is called after each chunk;
         ``resume`` is such a triple, from which the run continues exactly.
         """
-        n_runs = len(key_data)
-        instances, key_data = shard_seeds((instances, key_data))
         seg = self.schedule(grid, per_update)
         n_grid = len(grid)
         n_chunks = -(-n_grid // self.chunk)
@@ -164,38 +162,9 @@ class Runner:
                 checkpoint(c + 1, carry, outputs)
             if on_chunk is not None:
                 on_chunk(c + 1, n_chunks)
-        metric = np.concatenate([m for m, _ in outputs], axis=1)[:n_runs, :n_grid]
-        samples = np.concatenate([s for _, s in outputs], axis=1)[:n_runs, :n_grid]
-        carry = jax.tree_util.tree_map(lambda x: np.asarray(x)[:n_runs], carry)
+        metric = np.concatenate([m for m, _ in outputs], axis=1)[:, :n_grid]
+        samples = np.concatenate([s for _, s in outputs], axis=1)[:, :n_grid]
         return metric, samples, carry
-
-
-def shard_seeds(tree):
-    """Spread the leading (seed) axis over the default backend's devices.
-
-    With one device this is the identity.  Otherwise the seeds are padded to a multiple
-    of the device count by repeating the last one (its copies are dropped afterwards)
-    and placed with a NamedSharding, so the vmapped run is split across devices (on
-    CPU: across cores).  Every seed's numbers are the same as unsharded, to round-off.
-    """
-    devices = jax.devices()
-    n = jax.tree_util.tree_leaves(tree)[0].shape[0]
-    if len(devices) == 1 or n == 1:
-        return tree
-    n_dev = min(len(devices), n)
-    pad = (-n) % n_dev
-
-    def padded(x):
-        x = jnp.asarray(x)
-        if pad:
-            x = jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)])
-        return x
-
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
-    mesh = Mesh(np.array(devices[:n_dev]), ("seeds",))
-    sharding = NamedSharding(mesh, PartitionSpec("seeds"))
-    return jax.tree_util.tree_map(lambda x: jax.device_put(padded(x), sharding), tree)
 
 
 def stack_instances(instances: list) -> Any:

@@ -131,3 +131,11 @@ def test_ars_without_top_b_uses_every_direction():
                         ["ars_v1.num_directions=20", "ars_v2t.num_top_directions=5"])
     assert cfg.methods["ars_v1"].num_top_directions == 20
     assert cfg.methods["ars_v2t"].num_top_directions == 5
+
+
+def test_methods_lists_levels_and_presets(capsys):
+    assert main(["methods", "--dim", "1000", "--protocol", "corrected"]) == 0
+    out = capsys.readouterr().out
+    assert "ars_v2t             parameter" in out
+    assert "sgd                 lr=0.01, batch_size=64" in out  # Q17 under corrected
+    assert "num_directions=200" in out

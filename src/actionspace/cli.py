@@ -102,7 +102,11 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", default="results", help="output directory")
     rp.add_argument("--quiet", action="store_true", help="no progress display or log lines")
 
-    sub.add_parser("methods", help="list the methods, their information level and presets")
+    me = sub.add_parser("methods", help="list the methods, their information level and presets",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    me.add_argument("--dim", type=_int, default=None,
+                    help="also print every method's preset hyperparameters for this d")
+    me.add_argument("--protocol", default="faithful", choices=["faithful", "corrected"])
     return p
 
 
@@ -197,6 +201,19 @@ def cmd_methods(args) -> int:
         print(f"{m.name:<19} {m.level:<10} {m.summary}")
     print("\nlevels: full = sees x and y; action = sees x and its own action's reward; "
           "parameter = sees only the return of proposed parameters")
+    if args.dim is not None:
+        import dataclasses
+
+        from .api import linreg_config
+
+        cfg = linreg_config(args.dim, list(METHODS), 1, None, args.protocol)
+        print(f"\npresets for linreg d = {args.dim} ({args.protocol}; preset d = "
+              f"{cfg.extra['preset_dim']}):")
+        for name, hp in cfg.methods.items():
+            values = ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(hp).items())
+            print(f"  {name:<19} {values}")
+        print("  protocol            " + ", ".join(
+            f"{k}={v}" for k, v in dataclasses.asdict(cfg.protocol).items()))
     return 0
 
 

@@ -82,7 +82,7 @@ def test_effective_weights_fold_the_filter(problem, inst):
     np.testing.assert_allclose(np.asarray(x @ w), np.asarray(xn @ theta), rtol=1e-10)
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25, deadline=None, derandomize=True)
 @given(st.lists(st.integers(1, 6), min_size=1, max_size=5), st.integers(0, 1000))
 def test_running_stat_batches_equal_one_at_a_time(sizes, seed):
     rng = np.random.default_rng(seed)

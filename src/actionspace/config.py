@@ -259,8 +259,13 @@ class RunConfig:
             hp.validate(name)
 
     def method_config(self, method: str) -> dict[str, Any]:
-        """Everything that determines one method's curves (hashed into run ids)."""
+        """Everything that determines one method's curves (hashed into run ids).
+
+        The package version is part of it, so a new release never reuses old runs."""
+        from . import __version__
+
         return {
+            "actionspace_version": __version__,
             "experiment": self.experiment,
             "dim": self.dim,
             "protocol_name": self.protocol_name,

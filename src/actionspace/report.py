@@ -145,13 +145,17 @@ def _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir) -
         lines.append(f"- {proto}, d = 100 at 5e4 samples, SGD < REINFORCE < ARS V2-t: "
                      + ordering_check(d100, 5e4, ["sgd", "reinforce", "ars_v2t"]))
         if not d1000.empty:
-            a0, _, _ = mean_at(d1000[d1000.method == "ars_v2t"], 0)
-            a1, _, _ = mean_at(d1000[d1000.method == "ars_v2t"], 1e5)
-            r1, _, _ = mean_at(d1000[d1000.method == "reinforce"], 1e5)
-            r0, _, _ = mean_at(d1000[d1000.method == "reinforce"], 0)
-            lines.append(f"- {proto}, d = 1000 by 1e5 samples: ARS V2-t went from {a0:.3g} to "
-                         f"{a1:.3g} ({100 * (1 - a1 / a0):.0f}% lower), REINFORCE from {r0:.3g} "
-                         f"to {r1:.3g} ({100 * (1 - r1 / r0):.0f}% lower)")
+            end = float(d1000["samples"].max())
+            vals = {}
+            for m in ("ars_v2t", "reinforce"):
+                g = d1000[d1000.method == m]
+                vals[m] = [mean_at(g, x)[0] for x in (0, 1e4, end)]
+            a, r = vals["ars_v2t"], vals["reinforce"]
+            lines.append(
+                f"- {proto}, d = 1000, mean loss at 0 / 10,000 / {end:,.0f} samples: ARS V2-t "
+                f"{a[0]:.3g} / {a[1]:.3g} / {a[2]:.3g} ({100 * (a[2] / a[1] - 1):+.0f}% after "
+                f"10,000; its first drop is the input filter switching on), REINFORCE "
+                f"{r[0]:.3g} / {r[1]:.3g} / {r[2]:.3g} ({100 * (r[2] / r[1] - 1):+.0f}%)")
     lines.append("")
     runs = Store(store_dir).runs_table()
     div = runs[runs.status == "diverged"] if not runs.empty else runs

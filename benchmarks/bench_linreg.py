@@ -9,7 +9,8 @@ For each method at d = 100 and d = 1000 this measures samples per second of
   ARS scores one direction on one example at a time, and the test loss is computed on a
   fresh batch after every update.  It runs for a fixed wall time and its rate is measured.
 
-It also measures 10 vmapped seeds against 1 seed, and the d^2-flop bound on drawing
+It also measures the Philox normals against JAX's threefry (``rng`` rows; their
+"samples" are normals), 10 vmapped seeds against 1 seed, and the d^2-flop bound on drawing
 one example (PROTOCOL/issue 2: matmul GFLOP/s / d^2).  Writes a CSV with the columns
 benchmark, problem, method, setting, samples_per_s, reference_samples_per_s, ratio.
 
@@ -165,6 +166,21 @@ def reference(dim: int, method: str, hp, seconds: float) -> float:
     return samples / (time.perf_counter() - t0)
 
 
+def normals_per_s(generator: str, size: int, n_iter: int = 2000) -> float:
+    """Standard normals per second drawn ``size`` at a time inside a compiled loop."""
+    from jax import lax
+
+    key = jax.random.key(0)
+    with rng.use(generator):
+        f = jax.jit(lambda c: lax.fori_loop(
+            0, n_iter, lambda i, a: a + rng.normal(jax.random.fold_in(key, i), (size,)).sum(), c))
+        zero = jax.numpy.zeros((), jax.numpy.float32)
+        f(zero).block_until_ready()
+        t0 = time.perf_counter()
+        f(zero).block_until_ready()
+    return size * n_iter / (time.perf_counter() - t0)
+
+
 def matmul_gflops(dtype=np.float64, n: int = 2000) -> float:
     a = np.random.default_rng(0).standard_normal((n, n)).astype(dtype)
     a @ a
@@ -198,6 +214,14 @@ def main(argv=None) -> int:
     gf = matmul_gflops()
     print(f"numpy float64 matmul: {gf:.1f} GFLOP/s; jax {jax.__version__}; "
           f"{platform.processor() or platform.machine()}", file=sys.stderr)
+    for size in (1_000, 10_000):
+        fast, slow = normals_per_s("philox", size), normals_per_s("threefry", size)
+        rows.append({"benchmark": "rng", "problem": "normals", "method": "philox",
+                     "setting": f"{size:,} normals per call, reference = jax threefry",
+                     "samples_per_s": fast, "reference_samples_per_s": slow,
+                     "ratio": fast / slow})
+        print(f"normals, {size:,} per call: philox {fast:,.0f}/s  threefry {slow:,.0f}/s",
+              file=sys.stderr)
     for dim in dims:
         budget = budgets.get(dim, 100_000)
         rows.append({"benchmark": "bound", "problem": f"linreg-d{dim}", "method": "draw_x",

@@ -175,18 +175,14 @@ class ReinforceParams:
 
 
 @dataclass(frozen=True)
-class NaturalReinforceParams:
+class NaturalReinforceParams(ReinforceParams):
     """Natural REINFORCE: Fisher solve and a decaying step (paper Table IV, PROTOCOL 2.6)."""
 
     lr: float = 2.0
-    batch_size: int = 512
-    exploration_std: float = 0.5
     damping: float = 1e-3
 
     def validate(self, m: str) -> None:
-        _positive(f"{m}.lr", self.lr)
-        _positive(f"{m}.batch_size", self.batch_size, integer=True)
-        _positive(f"{m}.exploration_std", self.exploration_std)
+        super().validate(m)
         _nonnegative(f"{m}.damping", self.damping)
 
 

@@ -1,10 +1,11 @@
 """Gaussian random numbers from explicit JAX keys, fast on CPU.
 
 Drawing samples is the bottleneck of every method here (a context at d = 100 needs
-100 normals), and JAX's default threefry generator runs at about 30-45 ns per normal
+100 normals), and JAX's default threefry generator runs at about 27-29 ns per normal
 on XLA:CPU.  ``philox`` (the default) is the Philox4x32-10 counter-based generator of
 Salmon et al. (SC'11; the generator of cuRAND, numpy's ``Philox`` family and Random123),
-written in jax.numpy and keyed by the JAX key's own bits: about 4x faster, and like
+written in jax.numpy and keyed by the JAX key's own bits: 1.8x faster at 1,000 normals
+a call and 3.5x at 10,000 (``rng`` rows of ``make bench``), and like
 threefry it is a pure function of (key, element index), so results do not depend on
 vmap, batching or chunking.  ``threefry`` uses ``jax.random.normal`` itself.
 

@@ -140,7 +140,3 @@ class LinReg(Problem):
         else:  # "train_batch": a fresh batch of the training batch size (the code)
             x, y = self.draw(inst, key, test_batch)
         return jnp.mean(self.loss(x @ w, y))
-
-    def optimum(self, inst: LinRegInstance) -> jax.Array:
-        """The least-squares solution w* (its expected loss is the noise floor)."""
-        return inst.w_star

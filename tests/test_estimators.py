@@ -67,8 +67,7 @@ def test_ars_two_point_difference_estimates_the_gradient(problem, inst, w0):
     # E[(r+ - r-) delta] = 2 nu grad E[r] for Gaussian delta (exact for a quadratic)
     nu = 0.05
     est = ARS(ARSParams(num_directions=8, num_top_directions=8, perturbation=nu),
-              problem.apply, problem.n_params, 1, use_filter=False, top=False,
-              dtype=problem.dtype)
+              problem, use_filter=False, top=False)
     oracle = problem.parameter_oracle(inst)
     state = est.init(w0)
 
@@ -85,9 +84,9 @@ def test_ars_two_point_difference_estimates_the_gradient(problem, inst, w0):
     assert np.linalg.norm(expect) > 10 * np.linalg.norm(se)
 
 
-def test_ars_combine_top_b_sigma_and_ties():
+def test_ars_combine_top_b_sigma_and_ties(problem):
     est = ARS(ARSParams(step_size=1.0, num_directions=4, num_top_directions=2, perturbation=1.0),
-              None, 3, 1, use_filter=False, top=True, dtype=jnp.float64)
+              problem, use_filter=False, top=True)
     rp = jnp.array([1.0, 5.0, 0.0, 5.0])
     rm = jnp.array([2.0, 0.0, 3.0, 4.0])
     deltas = jnp.eye(4)[:, :3] + 0.0
@@ -100,6 +99,14 @@ def test_ars_combine_top_b_sigma_and_ties():
     # all returns equal -> sigma_R = 1, step 0
     z = est.combine(jnp.ones(4), jnp.ones(4), deltas)
     np.testing.assert_allclose(np.asarray(z), 0.0)
+    # random tie-breaking (Q6): the tied pair {1, 3} is always kept; among the tied
+    # scores 3 = 3 = 3 of a second case either may be kept, and both are over many keys
+    step_r = np.asarray(est.combine(rp, rm, deltas, jax.random.key(0)))
+    np.testing.assert_allclose(step_r, expect)
+    rp2, rm2 = jnp.array([9.0, 3.0, 0.0, 3.0]), jnp.array([0.0, 0.0, 3.0, 1.0])
+    kept = {tuple(np.flatnonzero(np.asarray(est.combine(rp2, rm2, deltas, jax.random.key(k)))
+                                 [:3] != 0)) for k in range(40)}
+    assert len(kept) > 1  # not always the lowest index
 
 
 def test_sgd_is_the_minibatch_gradient(problem, inst, w0):

@@ -15,6 +15,9 @@ EPILOG = """examples:
   actionspace run linreg --dim 1000 --seeds 3 --budget 200000 --out results/d1000
   actionspace run linreg --dim 10 --methods sgd,ars_v2t --set ars_v2t.step_size=0.02
   actionspace run linreg --dim 100 --protocol corrected --set protocol.loss=half
+  actionspace run mnist --seeds 3 --budget 200000       MNIST bandit on the built-in data
+  actionspace run mnist --mnist-dir ~/data/mnist        ... on the full MNIST IDX files
+  actionspace data mnist --download ~/data/mnist        fetch the official IDX files
   actionspace plot results/d1000 --xscale log
   actionspace reproduce --quick --out results
   actionspace methods
@@ -57,18 +60,21 @@ def build_parser() -> argparse.ArgumentParser:
                                    "interrupted ones resume.  Writes curves.csv, runs.csv, "
                                    "runs/**.json and the figure into --out.",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    r.add_argument("experiment", choices=["linreg"], help="which experiment")
+    r.add_argument("experiment", choices=["linreg", "mnist"], help="which experiment")
     r.add_argument("--dim", type=_int, default=100,
-                   help="input dimension d (presets exist for 10, 100, 1000; other d use the "
-                        "nearest)")
+                   help="linreg: input dimension d (presets exist for 10, 100, 1000; other d "
+                        "use the nearest)")
+    r.add_argument("--mnist-dir", default=None, metavar="DIR",
+                   help="mnist: read the four official IDX files (gzipped or not) from DIR "
+                        "or DIR/MNIST/raw; default: the built-in 5,000-image subset")
     r.add_argument("--methods", default=None,
-                   help="comma list of methods (default: those of the paper's figure for d); "
+                   help="comma list of methods (default: those of the paper's figure); "
                         "see `actionspace methods`")
     r.add_argument("--seeds", type=_seeds, default=10,
                    help="a count (the paper's evaluation seeds 5488, 7151, ... in order) or a "
                         "comma list of seeds")
     r.add_argument("--budget", type=_int, default=None,
-                   help="samples per run (default: the paper's, 300000)")
+                   help="samples per run (default: the paper's, linreg 300000, mnist 1000000)")
     r.add_argument("--protocol", default="faithful", choices=["faithful", "corrected"],
                    help="faithful = what the authors' code did; corrected = the paper's text "
                         "with the defects fixed")
@@ -82,7 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="number of evaluation points after 0 (default 100)")
     r.add_argument("--xscale", choices=["log", "linear"], default=None,
                    help="x axis of the figure (default: the paper's for that d)")
-    r.add_argument("--out", default=None, help="output directory (default results/linreg-dD)")
+    r.add_argument("--out", default=None,
+                   help="output directory (default results/linreg-dD or results/mnist)")
     r.add_argument("--quiet", action="store_true", help="no progress display or log lines")
 
     pl = sub.add_parser("plot", help="(re)draw the figures of an output directory",
@@ -101,6 +108,18 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--protocol", choices=["faithful", "corrected", "both"], default="both")
     rp.add_argument("--out", default="results", help="output directory")
     rp.add_argument("--quiet", action="store_true", help="no progress display or log lines")
+
+    da = sub.add_parser("data", help="describe, check or download a data set",
+                        description="Without options: describe the built-in MNIST subset.  "
+                                    "--check DIR: load and check the IDX files in DIR.  "
+                                    "--download DIR: fetch the official files into DIR "
+                                    "(needs a network; nothing else does).")
+    da.add_argument("dataset", choices=["mnist"])
+    act = da.add_mutually_exclusive_group()
+    act.add_argument("--download", metavar="DIR", default=None)
+    act.add_argument("--check", metavar="DIR", default=None)
+    da.add_argument("--url", default=None, help="base URL of the files (default: the mirror "
+                                                 "torchvision uses)")
 
     me = sub.add_parser("methods", help="list the methods, their information level and presets",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -149,14 +168,22 @@ def _log(quiet: bool):
 
 
 def cmd_run(args) -> int:
-    from .api import linreg_config, run_config
+    from .api import linreg_config, mnist_config, run_config
     from .plots import plot_store
 
-    cfg = linreg_config(args.dim, args.methods, args.seeds, args.budget, args.protocol, args.sets,
-                        args.grid, args.grid_points, xscale=args.xscale)
-    out = args.out or f"results/linreg-d{args.dim}"
+    if args.experiment == "mnist":
+        cfg = mnist_config(args.methods, args.seeds, args.budget, args.protocol, args.sets,
+                           args.grid, args.grid_points, xscale=args.xscale,
+                           mnist_dir=args.mnist_dir)
+        out = args.out or "results/mnist"
+    else:
+        if args.mnist_dir is not None:
+            raise ConfigError("--mnist-dir", args.mnist_dir, "only for the mnist experiment")
+        cfg = linreg_config(args.dim, args.methods, args.seeds, args.budget, args.protocol,
+                            args.sets, args.grid, args.grid_points, xscale=args.xscale)
+        out = args.out or f"results/linreg-d{args.dim}"
     log = _log(args.quiet)
-    if log and cfg.extra.get("preset_dim") != cfg.dim:
+    if log and cfg.experiment == "linreg" and cfg.extra.get("preset_dim") != cfg.dim:
         log(f"no preset for d = {cfg.dim}: using the hyperparameters of d = "
             f"{cfg.extra['preset_dim']}")
     with progress_display(not args.quiet) as prog:
@@ -193,6 +220,25 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def cmd_data(args) -> int:
+    from . import data
+
+    log = _log(False)
+    if args.download:
+        kw = {"base_url": args.url} if args.url else {}
+        for path in data.download(args.download, log=log, **kw):
+            print(path)
+        print(data.load_idx_dir(args.download).describe())
+    elif args.check:
+        print(data.load_idx_dir(args.check).describe())
+    else:
+        d = data.load_builtin()
+        print(d.describe())
+        print(f"file: {data.builtin_path()}")
+        print(f"split: stratified by digit, 20% to test, numpy default_rng({data.SPLIT_SEED})")
+    return 0
+
+
 def cmd_methods(args) -> int:
     from .methods import METHODS
 
@@ -221,7 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     handlers = {"run": cmd_run, "plot": cmd_plot, "reproduce": cmd_reproduce,
-                "methods": cmd_methods}
+                "data": cmd_data, "methods": cmd_methods}
     try:
         return handlers[args.command](args)
     except ConfigError as err:

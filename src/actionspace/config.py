@@ -132,6 +132,40 @@ class LinRegProtocol:
         return 0.5 if self.loss == "half" else 1.0
 
 
+@dataclass(frozen=True)
+class MNISTProtocol:
+    """The quirks of the authors' MNIST code (PROTOCOL 1 and Q1 to Q8), one field each."""
+
+    # Q1: "raw" = pixel values 0-255 as float (the code: its Normalize transform is never
+    # applied); "standardized" = (x/255 - 0.1307)/0.3081 for every method.
+    pixels: str = "standardized"
+    # Q2: "bootstrap" = accuracy on ``test_draws`` indices drawn with replacement from the
+    # test set at every evaluation (code); "full" = the whole fixed test set (paper).
+    test_set: str = "full"
+    test_draws: int = 10_000
+    # Q4: dropout in ARS's perturbation scoring: "first_iteration" (code: the model is
+    # switched to eval mode at the first test and never back), "off", or "on".
+    ars_dropout: str = "off"
+    # Q5: ARS scores a perturbed network by one "sample"d action per image (code) or by
+    # its "argmax" prediction; either way one image, one +-1 reward, one sample.
+    ars_action: str = "sample"
+    # Q6: ties in ARS's top-b selection: "index" (lower index first; the code's sort is
+    # arbitrary, and directions are exchangeable, so this is equal in distribution) or
+    # "random" (a fresh random order among ties at every update).
+    ars_ties: str = "random"
+    # REINFORCE: no baseline (code and paper) or the batch-mean reward.
+    reinforce_baseline: str = "none"
+
+    def validate(self) -> None:
+        _choice("protocol.pixels", self.pixels, ("raw", "standardized"))
+        _choice("protocol.test_set", self.test_set, ("bootstrap", "full"))
+        _positive("protocol.test_draws", self.test_draws, integer=True)
+        _choice("protocol.ars_dropout", self.ars_dropout, ("first_iteration", "off", "on"))
+        _choice("protocol.ars_action", self.ars_action, ("sample", "argmax"))
+        _choice("protocol.ars_ties", self.ars_ties, ("index", "random"))
+        _choice("protocol.reinforce_baseline", self.reinforce_baseline, ("none", "batch_mean"))
+
+
 # --------------------------------------------------------------------------------------
 # Method hyperparameters (the paper's Tables II to IV live in presets/linreg.toml).
 
@@ -142,10 +176,14 @@ class SGDParams:
 
     lr: float = 0.1
     batch_size: int = 64
+    momentum: float = 0.0  # heavy ball v <- momentum v + g (PyTorch's SGD; MNIST uses 0.5)
 
     def validate(self, m: str) -> None:
         _positive(f"{m}.lr", self.lr)
         _positive(f"{m}.batch_size", self.batch_size, integer=True)
+        _nonnegative(f"{m}.momentum", self.momentum)
+        if self.momentum >= 1:
+            raise ConfigError(f"{m}.momentum", self.momentum, "must be in [0, 1)")
 
 
 @dataclass(frozen=True)
@@ -223,7 +261,7 @@ class RunConfig:
     experiment: str
     dim: int
     protocol_name: str
-    protocol: LinRegProtocol
+    protocol: Any  # LinRegProtocol or MNISTProtocol
     methods: dict[str, Any]
     seeds: tuple[int, ...]
     budget: int = 300_000
@@ -233,6 +271,7 @@ class RunConfig:
     xscale: str = "log"
     dtype: str = "float64"
     rng: str = "philox"
+    data: str = ""  # the data set's id (MNIST); part of every run id
     extra: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -274,6 +313,7 @@ class RunConfig:
             "divergence_factor": self.divergence_factor,
             "dtype": self.dtype,
             "rng": self.rng,
+            "data": self.data,
         }
 
 

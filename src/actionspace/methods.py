@@ -22,7 +22,7 @@ from .config import (
     ReinforceParams,
     SGDParams,
 )
-from .estimators import ARS, SGD, NaturalReinforce, Newton, Reinforce
+from .estimators import ARS, SGD, CategoricalReinforce, NaturalReinforce, Newton, Reinforce
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,8 @@ class MethodSpec:
 
 
 def _sgd(problem, hp: SGDParams, protocol):
-    return SGD(hp), optax.sgd(hp.lr)
+    # heavy ball v <- momentum v + g, theta <- theta - lr v (PyTorch's SGD, PROTOCOL 1.3)
+    return SGD(hp), optax.sgd(hp.lr, momentum=hp.momentum or None)
 
 
 def _newton(problem, hp: NewtonParams, protocol):
@@ -44,7 +45,10 @@ def _newton(problem, hp: NewtonParams, protocol):
 
 
 def _reinforce(problem, hp: ReinforceParams, protocol):
-    return Reinforce(hp, protocol), optax.adam(hp.lr, b1=0.9, b2=0.999, eps=1e-8)
+    adam = optax.adam(hp.lr, b1=0.9, b2=0.999, eps=1e-8)  # PROTOCOL 0.4
+    if problem.discrete_actions:
+        return CategoricalReinforce(hp, protocol.reinforce_baseline), adam
+    return Reinforce(hp, protocol), adam
 
 
 def _natural(problem, hp: NaturalReinforceParams, protocol):
@@ -60,8 +64,8 @@ def _natural(problem, hp: NaturalReinforceParams, protocol):
 
 def _ars(use_filter: bool, top: bool):
     def build(problem, hp: ARSParams, protocol):
-        est = ARS(hp, problem.apply, problem.n_params, skip=1, use_filter=use_filter, top=top,
-                  dtype=problem.dtype)
+        est = ARS(hp, problem, use_filter=use_filter, top=top,
+                  ties=getattr(protocol, "ars_ties", "index"))
         return est, optax.sgd(hp.step_size)
 
     return build
@@ -75,7 +79,7 @@ METHODS: dict[str, MethodSpec] = {
         MethodSpec("newton", "full", NewtonParams, "newton", _newton,
                    "supervised Newton steps on a minibatch (ridge-regularised)"),
         MethodSpec("reinforce", "action", ReinforceParams, "reinforce", _reinforce,
-                   "Gaussian REINFORCE in action space, Adam"),
+                   "REINFORCE in action space (Gaussian or softmax policy), Adam"),
         MethodSpec("natural_reinforce", "action", NaturalReinforceParams, "natural_reinforce",
                    _natural, "natural REINFORCE (Fisher solve, decaying step)"),
         MethodSpec("ars_v1", "parameter", ARSParams, "ars", _ars(False, False),

@@ -95,7 +95,7 @@ def plot_curves(df: pd.DataFrame, path: str | Path, title: str = "", xscale: str
 
 
 def plot_store(root: str | Path, xscale: str | None = None) -> list[Path]:
-    """Write ``linreg-d{d}.png`` (one per dim and protocol) for every run in ``root``."""
+    """Write ``linreg-d{d}.png`` (one per dim and protocol) or ``mnist.png`` for ``root``."""
     from .store import Store
 
     root = Path(root)
@@ -105,10 +105,17 @@ def plot_store(root: str | Path, xscale: str | None = None) -> list[Path]:
         return out
     protocols = df["protocol"].unique()
     for (exp, dim, protocol), g in df.groupby(["experiment", "dim", "protocol"]):
-        xs = xscale or _default_xscale(int(dim))
         suffix = "" if len(protocols) == 1 else f"-{protocol}"
+        n_seeds = g["seed"].nunique()
+        if exp == "mnist":
+            name = f"mnist{suffix}.png"
+            title = f"MNIST contextual bandit ({protocol}, {n_seeds} seeds)"
+            out.append(plot_curves(g, root / name, title=title, xscale=xscale or "linear",
+                                   ylim=(0.0, 1.0)))
+            continue
+        xs = xscale or _default_xscale(int(dim))
         name = f"{exp}-d{int(dim)}{suffix}.png"
-        title = f"linear regression, d = {int(dim)} ({protocol}, {g['seed'].nunique()} seeds)"
+        title = f"linear regression, d = {int(dim)} ({protocol}, {n_seeds} seeds)"
         out.append(plot_curves(g, root / name, title=title, xscale=xs))
     return out
 

@@ -56,9 +56,10 @@ class Carry(NamedTuple):
 def samples_per_update(problem, estimator, inst, params) -> int:
     """The samples one update draws, as counted by its oracle (traced abstractly)."""
     seen: list[int] = []
+    shared = problem.shared_data()
 
     def one(inst_, params_):
-        oracle = problem.oracle(estimator.level, inst_)
+        oracle = problem.oracle(estimator.level, problem.bind(shared, inst_))
         state = estimator.init(params_)
         g, _, n = estimator.estimate(jax.random.key(0), params_, state, oracle)
         seen.append(int(n))
@@ -69,18 +70,30 @@ def samples_per_update(problem, estimator, inst, params) -> int:
 
 
 class Runner:
-    """A compiled, vmapped training run of one method over a batch of seeds."""
+    """A compiled, vmapped training run of one method over a batch of seeds.
+
+    The problem's ``shared_data()`` (e.g. a data set) is an argument of the compiled
+    functions, unbatched: one copy for all seeds, and not baked into the program.
+    """
 
     def __init__(self, problem, estimator, optimizer: optax.GradientTransformation,
                  divergence_factor: float, chunk: int = 10):
         self.problem, self.est, self.opt = problem, estimator, optimizer
         self.divergence_factor = divergence_factor
         self.chunk = chunk
-        self._init = jax.jit(jax.vmap(self._init_one))
-        self._chunk = jax.jit(jax.vmap(self._chunk_one, in_axes=(0, 0, 0, None, None)))
+        self.shared = problem.shared_data()
+        self._init_jit = jax.jit(jax.vmap(self._init_one, in_axes=(None, 0, 0)))
+        self._chunk_jit = jax.jit(jax.vmap(self._chunk_one, in_axes=(None, 0, 0, 0, None, None)))
+
+    def _init(self, instances, key_data):
+        return self._init_jit(self.shared, instances, key_data)
+
+    def _chunk(self, instances, key_data, carry, seg_iters, seg_index):
+        return self._chunk_jit(self.shared, instances, key_data, carry, seg_iters, seg_index)
 
     # one seed ------------------------------------------------------------------------
-    def _init_one(self, inst, key_data):
+    def _init_one(self, shared, inst, key_data):
+        inst = self.problem.bind(shared, inst)
         key = jax.random.wrap_key_data(key_data)
         params = self.problem.init_params(jax.random.fold_in(key, KEY_INIT), inst)
         zero = jnp.zeros((), jnp.int64)
@@ -95,7 +108,8 @@ class Runner:
         updates, opt_state = self.opt.update(g, opt_state, params)
         return optax.apply_updates(params, updates), est_state, opt_state, samples + n
 
-    def _chunk_one(self, inst, key_data, carry: Carry, seg_iters, seg_index):
+    def _chunk_one(self, shared, inst, key_data, carry: Carry, seg_iters, seg_index):
+        inst = self.problem.bind(shared, inst)
         key = jax.random.wrap_key_data(key_data)
         alg_key = jax.random.fold_in(key, KEY_ALGORITHM)
         eval_key = jax.random.fold_in(key, KEY_EVAL)

@@ -10,8 +10,9 @@ An estimator is shaped like an optax transformation (DESIGN.md):
 * ``test_batch``: the method's training batch size (the code's test batch, Q9).
 """
 
-from .action import NaturalReinforce, Reinforce
+from .action import CategoricalReinforce, NaturalReinforce, Reinforce
 from .full import SGD, Newton
 from .parameter import ARS, RunningStat
 
-__all__ = ["ARS", "SGD", "Newton", "NaturalReinforce", "Reinforce", "RunningStat"]
+__all__ = ["ARS", "CategoricalReinforce", "SGD", "Newton", "NaturalReinforce", "Reinforce",
+           "RunningStat"]

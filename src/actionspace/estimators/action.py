@@ -53,6 +53,37 @@ class Reinforce(Stateless):
         return g, state, fb.samples
 
 
+class CategoricalReinforce(Stateless):
+    """REINFORCE with a softmax policy over discrete actions (PROTOCOL 1.4).
+
+    a_i ~ Categorical(softmax f(theta, x_i)) in training mode; the direction is the
+    gradient of (1/B) sum_i -r_i log pi(a_i | x_i) (paper eq. J(theta), ascent on
+    (1/N) sum r log P).  One forward pass: the vjp of the log-probabilities is taken
+    while acting, so the sampled actions and the gradient see the same dropout mask.
+    """
+
+    level = "action"
+
+    def __init__(self, hp: ReinforceParams, baseline: str):
+        self.hp, self.baseline = hp, baseline
+
+    def estimate(self, key, params, state, oracle):
+        def act(k, x):
+            k_model, k_act = jax.random.split(k)
+            logp, vjp = jax.vjp(lambda p: jax.nn.log_softmax(oracle.train_apply(p, x, k_model)),
+                                params)
+            return jax.random.categorical(k_act, logp, axis=-1), (logp, vjp)
+
+        fb = oracle.query(key, self.hp.batch_size, act)
+        logp, vjp = fb.aux
+        r = fb.reward
+        if self.baseline == "batch_mean":
+            r = r - jnp.mean(r)
+        onehot = jax.nn.one_hot(fb.action, logp.shape[-1], dtype=logp.dtype)
+        (g,) = vjp(onehot * (-r / self.hp.batch_size)[:, None])
+        return g, state, fb.samples
+
+
 class NaturalReinforce(Stateless):
     """Natural REINFORCE: u = F^-1 g with the Gaussian policy's Fisher (PROTOCOL 2.6, Q15).
 

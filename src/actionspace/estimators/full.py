@@ -11,7 +11,10 @@ from .linalg import solve_gram
 
 
 class SGD(Stateless):
-    """Minibatch gradient of the mean loss: g = grad (1/n) sum_i loss(w'x_i, y_i)."""
+    """Minibatch gradient of the mean loss: g = grad (1/n) sum_i loss(f(w, x_i), y_i).
+
+    The model runs in training mode (dropout, if it has any, keyed off the update key).
+    """
 
     level = "full"
 
@@ -20,9 +23,10 @@ class SGD(Stateless):
 
     def estimate(self, key, params, state, oracle):
         ex = oracle.examples(key, self.hp.batch_size)
+        k_model = jax.random.fold_in(key, 1)
 
         def mean_loss(w):
-            return jnp.mean(oracle.loss(oracle.apply(w, ex.x), ex.y))
+            return jnp.mean(oracle.loss(oracle.train_apply(w, ex.x, k_model), ex.y))
 
         return jax.grad(mean_loss)(params), state, ex.samples
 

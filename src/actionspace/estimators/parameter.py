@@ -45,6 +45,7 @@ class RunningStat(NamedTuple):
 
 class ARSState(NamedTuple):
     filter: RunningStat
+    t: jax.Array  # updates done (the authors' MNIST code keys its dropout quirk off it)
 
 
 class ARS:
@@ -52,28 +53,32 @@ class ARS:
 
     Per update: N Gaussian directions delta_k; theta +/- nu delta_k each scored on one
     fresh context (2N samples); keep the b directions with the largest
-    max(r+, r-) (ties broken by the lower index, Q6); sigma_R = std of the 2b kept
+    max(r+, r-) (ties: lower index first, or in a fresh random order, Q6); sigma_R =
+    std of the 2b kept
     returns (1 if 0).  Ascent step (Mania et al., Alg. 2 line 7):
         theta <- theta + alpha / (b sigma_R) * sum_top (r+_k - r-_k) delta_k.
     The estimator returns the negated sum so optax.sgd(alpha) applies it.
 
     V2 variants standardise the policy input with a running filter: the snapshot taken
     before the update normalises this update's contexts, which are pushed afterwards,
-    once each (Q19).  ``skip`` leading input coordinates (the bias) are not normalised.
+    once each (Q19).  The problem's ``obs_skip`` leading inputs (a bias) are not
+    normalised.  A perturbed parameter vector acts through ``problem.param_policy``
+    (linear regression: its prediction; MNIST: a label sampled from its softmax).
     """
 
     level = "parameter"
 
-    def __init__(self, hp: ARSParams, apply, obs_dim: int, skip: int, use_filter: bool,
-                 top: bool, dtype):
-        self.hp, self.apply = hp, apply
-        self.obs_dim, self.skip = obs_dim, skip
-        self.use_filter, self.top = use_filter, top
-        self.dtype = dtype
+    def __init__(self, hp: ARSParams, problem, use_filter: bool, top: bool,
+                 ties: str = "index"):
+        self.hp, self.policy = hp, problem.param_policy
+        self.obs_dim, self.skip = problem.obs_dim, problem.obs_skip
+        self.use_filter, self.top, self.ties = use_filter, top, ties
+        self.dtype = problem.dtype
         self.test_batch = hp.num_directions
 
     def init(self, params):
-        return ARSState(RunningStat.create((self.obs_dim - self.skip,), self.dtype))
+        return ARSState(RunningStat.create((self.obs_dim - self.skip,), self.dtype),
+                        jnp.zeros((), jnp.int32))
 
     def obs_norm(self, state):
         if not self.use_filter:
@@ -91,21 +96,27 @@ class ARS:
         deltas = rng.normal(k_dir, (hp.num_directions,) + params.shape, params.dtype)
         mean, std = state.filter.mean, state.filter.std()  # the snapshot
 
-        def policy(theta, x, _key):
+        def policy(theta, x, key_):
             if self.use_filter:
                 x = self.normalise(x, mean, std)
-            return self.apply(theta, x)
+            return self.policy(theta, x, key_, state.t)
 
         pairs = params + hp.perturbation * jnp.stack([deltas, -deltas], axis=1)  # (N, 2, P)
         fb = oracle.query(k_query, pairs, policy)
         return fb.reward[:, 0], fb.reward[:, 1], deltas, fb
 
-    def combine(self, r_plus, r_minus, deltas):
-        """The ascent step sum_top (r+ - r-) delta / (b sigma_R) of PROTOCOL 0.5."""
+    def combine(self, r_plus, r_minus, deltas, key=None):
+        """The ascent step sum_top (r+ - r-) delta / (b sigma_R) of PROTOCOL 0.5.
+
+        With a ``key``, ties in the top-b score are broken in a random order."""
         b = self.hp.num_top_directions
         if self.top:
-            order = jnp.argsort(-jnp.maximum(r_plus, r_minus), stable=True)
-            idx = order[:b]
+            score = jnp.maximum(r_plus, r_minus)
+            if key is None:
+                idx = jnp.argsort(-score, stable=True)[:b]
+            else:
+                perm = jax.random.permutation(key, score.shape[0])
+                idx = perm[jnp.argsort(-score[perm], stable=True)][:b]
             r_plus, r_minus, deltas = r_plus[idx], r_minus[idx], deltas[idx]
         sigma = jnp.std(jnp.stack([r_plus, r_minus]))
         sigma = jnp.where(sigma == 0, 1.0, sigma)
@@ -114,4 +125,6 @@ class ARS:
     def estimate(self, key, params, state, oracle):
         r_plus, r_minus, deltas, fb = self.probe(key, params, state, oracle)
         new_filter = state.filter.push(fb.obs[:, self.skip:]) if self.use_filter else state.filter
-        return -self.combine(r_plus, r_minus, deltas), ARSState(new_filter), fb.samples
+        k_ties = jax.random.fold_in(key, 7) if self.ties == "random" else None
+        step = self.combine(r_plus, r_minus, deltas, k_ties)
+        return -step, ARSState(new_filter, state.t + 1), fb.samples

@@ -67,9 +67,29 @@ class Problem:
     name: str = "problem"
     metric: str = "metric"
     higher_is_better: bool = False
+    discrete_actions: bool = False  # REINFORCE: categorical (True) or Gaussian policy
+    unsupported: tuple[str, ...] = ()  # methods that make no sense here
+    obs_skip: int = 0  # leading policy inputs ARS's filter leaves alone (a bias feature)
 
     def coords(self) -> dict[str, Any]:
         return {}
+
+    # data shared by every seed (passed to the compiled loop once, not per seed) ----------
+    def shared_data(self) -> Any:
+        return None
+
+    def bind(self, shared: Any, inst: Any) -> Any:
+        """The instance the problem's functions see: this seed's part plus the shared part."""
+        return inst
+
+    # the policy in the three roles ------------------------------------------------------
+    def train_apply(self, params, x, key):
+        """The model in training mode (stochastic layers such as dropout use ``key``)."""
+        return self.apply(params, x)
+
+    def param_policy(self, params, x, key, t):
+        """The action a parameter vector takes when ARS scores it (update index ``t``)."""
+        return self.apply(params, x)
 
     # oracles -------------------------------------------------------------------------
     def full_oracle(self, inst) -> FullOracle:
@@ -94,6 +114,7 @@ class FullOracle:
     def __init__(self, problem: Problem, inst):
         self._p, self._inst = problem, inst
         self.apply = problem.apply
+        self.train_apply = problem.train_apply
         self.loss = problem.loss
 
     def examples(self, key, n: int) -> Examples:
@@ -105,7 +126,8 @@ class ActionOracle:
     """Contextual bandit: the oracle draws n contexts, the learner acts, rewards return.
 
     ``act(key, x) -> (action, aux)`` is the learner's (stochastic) policy; ``aux`` is
-    anything it wants back (e.g. its mean action).  The hidden targets stay here.
+    anything it wants back (its mean action, or the vjp of its log-probabilities).
+    The hidden targets stay here.
     """
 
     level = "action"
@@ -113,6 +135,7 @@ class ActionOracle:
     def __init__(self, problem: Problem, inst):
         self._p, self._inst = problem, inst
         self.apply = problem.apply
+        self.train_apply = problem.train_apply
 
     def query(self, key, n: int, act: Callable) -> ActionFeedback:
         k_ctx, k_act = jax.random.split(key)

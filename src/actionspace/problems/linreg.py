@@ -55,10 +55,12 @@ class LinReg(Problem):
     name = "linreg"
     metric = "test_loss"
     higher_is_better = False
+    obs_skip = 1  # the bias feature is not normalised by ARS V2
 
     def __init__(self, dim: int, protocol: LinRegProtocol, dtype: str = "float64"):
         self.dim = dim
         self.n_params = dim + 1
+        self.obs_dim = dim + 1
         self.protocol = protocol
         self.dtype = jnp.dtype(dtype)
         self.scale = protocol.loss_scale

@@ -1,0 +1,220 @@
+"""MNIST as a one-step contextual bandit (paper III-A, PROTOCOL 1).
+
+A context is an image, the action a label, the reward +1 if the label is right and
+-1 otherwise.  SGD sees the labels (cross-entropy), REINFORCE samples a label from
+the network's softmax and sees only its reward, ARS sees only the reward of the
+label each perturbed network picks.  The test metric is the accuracy of the argmax
+prediction (eval mode, dropout off).
+
+The model is the authors' LeNet (PROTOCOL 1.2), a pure function of a parameter
+pytree: conv 5x5 1->10, 2x2 max-pool, ReLU, conv 5x5 10->20, 2x2 max-pool, ReLU,
+linear 320->50, ReLU, dropout p = 0.5 (training only), linear 50->10: 21,840
+parameters.  Layout is NHWC with HWIO kernels.  A convolution is an im2col matmul
+(XLA:CPU's native convolution is 2x slower here, and for ARS's many weight sets a
+vmapped im2col is a batched matmul instead of a grouped convolution).  Learners see
+the parameters as one flat vector (what ARS perturbs); ``unravel`` gives the pytree.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from ..config import MNISTProtocol
+from ..data import MNISTData
+from .base import Problem
+
+# name -> (weight shape, fan_in); every layer also has a bias of the output width
+LAYERS = {
+    "conv1": ((5, 5, 1, 10), 25),
+    "conv2": ((5, 5, 10, 20), 250),
+    "fc1": ((320, 50), 320),
+    "fc2": ((50, 10), 50),
+}
+N_PARAMS = sum(int(np.prod(s)) + s[-1] for s, _ in LAYERS.values())  # 21,840
+PIXEL_MEAN, PIXEL_STD = 0.1307, 0.3081  # torchvision's Normalize for MNIST
+DROPOUT = 0.5
+
+
+def lenet_init(key, dtype=jnp.float32) -> dict:
+    """PyTorch-0.3 default init (Q8): weights and biases ~ U(-1/sqrt(fan_in), +1/sqrt(fan_in))."""
+    params = {}
+    keys = jax.random.split(key, 2 * len(LAYERS))
+    for i, (name, (shape, fan_in)) in enumerate(LAYERS.items()):
+        bound = 1.0 / float(np.sqrt(fan_in))
+        params[name] = {
+            "w": jax.random.uniform(keys[2 * i], shape, dtype, -bound, bound),
+            "b": jax.random.uniform(keys[2 * i + 1], (shape[-1],), dtype, -bound, bound),
+        }
+    return params
+
+
+def _patches(x: jax.Array, k: int = 5) -> jax.Array:
+    """im2col of a valid k x k convolution: (B, H, W, C) -> (B, H-k+1, W-k+1, k*k*C)."""
+    _, h, w, _ = x.shape
+    ho, wo = h - k + 1, w - k + 1
+    return jnp.concatenate([x[:, i:i + ho, j:j + wo, :] for i in range(k) for j in range(k)],
+                           axis=-1)
+
+
+def _conv_pool_relu(x: jax.Array, layer: dict) -> jax.Array:
+    w = layer["w"]
+    y = _patches(x) @ w.reshape(-1, w.shape[-1]) + layer["b"]
+    b, h, wd, c = y.shape
+    y = y.reshape(b, h // 2, 2, wd // 2, 2, c).max(axis=(2, 4))
+    return jax.nn.relu(y)
+
+
+def lenet_apply(params: dict, x: jax.Array, dropout_mask: jax.Array | None = None) -> jax.Array:
+    """Logits (B, 10) of images x (B, 784).  ``dropout_mask`` (B, 50): 0 or 1/(1-p), or None."""
+    h = x.reshape(x.shape[0], 28, 28, 1)
+    h = _conv_pool_relu(h, params["conv1"])
+    h = _conv_pool_relu(h, params["conv2"])
+    h = h.reshape(h.shape[0], -1)
+    h = jax.nn.relu(h @ params["fc1"]["w"] + params["fc1"]["b"])
+    if dropout_mask is not None:
+        h = h * dropout_mask
+    return h @ params["fc2"]["w"] + params["fc2"]["b"]
+
+
+def dropout_mask(key, n: int, dtype) -> jax.Array:
+    keep = jax.random.bernoulli(key, 1.0 - DROPOUT, (n, LAYERS["fc1"][0][1]))
+    return keep.astype(dtype) / (1.0 - DROPOUT)
+
+
+_TEMPLATE = jax.eval_shape(lenet_init, jax.random.key(0))
+
+
+def unravel(flat: jax.Array) -> dict:
+    zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, flat.dtype), _TEMPLATE)
+    return ravel_pytree(zeros)[1](flat)
+
+
+class MNISTInstance(NamedTuple):
+    """The data set, shared by every seed (passed once, not copied per seed)."""
+
+    train_x: jax.Array  # (n, 784) uint8
+    train_y: jax.Array  # (n,) int32
+    test_x: jax.Array  # (m, 784) uint8, padded to a multiple of the evaluation chunk
+    test_y: jax.Array  # (m,) int32, padding labelled -1
+    n_test: jax.Array  # () int32: the real test-set size
+
+
+class MNIST(Problem):
+    """The MNIST bandit of the paper on ``data`` (built-in subset or full IDX files)."""
+
+    name = "mnist"
+    metric = "accuracy"
+    higher_is_better = True
+    discrete_actions = True
+    unsupported = ("newton", "natural_reinforce")
+    obs_skip = 0  # ARS normalises every pixel
+    eval_chunk = 500
+
+    def __init__(self, protocol: MNISTProtocol, data: MNISTData):
+        self.protocol = protocol
+        self.data = data
+        self.dtype = jnp.dtype("float32")
+        self.n_params = N_PARAMS
+        self.obs_dim = 784
+
+    def coords(self) -> dict:
+        return {"dim": self.obs_dim, "data": self.data.source}
+
+    # data are shared across seeds: the per-seed instance is empty ------------------------
+    def shared_data(self) -> MNISTInstance:
+        d = self.data
+        m = len(d.test_y)
+        pad = -m % self.eval_chunk
+        test_x = np.concatenate([d.test_x, np.zeros((pad, 784), np.uint8)])
+        test_y = np.concatenate([d.test_y, np.full(pad, -1, np.int32)])
+        return MNISTInstance(jnp.asarray(d.train_x), jnp.asarray(d.train_y, jnp.int32),
+                             jnp.asarray(test_x), jnp.asarray(test_y, jnp.int32),
+                             jnp.asarray(m, jnp.int32))
+
+    def bind(self, shared, inst):
+        return shared
+
+    def make_instance(self, key):
+        return ()
+
+    def init_params(self, key, inst) -> jax.Array:
+        return ravel_pytree(lenet_init(key, self.dtype))[0]
+
+    # the world -------------------------------------------------------------------------
+    def pixels(self, raw: jax.Array) -> jax.Array:
+        """Q1: raw 0-255 values (code) or torchvision's standardisation."""
+        x = raw.astype(self.dtype)
+        if self.protocol.pixels == "standardized":
+            x = (x / 255.0 - PIXEL_MEAN) / PIXEL_STD
+        return x
+
+    def draw(self, inst: MNISTInstance, key, n: int):
+        """n training images, uniformly with replacement (PROTOCOL 1.1), and their labels."""
+        idx = jax.random.randint(key, (n,), 0, inst.train_y.shape[0])
+        return self.pixels(inst.train_x[idx]), inst.train_y[idx]
+
+    def apply(self, params: jax.Array, x: jax.Array) -> jax.Array:
+        """Eval-mode logits (dropout off)."""
+        return lenet_apply(unravel(params), x)
+
+    def train_apply(self, params: jax.Array, x: jax.Array, key) -> jax.Array:
+        """Train-mode logits: dropout p = 0.5 after fc1."""
+        return lenet_apply(unravel(params), x, dropout_mask(key, x.shape[0], self.dtype))
+
+    def loss(self, logits: jax.Array, y: jax.Array) -> jax.Array:
+        """Cross-entropy of the true label (SGD, PROTOCOL 1.3)."""
+        return -jnp.take_along_axis(jax.nn.log_softmax(logits), y[:, None], axis=1)[:, 0]
+
+    def reward(self, action: jax.Array, y: jax.Array) -> jax.Array:
+        """+1 for the right label, -1 otherwise (PROTOCOL 1.1)."""
+        return jnp.where(action == y, 1.0, -1.0).astype(self.dtype)
+
+    def param_policy(self, params: jax.Array, x: jax.Array, key, t) -> jax.Array:
+        """The label a (perturbed) network picks in ARS's scoring (Q4, Q5)."""
+        k_drop, k_act = jax.random.split(key)
+        mode = self.protocol.ars_dropout
+        if mode == "off":
+            logits = self.apply(params, x)
+        else:
+            mask = dropout_mask(k_drop, x.shape[0], self.dtype)
+            if mode == "first_iteration":
+                mask = jnp.where(t == 0, mask, jnp.ones_like(mask))
+            logits = lenet_apply(unravel(params), x, mask)
+        if self.protocol.ars_action == "argmax":
+            return jnp.argmax(logits, axis=-1)
+        return jax.random.categorical(k_act, logits, axis=-1)
+
+    # evaluation (never counted as samples) --------------------------------------------
+    def correct(self, inst: MNISTInstance, params, obs_norm) -> jax.Array:
+        """1.0 where the argmax prediction on a test image is right (padding: 0)."""
+        c = self.eval_chunk
+        xs = inst.test_x.reshape(-1, c, 784)
+        ys = inst.test_y.reshape(-1, c)
+
+        def chunk(args):
+            raw, y = args
+            x = self.pixels(raw)
+            if obs_norm is not None:
+                mean, std = obs_norm
+                x = (x - mean) / std
+            return (jnp.argmax(self.apply(params, x), axis=-1) == y).astype(self.dtype)
+
+        return jax.lax.map(chunk, (xs, ys)).reshape(-1)
+
+    def evaluate(self, inst: MNISTInstance, key, params, obs_norm, test_batch: int):
+        """Test accuracy under ``protocol.test_set`` (Q2).
+
+        "bootstrap" (the code) averages the correctness of ``test_draws`` test images
+        drawn with replacement.  Eval mode is deterministic, so this equals running the
+        network on the drawn images, at the cost of one pass over the test set.
+        """
+        correct = self.correct(inst, params, obs_norm)
+        if self.protocol.test_set == "bootstrap":
+            idx = jax.random.randint(key, (self.protocol.test_draws,), 0, inst.n_test)
+            return jnp.mean(correct[idx])
+        return jnp.sum(correct) / inst.n_test

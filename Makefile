@@ -33,6 +33,7 @@ figures: reproduce
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_linreg.py --out benchmarks/latest.csv
+	$(BIN)/python benchmarks/bench_mnist.py --out benchmarks/mnist_latest.csv
 
 clean:
 	rm -rf results .pytest_cache .ruff_cache .cache

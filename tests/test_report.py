@@ -8,16 +8,21 @@ from actionspace.report import mean_at, ordering_check, reproduce
 
 
 def test_reproduce_builds_the_report(tmp_path):
-    path = reproduce(tmp_path, protocol="faithful", sizes={6: (2, 3000)})
+    path = reproduce(tmp_path, protocol="faithful", sizes={6: (2, 3000)}, mnist=(2, 5000),
+                     mnist_points=5)
     text = path.read_text()
     figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
-    assert figures == ["linreg-d6-faithful.png"]
+    assert figures == ["linreg-d6-faithful.png", "mnist-faithful.png"]
     for f in figures:
         assert (tmp_path / f).stat().st_size > 1000
     summary = pd.read_csv(tmp_path / "summary.csv")
-    assert set(summary.method) == {"sgd", "newton", "reinforce", "natural_reinforce", "ars_v2t"}
+    lin = summary[summary.experiment == "linreg"]
+    assert set(lin.method) == {"sgd", "newton", "reinforce", "natural_reinforce", "ars_v2t"}
+    assert set(summary[summary.experiment == "mnist"].method) == {"sgd", "reinforce", "ars_v2t"}
     assert (summary.seeds == 2).all()
     assert "Versions:" in text and "## Final metrics" in text
+    assert "ARS V2-t < REINFORCE < SGD" in text
+    assert "| SGD (published) | 0.8 |" in text  # PROTOCOL 7: 0.80 at 5,000 samples
 
 
 def _table(values):

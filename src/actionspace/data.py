@@ -135,7 +135,9 @@ def read_idx(path: str | Path, name: str | None = None) -> np.ndarray:
     path = Path(path)
     base = name or path.name.removesuffix(".gz")
     spec = IDX_FILES.get(base)
-    opener = gzip.open if path.suffix == ".gz" else open
+    with open(path, "rb") as fh:
+        compressed = fh.read(2) == b"\x1f\x8b"  # gzip's magic, whatever the file is named
+    opener = gzip.open if compressed else open
     try:
         with opener(path, "rb") as fh:
             raw = fh.read()
@@ -166,7 +168,7 @@ def read_idx(path: str | Path, name: str | None = None) -> np.ndarray:
                               f"file holds {got:,}")
     if spec is not None and dims[0] == spec[2]:
         digest = _sha256(path)
-        official = spec[3] if path.suffix == ".gz" else spec[4]
+        official = spec[3] if compressed else spec[4]
         if digest != official:
             raise DataError(path, f"declares the official {spec[2]:,} items but its SHA-256 is "
                                   f"{digest}, not the official {official}: corrupted or "

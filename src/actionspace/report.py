@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .api import linreg_config, run_config, versions
+from .api import linreg_config, mnist_config, run_config, versions
 from .config import load_preset
 from .plots import LABELS, band_stats, plot_curves
 from .store import Store, atomic_write_text
@@ -23,6 +23,9 @@ from .store import Store, atomic_write_text
 # (seeds, budget) per d.  Quick: minutes on 2 cores.  Paper: PROTOCOL 0.1 budgets.
 QUICK = {10: (3, 150_000), 100: (3, 100_000), 1000: (3, 100_000)}
 PAPER = {10: (10, 300_000), 100: (10, 300_000), 1000: (10, 300_000)}
+# MNIST (seeds, budget) on the built-in data: quick shows the ordering, paper is 1e6
+QUICK_MNIST = (2, 20_000)
+PAPER_MNIST = (10, 1_000_000)
 
 
 def mean_at(df: pd.DataFrame, samples: float) -> tuple[float, float, int]:
@@ -44,7 +47,11 @@ def _fmt(m: float, s: float) -> str:
 
 
 def comparison_table(df: pd.DataFrame, published: dict, methods: list[str]) -> str:
-    xs = published["samples"]
+    budget = float(df["samples"].max())
+    keep = [i for i, x in enumerate(published["samples"]) if x <= budget]
+    xs = [published["samples"][i] for i in keep]
+    published = {k: ([v[i] for i in keep] if isinstance(v, list) else v)
+                 for k, v in published.items()}
     head = "| method | " + " | ".join(f"{x:,}" for x in xs) + " |"
     rows = [head, "|" + "---|" * (len(xs) + 1)]
     for m in methods:
@@ -94,11 +101,16 @@ def final_table(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "both",
-              progress=None, log=None, sizes: dict | None = None) -> Path:
-    """Run every experiment; write figures, ``summary.csv`` and ``report.md`` into ``out``."""
+              progress=None, log=None, sizes: dict | None = None,
+              mnist: tuple[int, int] | None = None, mnist_points: int | None = None) -> Path:
+    """Run every experiment; write figures, ``summary.csv`` and ``report.md`` into ``out``.
+
+    ``sizes`` maps linreg d -> (seeds, budget); ``mnist`` is (seeds, budget), or (0, 0)
+    to leave MNIST out; ``mnist_points`` its number of evaluation points (preset: 100)."""
     out = Path(out)
     t0 = time.time()
     sizes = sizes or (QUICK if quick else PAPER)
+    mnist = mnist or (QUICK_MNIST if quick else PAPER_MNIST)
     protocols = ["faithful", "corrected"] if protocol == "both" else [protocol]
     store_dir = out / "linreg"
     for proto in protocols:
@@ -117,12 +129,59 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
                           f"{g['seed'].nunique()} seeds)")
         figures.append((int(dim), proto, path))
     summary = final_table(df)
+    summary.insert(0, "experiment", "linreg")
+    mnist_dir = out / "mnist"
+    mnist_df, mnist_figs = pd.DataFrame(), []
+    if mnist[0] > 0:
+        for proto in protocols:
+            cfg = mnist_config(None, mnist[0], mnist[1], proto, grid_points=mnist_points)
+            if log:
+                log(f"== mnist (built-in data), {proto}: {mnist[0]} seeds, budget {mnist[1]:,}")
+            run_config(cfg, mnist_dir, progress=progress, log=log)
+        mnist_df = Store(mnist_dir).curves()
+        for proto, g in mnist_df.groupby("protocol"):
+            path = out / f"mnist-{proto}.png"
+            plot_curves(g, path, xscale="linear", ylim=(0.0, 1.0),
+                        title=f"MNIST contextual bandit ({proto}, {g['seed'].nunique()} seeds)")
+            mnist_figs.append((proto, path))
+        ms = final_table(mnist_df)
+        ms.insert(0, "experiment", "mnist")
+        summary = pd.concat([summary, ms], ignore_index=True)
     atomic_write_text(out / "summary.csv", summary.to_csv(index=False))
     wall = time.time() - t0
     report = _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir)
+    report += _mnist_md(mnist_df, mnist_figs, protocols)
     path = out / "report.md"
     atomic_write_text(path, report)
     return path
+
+
+def _mnist_md(df: pd.DataFrame, figures, protocols) -> str:
+    if df.empty:
+        return ""
+    pub = load_preset("published")["mnist"]
+    end = float(df["samples"].max())
+    lines = ["", "## MNIST contextual bandit (built-in 5,000-image subset)", "",
+             "Test accuracy of the argmax prediction; `faithful`: raw 0-255 pixels and a "
+             "10,000-draw bootstrap of the test set at every evaluation (the code), "
+             "`corrected`: standardised pixels and the whole fixed test set.  The built-in "
+             "data have 4,000 training and 1,000 test images (the paper: 60,000 / 10,000); "
+             "use `actionspace run mnist --mnist-dir DIR` for the full set.", ""]
+    for proto in protocols:
+        g = df[df.protocol == proto]
+        if g.empty:
+            continue
+        lines.append(f"- {proto}, at {end:,.0f} samples, ARS V2-t < REINFORCE < SGD: "
+                     + ordering_check(g, end, ["ars_v2t", "reinforce", "sgd"]))
+    lines.append("")
+    for proto, path in figures:
+        g = df[df.protocol == proto]
+        lines += [f"### MNIST ({proto})", "", f"![mnist, {proto}]({path.name})", "",
+                  f"Mean ± std over seeds at the published sample counts up to the budget "
+                  f"(published: `{pub['source']}`, 60,000 training images):", "",
+                  comparison_table(g, pub, list(dict.fromkeys(g.method))), ""]
+    lines += ["MNIST tables: `mnist/curves.csv`, `mnist/runs.csv`, `mnist/runs/**.json`.", ""]
+    return "\n".join(lines)
 
 
 def _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir) -> str:

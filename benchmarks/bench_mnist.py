@@ -1,0 +1,170 @@
+"""MNIST throughput: samples per second per method, GFLOP/s against the matmul peak,
+and the ratio against a plain loop, in one process.
+
+For SGD, REINFORCE and ARS V2-t on the built-in data (faithful protocol) this measures
+
+* ours: the jitted, vmapped training run of ``actionspace run mnist`` (1 seed and 10
+  seeds; compile excluded by a warm-up run of the same shapes; 2 evaluation points);
+* reference: a plain loop doing what the authors' scripts do, with the same model
+  code jitted: one compiled call per update from Python for SGD and REINFORCE, and for
+  ARS a Python loop over the 2N perturbed networks, each run on its one image (the
+  authors' ``for`` over directions), with the update in NumPy.  It runs for a fixed
+  wall time.
+
+GFLOP/s counts the network's multiply-adds only: a forward pass is 0.96 MFLOP
+(conv1 288k, conv2 640k, fc 33k), a training sample (SGD, REINFORCE) 3 forward passes'
+worth (forward, and backward through activations and weights), an ARS sample one
+forward pass.  The peak is a 2048x2048 float32 matmul measured in the same run.
+
+    python benchmarks/bench_mnist.py --out benchmarks/mnist_latest.csv [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+
+import actionspace  # noqa: F401
+from actionspace import rng
+from actionspace.api import make_problem, mnist_config
+from actionspace.methods import get_method
+from actionspace.train import Runner, sample_grid, samples_per_update, seed_key, stack_instances
+
+FWD_FLOPS = 2 * (576 * 25 * 10 + 64 * 250 * 20 + 320 * 50 + 50 * 10)
+TRAIN_FACTOR = {"sgd": 3.0, "reinforce": 3.0, "ars_v2t": 1.0}
+COLUMNS = ["benchmark", "method", "setting", "samples_per_s", "gflop_s", "peak_gflop_s",
+           "fraction_of_peak", "reference_samples_per_s", "ratio"]
+
+
+def matmul_peak() -> float:
+    a = jnp.ones((2048, 2048), jnp.float32)
+    f = jax.jit(lambda a: a @ a)
+    jax.block_until_ready(f(a))
+    t = time.perf_counter()
+    for _ in range(10):
+        out = f(a)
+    jax.block_until_ready(out)
+    return 2 * 2048**3 * 10 / (time.perf_counter() - t) / 1e9
+
+
+def ours(method: str, n_seeds: int, budget: int) -> float:
+    cfg = mnist_config([method], n_seeds, budget, "faithful", grid_points=2)
+    with rng.use(cfg.rng):
+        prob = make_problem(cfg)
+        est, opt = get_method(method).build(prob, cfg.methods[method], cfg.protocol)
+        insts = stack_instances([()] * n_seeds)
+        keys = np.stack([np.asarray(jax.random.key_data(seed_key(s))) for s in cfg.seeds])
+        per = samples_per_update(prob, est, (), prob.init_params(jax.random.key(0), None))
+        runner = Runner(prob, est, opt, cfg.divergence_factor)
+        grid = sample_grid(budget, 2, "linear")
+        runner.run(insts, keys, grid, per)  # compile
+        t = time.perf_counter()
+        _, samples, _ = runner.run(insts, keys, grid, per)
+        dt = time.perf_counter() - t
+    return float(samples[:, -1].sum()) / dt
+
+
+def reference(method: str, seconds: float) -> float:
+    """A plain loop: one jitted call per update (SGD, REINFORCE) or per network (ARS)."""
+    cfg = mnist_config([method], 1, 1000, "faithful")
+    prob = make_problem(cfg)
+    inst = prob.bind(prob.shared_data(), ())
+    hp = cfg.methods[method]
+    theta = prob.init_params(jax.random.key(0), inst)
+    spent, samples, i = 0.0, 0, 0
+    if method in ("sgd", "reinforce"):
+        est, opt = get_method(method).build(prob, hp, cfg.protocol)
+        oracle_level = est.level
+
+        @jax.jit
+        def step(key, theta, opt_state):
+            g, _, n = est.estimate(key, theta, est.init(theta), prob.oracle(oracle_level, inst))
+            upd, opt_state = opt.update(g, opt_state, theta)
+            return theta + upd, opt_state
+
+        opt_state = opt.init(theta)
+        step(jax.random.key(0), theta, opt_state)  # compile
+        per = hp.batch_size
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            theta, opt_state = step(jax.random.key(i), theta, opt_state)
+            jax.block_until_ready(theta)
+            samples += per
+            i += 1
+        return samples / (time.perf_counter() - t0)
+    # ARS: the authors' loop over directions, one network and one image per call
+    score = jax.jit(lambda th, x, k: prob.param_policy(th, x, k, 1))
+    draw = jax.jit(lambda k: prob.draw(inst, k, hp.num_directions))
+    score(theta, jnp.zeros((1, 784), jnp.float32), jax.random.key(0))
+    draw(jax.random.key(0))
+    theta = np.asarray(theta)
+    nprng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        deltas = nprng.standard_normal((hp.num_directions, theta.size)).astype(np.float32)
+        x, y = draw(jax.random.key(i))
+        x, y = np.asarray(x), np.asarray(y)
+        r = np.zeros((hp.num_directions, 2))
+        for k in range(hp.num_directions):
+            for s, sign in enumerate((1.0, -1.0)):
+                a = score(theta + sign * hp.perturbation * deltas[k], x[k:k + 1],
+                          jax.random.key(i * 1000 + 2 * k + s))
+                r[k, s] = 1.0 if int(a[0]) == int(y[k]) else -1.0
+        top = np.argsort(r.max(axis=1))[-hp.num_top_directions:]
+        sigma = r[top].std() or 1.0
+        theta = theta + hp.step_size / (hp.num_top_directions * sigma) * (
+            (r[top, 0] - r[top, 1]) @ deltas[top])
+        samples += 2 * hp.num_directions
+        i += 1
+    spent = time.perf_counter() - t0
+    return samples / spent
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="benchmarks/mnist_latest.csv")
+    ap.add_argument("--quick", action="store_true", help="smaller budgets")
+    ap.add_argument("--reference-seconds", type=float, default=8.0)
+    args = ap.parse_args(argv)
+    t_all = time.time()
+    peak = matmul_peak()
+    print(f"float32 matmul peak (2048^3): {peak:.1f} GFLOP/s", file=sys.stderr)
+    budget = 5_000 if args.quick else 20_000
+    rows = []
+    for method in ("sgd", "reinforce", "ars_v2t"):
+        ref = reference(method, args.reference_seconds)
+        for n_seeds in (1, 10):
+            rate = ours(method, n_seeds, budget)
+            gflops = rate * FWD_FLOPS * TRAIN_FACTOR[method] / 1e9
+            rows.append({"benchmark": "throughput", "method": method,
+                         "setting": f"{n_seeds} seed(s), faithful, built-in data",
+                         "samples_per_s": rate, "gflop_s": gflops, "peak_gflop_s": peak,
+                         "fraction_of_peak": gflops / peak, "reference_samples_per_s": ref,
+                         "ratio": rate / ref})
+            print(f"{method:<10} {n_seeds:>2} seed(s): {rate:>9,.0f} samples/s, "
+                  f"{gflops:5.1f} GFLOP/s ({gflops / peak:5.1%} of peak); reference "
+                  f"{ref:,.0f}/s -> {rate / ref:.1f}x", file=sys.stderr)
+    df = pd.DataFrame(rows, columns=COLUMNS)
+    # the paper-scale figure: 3 methods x 10 seeds x 1e6 samples at the 10-seed rates
+    ten = df[df.setting.str.startswith("10")]
+    est_min = sum(1e7 / r for r in ten.samples_per_s) / 60
+    df.loc[len(df)] = {"benchmark": "paper_scale_estimate_min", "method": "all",
+                       "setting": "3 methods x 10 seeds x 1e6 samples",
+                       "samples_per_s": 3e7 / (est_min * 60)}
+    print(f"paper-scale figure at these rates: {est_min:.0f} min "
+          f"(whole benchmark {time.time() - t_all:.0f} s)", file=sys.stderr)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    df.to_csv(args.out, index=False)
+    print(df.to_string(index=False))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -30,6 +30,8 @@ reproduce: $(STAMP)
 figures: reproduce
 	mkdir -p docs
 	cp results/linreg-d*-faithful.png docs/
+	$(BIN)/actionspace run mnist --seeds 3 --budget 200000 --out results/mnist-accept --quiet
+	cp results/mnist-accept/mnist.png docs/mnist-faithful-3seeds.png
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_linreg.py --out benchmarks/latest.csv

@@ -40,7 +40,7 @@ from actionspace.train import Runner, sample_grid, samples_per_update, seed_key,
 FWD_FLOPS = 2 * (576 * 25 * 10 + 64 * 250 * 20 + 320 * 50 + 50 * 10)
 TRAIN_FACTOR = {"sgd": 3.0, "reinforce": 3.0, "ars_v2t": 1.0}
 COLUMNS = ["benchmark", "method", "setting", "samples_per_s", "gflop_s", "peak_gflop_s",
-           "fraction_of_peak", "reference_samples_per_s", "ratio"]
+           "fraction_of_peak", "reference_samples_per_s", "ratio", "eval_s"]
 
 
 def matmul_peak() -> float:
@@ -54,8 +54,13 @@ def matmul_peak() -> float:
     return 2 * 2048**3 * 10 / (time.perf_counter() - t) / 1e9
 
 
-def ours(method: str, n_seeds: int, budget: int) -> float:
-    cfg = mnist_config([method], n_seeds, budget, "faithful", grid_points=2)
+def ours(method: str, n_seeds: int, budget: int) -> tuple[float, float]:
+    """(training samples/s, seconds per evaluation of all seeds) of the compiled run.
+
+    Two runs with the same 10 evaluation points, of ``budget`` and ``2 * budget``
+    samples: the difference of their times is pure training (compile, evaluation and
+    fixed costs cancel); the shorter run's remainder gives the evaluation cost."""
+    cfg = mnist_config([method], n_seeds, budget, "faithful")
     with rng.use(cfg.rng):
         prob = make_problem(cfg)
         est, opt = get_method(method).build(prob, cfg.methods[method], cfg.protocol)
@@ -63,12 +68,17 @@ def ours(method: str, n_seeds: int, budget: int) -> float:
         keys = np.stack([np.asarray(jax.random.key_data(seed_key(s))) for s in cfg.seeds])
         per = samples_per_update(prob, est, (), prob.init_params(jax.random.key(0), None))
         runner = Runner(prob, est, opt, cfg.divergence_factor)
-        grid = sample_grid(budget, 2, "linear")
-        runner.run(insts, keys, grid, per)  # compile
-        t = time.perf_counter()
-        _, samples, _ = runner.run(insts, keys, grid, per)
-        dt = time.perf_counter() - t
-    return float(samples[:, -1].sum()) / dt
+        times, used = [], []
+        for b in (budget, 2 * budget):
+            grid = sample_grid(b, 9, "linear")  # 0 + 9 points: one chunk, no padding
+            runner.run(insts, keys, grid[:1], per)  # compile (same program for both)
+            t = time.perf_counter()
+            _, samples, _ = runner.run(insts, keys, grid, per)
+            times.append(time.perf_counter() - t)
+            used.append(float(samples[:, -1].sum()))
+    rate = (used[1] - used[0]) / (times[1] - times[0])
+    eval_s = max(times[0] - used[0] / rate, 0.0) / 10
+    return rate, eval_s
 
 
 def reference(method: str, seconds: float) -> float:
@@ -141,20 +151,22 @@ def main(argv=None) -> int:
     for method in ("sgd", "reinforce", "ars_v2t"):
         ref = reference(method, args.reference_seconds)
         for n_seeds in (1, 10):
-            rate = ours(method, n_seeds, budget)
+            rate, eval_s = ours(method, n_seeds, budget)
             gflops = rate * FWD_FLOPS * TRAIN_FACTOR[method] / 1e9
             rows.append({"benchmark": "throughput", "method": method,
                          "setting": f"{n_seeds} seed(s), faithful, built-in data",
                          "samples_per_s": rate, "gflop_s": gflops, "peak_gflop_s": peak,
                          "fraction_of_peak": gflops / peak, "reference_samples_per_s": ref,
-                         "ratio": rate / ref})
+                         "ratio": rate / ref, "eval_s": eval_s})
             print(f"{method:<10} {n_seeds:>2} seed(s): {rate:>9,.0f} samples/s, "
                   f"{gflops:5.1f} GFLOP/s ({gflops / peak:5.1%} of peak); reference "
-                  f"{ref:,.0f}/s -> {rate / ref:.1f}x", file=sys.stderr)
+                  f"{ref:,.0f}/s -> {rate / ref:.1f}x; one evaluation of all seeds "
+                  f"{eval_s:.2f} s", file=sys.stderr)
     df = pd.DataFrame(rows, columns=COLUMNS)
-    # the paper-scale figure: 3 methods x 10 seeds x 1e6 samples at the 10-seed rates
+    # the paper-scale figure: 3 methods x 10 seeds x 1e6 samples at the 10-seed rates,
+    # with 100 evaluation points (110 evaluations, in chunks of 10) per method
     ten = df[df.setting.str.startswith("10")]
-    est_min = sum(1e7 / r for r in ten.samples_per_s) / 60
+    est_min = sum(1e7 / r + 110 * e for r, e in zip(ten.samples_per_s, ten.eval_s)) / 60
     df.loc[len(df)] = {"benchmark": "paper_scale_estimate_min", "method": "all",
                        "setting": "3 methods x 10 seeds x 1e6 samples",
                        "samples_per_s": 3e7 / (est_min * 60)}

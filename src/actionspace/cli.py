@@ -124,7 +124,9 @@ def build_parser() -> argparse.ArgumentParser:
     me = sub.add_parser("methods", help="list the methods, their information level and presets",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     me.add_argument("--dim", type=_int, default=None,
-                    help="also print every method's preset hyperparameters for this d")
+                    help="also print every method's linreg preset hyperparameters for this d")
+    me.add_argument("--mnist", action="store_true",
+                    help="also print the MNIST preset hyperparameters and protocol")
     me.add_argument("--protocol", default="faithful", choices=["faithful", "corrected"])
     return p
 
@@ -247,9 +249,21 @@ def cmd_methods(args) -> int:
         print(f"{m.name:<19} {m.level:<10} {m.summary}")
     print("\nlevels: full = sees x and y; action = sees x and its own action's reward; "
           "parameter = sees only the return of proposed parameters")
-    if args.dim is not None:
-        import dataclasses
+    import dataclasses
 
+    if args.mnist:
+        from .api import mnist_config
+        from .problems.mnist import MNIST
+
+        ok = [m for m in METHODS if m not in MNIST.unsupported]
+        cfg = mnist_config(ok, 1, None, args.protocol)
+        print(f"\npresets for mnist ({args.protocol}; {cfg.data}):")
+        for name, hp in cfg.methods.items():
+            values = ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(hp).items())
+            print(f"  {name:<19} {values}")
+        print("  protocol            " + ", ".join(
+            f"{k}={v}" for k, v in dataclasses.asdict(cfg.protocol).items()))
+    if args.dim is not None:
         from .api import linreg_config
 
         cfg = linreg_config(args.dim, list(METHODS), 1, None, args.protocol)

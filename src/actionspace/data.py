@@ -201,6 +201,8 @@ def load_idx_dir(directory: str | Path) -> MNISTData:
         n_lab = arrays[f"{prefix}-labels-idx1-ubyte"].shape[0]
         if n_img != n_lab:
             raise DataError(directory, f"{split}: {n_img:,} images but {n_lab:,} labels")
+        if n_img == 0:
+            raise DataError(directory, f"{split}: no images")
     for name in ("train-labels-idx1-ubyte", "t10k-labels-idx1-ubyte"):
         if arrays[name].size and arrays[name].max() > 9:
             raise DataError(find_idx(directory, name), "labels outside 0-9")

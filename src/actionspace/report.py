@@ -26,6 +26,7 @@ PAPER = {10: (10, 300_000), 100: (10, 300_000), 1000: (10, 300_000)}
 # MNIST (seeds, budget) on the built-in data: quick shows the ordering, paper is 1e6
 QUICK_MNIST = (2, 20_000)
 PAPER_MNIST = (10, 1_000_000)
+QUICK_MNIST_POINTS = 50  # the issue's minimum: evaluation is most of a quick run's cost
 
 
 def mean_at(df: pd.DataFrame, samples: float) -> tuple[float, float, int]:
@@ -111,6 +112,8 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
     t0 = time.time()
     sizes = sizes or (QUICK if quick else PAPER)
     mnist = mnist or (QUICK_MNIST if quick else PAPER_MNIST)
+    if mnist_points is None and quick:
+        mnist_points = QUICK_MNIST_POINTS
     protocols = ["faithful", "corrected"] if protocol == "both" else [protocol]
     store_dir = out / "linreg"
     for proto in protocols:

@@ -291,3 +291,17 @@ def test_short_run_end_to_end_is_deterministic(tmp_path):
     key = ["method", "seed", "samples"]
     left = curves[curves.method.isin(["sgd", "ars_v2t"])].sort_values(key).value.to_numpy()
     np.testing.assert_array_equal(left, again.sort_values(key).value.to_numpy())
+
+
+def test_run_on_idx_files_keeps_its_own_run_ids(tmp_path):
+    small_mnist(tmp_path / "idx", n_train=40, n_test=30)
+    out = tmp_path / "o"
+    args = ["run", "mnist", "--mnist-dir", str(tmp_path / "idx"), "--methods", "sgd",
+            "--seeds", "2", "--budget", "640", "--grid-points", "2", "--quiet", "--out",
+            str(out)]
+    assert main(args) == 0
+    runs = list((out / "runs").iterdir())
+    assert len(runs) == 1 and runs[0].name.startswith("mnist-idx-")
+    curves = pd.read_csv(out / "curves.csv")
+    assert curves.value.between(0, 1).all() and len(curves) == 2 * 3
+    assert main(["run", "linreg", "--mnist-dir", str(tmp_path), "--quiet"]) == 2

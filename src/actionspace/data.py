@@ -215,7 +215,25 @@ def load_idx_dir(directory: str | Path) -> MNISTData:
 
 
 def load(mnist_dir: str | Path | None = None) -> MNISTData:
-    return load_builtin() if mnist_dir is None else load_idx_dir(mnist_dir)
+    """The built-in subset, or the IDX files of ``mnist_dir`` (read once per process
+    while the files are unchanged: a config and its run both call this)."""
+    if mnist_dir is None:
+        return load_builtin()
+    d = Path(mnist_dir).resolve()
+    stamp = []
+    if d.is_dir():
+        for name in IDX_FILES:
+            try:
+                st = find_idx(d, name).stat()
+                stamp.append((name, st.st_size, st.st_mtime_ns))
+            except DataError:
+                stamp.append((name, -1, -1))
+    return _load_idx_cached(str(d), tuple(stamp))
+
+
+@lru_cache(maxsize=2)
+def _load_idx_cached(directory: str, stamp: tuple) -> MNISTData:
+    return load_idx_dir(directory)
 
 
 def download(directory: str | Path, base_url: str = MIRROR, timeout: float = 60.0,

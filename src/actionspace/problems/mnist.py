@@ -127,6 +127,11 @@ class MNIST(Problem):
 
     # data are shared across seeds: the per-seed instance is empty ------------------------
     def shared_data(self) -> MNISTInstance:
+        if getattr(self, "_shared", None) is None:  # one device copy per problem
+            self._shared = self._device_data()
+        return self._shared
+
+    def _device_data(self) -> MNISTInstance:
         d = self.data
         m = len(d.test_y)
         pad = -m % self.eval_chunk

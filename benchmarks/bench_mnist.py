@@ -54,6 +54,25 @@ def matmul_peak() -> float:
     return 2 * 2048**3 * 10 / (time.perf_counter() - t) / 1e9
 
 
+def batched_matmul() -> tuple[float, float]:
+    """(plain, vmapped-with-batch-1) ms of conv1's im2col matmul for 256 images.
+
+    What vmap over seeds makes of per-seed data times per-seed weights is a batched
+    dot_general; XLA:CPU runs it slower than the plain matmul of the same shape."""
+    a = jnp.ones((256 * 576, 25), jnp.float32)
+    w = jnp.ones((25, 10), jnp.float32)
+    out = []
+    for f, args in ((jax.jit(lambda a, w: a @ w), (a, w)),
+                    (jax.jit(jax.vmap(lambda a, w: a @ w)), (a[None], w[None]))):
+        jax.block_until_ready(f(*args))
+        t = time.perf_counter()
+        for _ in range(100):
+            r = f(*args)
+        jax.block_until_ready(r)
+        out.append((time.perf_counter() - t) / 100 * 1e3)
+    return out[0], out[1]
+
+
 def ours(method: str, n_seeds: int, budget: int) -> tuple[float, float]:
     """(training samples/s, seconds per evaluation of all seeds) of the compiled run.
 
@@ -142,10 +161,21 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="benchmarks/mnist_latest.csv")
     ap.add_argument("--quick", action="store_true", help="smaller budgets")
     ap.add_argument("--reference-seconds", type=float, default=8.0)
+    ap.add_argument("--matmul-only", action="store_true",
+                    help="only the matmul peak and the plain vs batched matmul rows")
     args = ap.parse_args(argv)
     t_all = time.time()
     peak = matmul_peak()
     print(f"float32 matmul peak (2048^3): {peak:.1f} GFLOP/s", file=sys.stderr)
+    plain_ms, batched_ms = batched_matmul()
+    print(f"conv1 im2col matmul (147456x25 @ 25x10): plain {plain_ms:.2f} ms, vmapped "
+          f"(batch 1) {batched_ms:.2f} ms", file=sys.stderr)
+    mm_rows = [{"benchmark": "matmul_ms", "method": "conv1_im2col", "setting": kind,
+                "samples_per_s": ms} for kind, ms in (("plain", plain_ms),
+                                                      ("vmapped_batch1", batched_ms))]
+    if args.matmul_only:
+        print(pd.DataFrame(mm_rows, columns=COLUMNS).to_string(index=False))
+        return 0
     budget = 5_000 if args.quick else 20_000
     rows = []
     for method in ("sgd", "reinforce", "ars_v2t"):
@@ -162,10 +192,10 @@ def main(argv=None) -> int:
                   f"{gflops:5.1f} GFLOP/s ({gflops / peak:5.1%} of peak); reference "
                   f"{ref:,.0f}/s -> {rate / ref:.1f}x; one evaluation of all seeds "
                   f"{eval_s:.2f} s", file=sys.stderr)
-    df = pd.DataFrame(rows, columns=COLUMNS)
+    df = pd.DataFrame(rows + mm_rows, columns=COLUMNS)
     # the paper-scale figure: 3 methods x 10 seeds x 1e6 samples at the 10-seed rates,
     # with 100 evaluation points (110 evaluations, in chunks of 10) per method
-    ten = df[df.setting.str.startswith("10")]
+    ten = df[(df.benchmark == "throughput") & df.setting.str.startswith("10")]
     est_min = sum(1e7 / r + 110 * e for r, e in zip(ten.samples_per_s, ten.eval_s)) / 60
     df.loc[len(df)] = {"benchmark": "paper_scale_estimate_min", "method": "all",
                        "setting": "3 methods x 10 seeds x 1e6 samples",

@@ -241,6 +241,17 @@ def cmd_data(args) -> int:
     return 0
 
 
+def _print_presets(title: str, cfg) -> None:
+    import dataclasses
+
+    print(f"\npresets for {title}:")
+    for name, hp in cfg.methods.items():
+        values = ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(hp).items())
+        print(f"  {name:<19} {values}")
+    print("  protocol            " + ", ".join(
+        f"{k}={v}" for k, v in dataclasses.asdict(cfg.protocol).items()))
+
+
 def cmd_methods(args) -> int:
     from .methods import METHODS
 
@@ -249,31 +260,19 @@ def cmd_methods(args) -> int:
         print(f"{m.name:<19} {m.level:<10} {m.summary}")
     print("\nlevels: full = sees x and y; action = sees x and its own action's reward; "
           "parameter = sees only the return of proposed parameters")
-    import dataclasses
-
     if args.mnist:
         from .api import mnist_config
         from .problems.mnist import MNIST
 
         ok = [m for m in METHODS if m not in MNIST.unsupported]
         cfg = mnist_config(ok, 1, None, args.protocol)
-        print(f"\npresets for mnist ({args.protocol}; {cfg.data}):")
-        for name, hp in cfg.methods.items():
-            values = ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(hp).items())
-            print(f"  {name:<19} {values}")
-        print("  protocol            " + ", ".join(
-            f"{k}={v}" for k, v in dataclasses.asdict(cfg.protocol).items()))
+        _print_presets(f"mnist ({args.protocol}; {cfg.data})", cfg)
     if args.dim is not None:
         from .api import linreg_config
 
         cfg = linreg_config(args.dim, list(METHODS), 1, None, args.protocol)
-        print(f"\npresets for linreg d = {args.dim} ({args.protocol}; preset d = "
-              f"{cfg.extra['preset_dim']}):")
-        for name, hp in cfg.methods.items():
-            values = ", ".join(f"{k}={v}" for k, v in dataclasses.asdict(hp).items())
-            print(f"  {name:<19} {values}")
-        print("  protocol            " + ", ".join(
-            f"{k}={v}" for k, v in dataclasses.asdict(cfg.protocol).items()))
+        _print_presets(f"linreg d = {args.dim} ({args.protocol}; preset d = "
+                       f"{cfg.extra['preset_dim']})", cfg)
     return 0
 
 

@@ -20,6 +20,11 @@ from typing import Any
 # uniforms of numpy's legacy RNG seeded with 0; more seeds continue that stream.
 PAPER_SEEDS = (5488, 7151, 6027, 5448, 4236, 6458, 4375, 8917, 9636, 3834)
 TUNING_SEEDS = (283, 457, 623)
+# PROTOCOL 0.2: LQR/LQG evaluation seeds = numpy RandomState(1000).randint(1, 1e8, n);
+# tuning seeds = RandomState(100).randint(1, 1e8, 3).
+LQR_SEEDS = (77402712, 91297864, 71438017, 54902012, 44058975, 57730397, 73237250,
+             26795649, 58396206, 40628777)
+LQR_TUNING_SEEDS = (52205065, 64019225, 24895336)
 
 
 class ConfigError(ValueError):
@@ -44,6 +49,24 @@ def evaluation_seeds(n: int) -> tuple[int, ...]:
         s = int(math.floor(1e4 * rng.rand()))
         if s not in out and s not in TUNING_SEEDS:
             out.append(s)
+    return tuple(out)
+
+
+def lqr_seeds(n: int) -> tuple[int, ...]:
+    """The first ``n`` LQR evaluation seeds: the authors' ten, then the same stream onward."""
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise ConfigError("seeds", n, "must be a positive integer count of seeds")
+    if n <= len(LQR_SEEDS):
+        return LQR_SEEDS[:n]
+    import numpy as np
+
+    drawn = np.random.RandomState(1000).randint(1, int(1e8), 4 * n)
+    out: list[int] = []
+    for s in drawn:
+        if int(s) not in out and int(s) not in LQR_TUNING_SEEDS:
+            out.append(int(s))
+        if len(out) == n:
+            break
     return tuple(out)
 
 
@@ -166,6 +189,62 @@ class MNISTProtocol:
         _choice("protocol.reinforce_baseline", self.reinforce_baseline, ("none", "batch_mean"))
 
 
+@dataclass(frozen=True)
+class LQRProtocol:
+    """The finite-horizon LQG system and the quirks of the authors' LQG code (PROTOCOL 5A,
+    Q21 to Q27), one field each."""
+
+    # PROTOCOL 5A.1 and D1: control cost R = r I (code 0.01, paper 1e-3); process noise
+    # xi_t ~ N(0, noise_var I); A = U diag(s) U' with s the eigenvalues of T'T scaled to
+    # norm ``a_norm`` and the smaller half multiplied by ``a_low_factor``; K0 = k0 * ones.
+    control_cost: float = 1e-3
+    noise_var: float = 0.01
+    a_norm: float = 0.9
+    a_low_factor: float = 0.1
+    initial_gain: float = 0.01
+    # Q23: the cost J(K) of a stationary policy: "code" propagates the covariance as
+    # A S A' + B K S K' B' (cross terms missing); "exact" uses (A + BK) S (A + BK)'.
+    policy_cost: str = "exact"
+    # Q23/D21: process noise in J(K) and in the optimum J* ("included" adds W to the
+    # covariance and sum_k tr(W P_k) to J*), or "ignored" (code).
+    cost_noise: str = "included"
+    # 5A.6: "within 5%" = |J(K) - J*| / J* < threshold, tested before every update.
+    threshold: float = 0.05
+    # Q21: REINFORCE's log-std score: "code" (a - mu)^2 / s^2 (the -1 is missing) or
+    # "exact" (a - mu)^2 / s^2 - 1; the return weighting each step: the whole
+    # trajectory's ("total", code) or the reward to go ("to_go"); "none" (code) or
+    # "batch_mean" baseline; gradients averaged over all steps ("steps", code) or
+    # summed over time and averaged over trajectories ("trajectories").
+    reinforce_score: str = "exact"
+    reinforce_return: str = "total"
+    reinforce_baseline: str = "none"
+    reinforce_average: str = "trajectories"
+    # ExAct (appendix eq. action_space_rl): the perturbed action sequence is replayed
+    # "open_loop" (the paper: a_t + nu delta_t, whatever the states do) or
+    # "closed_loop" (a_t = K y_t + nu delta_t on the perturbed trajectory, whose
+    # derivative is the true policy gradient); with the base rollout's start state and
+    # process noise ("common") or fresh noise ("fresh").
+    exact_replay: str = "closed_loop"
+    exact_noise: str = "common"
+
+    def validate(self) -> None:
+        _positive("protocol.control_cost", self.control_cost)
+        _nonnegative("protocol.noise_var", self.noise_var)
+        _positive("protocol.a_norm", self.a_norm)
+        _nonnegative("protocol.a_low_factor", self.a_low_factor)
+        _nonnegative("protocol.initial_gain", self.initial_gain)
+        _choice("protocol.policy_cost", self.policy_cost, ("code", "exact"))
+        _choice("protocol.cost_noise", self.cost_noise, ("ignored", "included"))
+        _positive("protocol.threshold", self.threshold)
+        _choice("protocol.reinforce_score", self.reinforce_score, ("code", "exact"))
+        _choice("protocol.reinforce_return", self.reinforce_return, ("total", "to_go"))
+        _choice("protocol.reinforce_baseline", self.reinforce_baseline, ("none", "batch_mean"))
+        _choice("protocol.reinforce_average", self.reinforce_average,
+                ("steps", "trajectories"))
+        _choice("protocol.exact_replay", self.exact_replay, ("open_loop", "closed_loop"))
+        _choice("protocol.exact_noise", self.exact_noise, ("common", "fresh"))
+
+
 # --------------------------------------------------------------------------------------
 # Method hyperparameters (the paper's Tables II to IV live in presets/linreg.toml).
 
@@ -245,6 +324,42 @@ class ARSParams:
             raise ConfigError(f"{m}.num_top_directions", self.num_top_directions,
                               f"{m} uses every direction: must equal num_directions "
                               f"({self.num_directions}); use {m}t for top-b selection")
+
+
+@dataclass(frozen=True)
+class LQRReinforceParams:
+    """REINFORCE for LQG: a ~ N(K x, exp(log_std)^2), Adam on (K, log_std) (PROTOCOL 5A.2)."""
+
+    lr: float = 0.005
+    trajectories: int = 10
+    init_log_std: float = 0.0  # the paper: "set alpha = 0", i.e. initial std 1 (Q22)
+
+    def validate(self, m: str) -> None:
+        _positive(f"{m}.lr", self.lr)
+        _positive(f"{m}.trajectories", self.trajectories, integer=True)
+        if not isinstance(self.init_log_std, (int, float)) or not math.isfinite(
+                self.init_log_std):
+            raise ConfigError(f"{m}.init_log_std", self.init_log_std, "must be a finite number")
+
+
+@dataclass(frozen=True)
+class ExActParams:
+    """ExAct: random search over the action sequence (appendix eq. action_space_rl), with
+    ARS's machinery (N Gaussian directions in R^(H m), top b, sigma_R) and step alpha."""
+
+    step_size: float = 0.001
+    num_directions: int = 20
+    num_top_directions: int = 10
+    perturbation: float = 0.02
+
+    def validate(self, m: str) -> None:
+        _positive(f"{m}.step_size", self.step_size)
+        _positive(f"{m}.num_directions", self.num_directions, integer=True)
+        _positive(f"{m}.num_top_directions", self.num_top_directions, integer=True)
+        _positive(f"{m}.perturbation", self.perturbation)
+        if self.num_top_directions > self.num_directions:
+            raise ConfigError(f"{m}.num_top_directions", self.num_top_directions,
+                              f"must be <= {m}.num_directions ({self.num_directions})")
 
 
 # --------------------------------------------------------------------------------------

@@ -112,7 +112,7 @@ class Store:
                 "seed": r["seed"], "samples": r["samples"], "metric": r["metric"],
                 "value": np.array(r["values"], dtype=float),
             })
-            for k, v in r.get("coords", {}).items():
+            for k, v in {**r.get("coords", {}), **r.get("columns", {})}.items():
                 df[k] = v
             df["samples_used"] = r["samples_used"]
             df["status"] = r["status"]

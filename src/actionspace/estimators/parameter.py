@@ -11,6 +11,31 @@ from .. import rng
 from ..config import ARSParams
 
 
+def top_b_step(r_plus, r_minus, directions, b: int, top: bool = True, key=None,
+               one_point: bool = False):
+    """ARS's ascent step (Mania et al., Alg. 2 line 7; PROTOCOL 0.5):
+        sum_{k in top b} (r+_k - r-_k) directions_k / (b sigma_R),
+    top b by max(r+, r-), sigma_R = std of the 2b kept returns (1 if 0).
+
+    ``one_point`` (A's one-direction variant): ``r_minus`` is the unperturbed return r_0,
+    the top b are ranked by r+ alone and sigma_R is the std of the kept r+.  With a
+    ``key``, ties in the ranking are broken in a random order, else lower index first.
+    """
+    if top:
+        score = r_plus if one_point else jnp.maximum(r_plus, r_minus)
+        if key is None:
+            idx = jnp.argsort(-score, stable=True)[:b]
+        else:
+            perm = jax.random.permutation(key, score.shape[0])
+            idx = perm[jnp.argsort(-score[perm], stable=True)][:b]
+        r_plus, directions = r_plus[idx], directions[idx]
+        r_minus = r_minus if jnp.ndim(r_minus) == 0 else r_minus[idx]
+    r_minus = jnp.broadcast_to(r_minus, r_plus.shape)
+    sigma = jnp.std(r_plus) if one_point else jnp.std(jnp.stack([r_plus, r_minus]))
+    sigma = jnp.where(sigma == 0, 1.0, sigma)
+    return jnp.tensordot(r_plus - r_minus, directions, axes=1) / (b * sigma)
+
+
 class RunningStat(NamedTuple):
     """Per-coordinate running mean/variance (the authors' Welford filter, PROTOCOL 0.5).
 
@@ -109,18 +134,7 @@ class ARS:
         """The ascent step sum_top (r+ - r-) delta / (b sigma_R) of PROTOCOL 0.5.
 
         With a ``key``, ties in the top-b score are broken in a random order."""
-        b = self.hp.num_top_directions
-        if self.top:
-            score = jnp.maximum(r_plus, r_minus)
-            if key is None:
-                idx = jnp.argsort(-score, stable=True)[:b]
-            else:
-                perm = jax.random.permutation(key, score.shape[0])
-                idx = perm[jnp.argsort(-score[perm], stable=True)][:b]
-            r_plus, r_minus, deltas = r_plus[idx], r_minus[idx], deltas[idx]
-        sigma = jnp.std(jnp.stack([r_plus, r_minus]))
-        sigma = jnp.where(sigma == 0, 1.0, sigma)
-        return jnp.tensordot(r_plus - r_minus, deltas, axes=1) / (b * sigma)
+        return top_b_step(r_plus, r_minus, deltas, self.hp.num_top_directions, self.top, key)
 
     def estimate(self, key, params, state, oracle):
         r_plus, r_minus, deltas, fb = self.probe(key, params, state, oracle)

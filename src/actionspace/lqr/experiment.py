@@ -1,0 +1,435 @@
+"""The LQG experiment: samples until the stationary policy is within 5% of the optimum.
+
+For each horizon H and method, all seeds run as one vmapped ``lax.while_loop``: before
+every update the exact cost J(K) is compared with J* (no sample cost, PROTOCOL Q26);
+the loop stops when the gap is under the threshold ("reached"), when the next update
+would pass the budget ("censored"), or when J(K) or the learner's state (gain, Adam
+moments) is non-finite or J(K) is above
+an optional ``divergence_factor`` times max(J(K0), J*) ("diverged").  H is a traced argument, so
+a method compiles once for the whole sweep.
+
+Outputs in the output directory: ``runs/lqr-dD-HH/PROTOCOL/METHOD/seedS-HASH.json``
+(one per run), ``curves.csv`` (J(K) before every update, metric ``cost``),
+``summary.csv`` (one row per method, horizon and seed), ``aggregate.csv`` (per method
+and horizon), ``systems.csv`` (J*, J(K0), J(0) per seed and horizon), ``lqr.png`` and
+``lqr_cost_H{H}.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+from jax import lax
+
+from .. import rng
+from ..config import (
+    ConfigError,
+    LQRProtocol,
+    _choice,
+    _positive,
+    config_hash,
+    load_preset,
+    lqr_seeds,
+    parse_sets,
+    replace_fields,
+)
+from ..store import Store, atomic_write_text
+from .learners import LQR_METHODS, build_learner
+from .system import make_system, optimal_costs, policy_cost, spectral_radius
+
+# purposes of the keys derived from a seed (Q27): the system, the environment's
+# randomness (start states, process noise), the learner's (directions, action noise)
+KEY_SYSTEM, KEY_ENV, KEY_ALG = 0, 1, 2
+STATUSES = ("reached", "censored", "diverged")
+
+
+@dataclass(frozen=True)
+class LQRConfig:
+    dim: int
+    action_dim: int
+    horizons: tuple[int, ...]
+    protocol_name: str
+    protocol: LQRProtocol
+    methods: dict[str, Any]
+    seeds: tuple[int, ...]
+    budget: int = 100_000
+    # None: only a non-finite cost or gain is divergence.  A factor f also stops a run
+    # whose J(K) exceeds f max(J(K0), J*).  Off by default: one wrong-signed Adam step
+    # of REINFORCE raises J(K) by 1e3 at H = 10 and 1e50 at H = 160, and it recovers.
+    divergence_factor: float | None = None
+    rng: str = "philox"
+    curve_horizon: int = 40
+
+    def validate(self) -> None:
+        _positive("dim", self.dim, integer=True)
+        _positive("action_dim", self.action_dim, integer=True)
+        _positive("budget", self.budget, integer=True)
+        if not self.horizons:
+            raise ConfigError("horizons", "", "name at least one horizon")
+        for h in self.horizons:
+            _positive("horizons", h, integer=True)
+        if len(set(self.horizons)) != len(self.horizons):
+            raise ConfigError("horizons", list(self.horizons), "each horizon at most once")
+        if self.divergence_factor is not None:
+            _positive("divergence_factor", self.divergence_factor)
+        _choice("rng", self.rng, ("philox", "threefry"))
+        if not self.methods:
+            raise ConfigError("methods", "", "name at least one method")
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ConfigError("seeds", list(self.seeds), "seeds must be distinct")
+        self.protocol.validate()
+        for name, hp in self.methods.items():
+            hp.validate(name)
+            learner = build_learner(name, hp, self.protocol)
+            for h in self.horizons:
+                if learner.samples_per_update(h) > self.budget:
+                    raise ConfigError("budget", self.budget,
+                                      f"{name} needs {learner.samples_per_update(h)} samples "
+                                      f"per update at H = {h}: raise the budget or drop H")
+
+    def method_config(self, method: str, horizon: int) -> dict[str, Any]:
+        from .. import __version__
+
+        return {
+            "actionspace_version": __version__, "experiment": "lqr", "dim": self.dim,
+            "action_dim": self.action_dim, "horizon": horizon,
+            "protocol_name": self.protocol_name,
+            "protocol": dataclasses.asdict(self.protocol), "method": method,
+            "hyperparameters": dataclasses.asdict(self.methods[method]),
+            "budget": self.budget, "divergence_factor": self.divergence_factor,
+            "rng": self.rng,
+        }
+
+
+def _int_list(name: str, value) -> tuple[int, ...]:
+    if isinstance(value, str):
+        try:
+            value = [int(v) for v in value.split(",") if v.strip()]
+        except ValueError:
+            raise ConfigError(name, value, "expected a comma list of integers") from None
+    return tuple(int(v) for v in value)
+
+
+def lqr_config(horizons: Sequence[int] | str | None = None, dim: int | None = None,
+               action_dim: int | None = None, methods: Sequence[str] | str | None = None,
+               seeds: int | Sequence[int] = 10, budget: int | None = None,
+               protocol: str = "faithful", sets: Sequence[str] = (),
+               preset: str = "lqr") -> LQRConfig:
+    """Resolve the LQR preset (plus ``--set`` overrides) into a validated LQRConfig."""
+    if protocol not in ("faithful", "corrected"):
+        raise ConfigError("protocol", protocol, "allowed: faithful, corrected")
+    p = load_preset(preset)
+    exp = p.get("experiment", {})
+    if methods is None:
+        methods = list(exp.get("methods", ["ars_v1t", "reinforce", "exact"]))
+    if isinstance(methods, str):
+        methods = [m.strip() for m in methods.split(",") if m.strip()]
+    if not methods:
+        raise ConfigError("methods", "", "name at least one method; allowed: "
+                          + ", ".join(LQR_METHODS))
+    if len(set(methods)) != len(methods):
+        raise ConfigError("methods", ",".join(methods), "each method at most once")
+    hps: dict[str, Any] = {}
+    for m in methods:
+        if m not in LQR_METHODS:
+            raise ConfigError("methods", m, "unknown method for lqr; allowed: "
+                              + ", ".join(LQR_METHODS))
+        cls, key, _, _ = LQR_METHODS[m]
+        hps[m] = replace_fields(cls(), dict(p.get("methods", {}).get(key, {})), m)
+    proto = replace_fields(LQRProtocol(), p["protocol"][protocol], "protocol")
+    top: dict[str, Any] = {}
+    for section, key, value in parse_sets(list(sets)):
+        if section == "protocol":
+            proto = replace_fields(proto, {key: value}, "protocol")
+        elif section in hps:
+            hps[section] = replace_fields(hps[section], {key: value}, section)
+        elif section == "run":
+            if key not in ("divergence_factor", "rng", "curve_horizon"):
+                raise ConfigError(f"--set run.{key}", value,
+                                  "allowed: curve_horizon, divergence_factor, rng")
+            top[key] = value
+        else:
+            raise ConfigError(f"--set {section}.{key}", value,
+                              "unknown section; allowed: protocol, run, " + ", ".join(methods))
+    for m, hp in hps.items():  # ARS V1 uses every direction
+        if m == "ars_v1":
+            hps[m] = dataclasses.replace(hp, num_top_directions=hp.num_directions)
+    if isinstance(seeds, int) and not isinstance(seeds, bool):
+        seed_list = lqr_seeds(seeds)
+    else:
+        seed_list = tuple(int(s) for s in seeds)
+        if not seed_list:
+            raise ConfigError("seeds", list(seeds), "name at least one seed")
+    hs = _int_list("horizons", horizons if horizons is not None else exp.get("horizons"))
+    curve_h = int(top.pop("curve_horizon", exp.get("curve_horizon", 40)))
+    if curve_h not in hs:
+        curve_h = hs[0] if hs else curve_h
+    cfg = LQRConfig(
+        dim=int(dim if dim is not None else exp.get("dim", 100)),
+        action_dim=int(action_dim if action_dim is not None else exp.get("action_dim", 1)),
+        horizons=hs, protocol_name=protocol, protocol=proto, methods=hps, seeds=seed_list,
+        budget=int(budget if budget is not None else exp.get("budget", 100_000)),
+        curve_horizon=curve_h, **top)
+    cfg.validate()
+    return cfg
+
+
+# ---------------------------------------------------------------------------------------
+# The compiled loop
+
+
+def seed_keys(seeds: Sequence[int]) -> jax.Array:
+    return jnp.stack([jax.random.key_data(jax.random.key(int(s))) for s in seeds])
+
+
+def _key(kd, purpose):
+    return jax.random.fold_in(jax.random.wrap_key_data(kd), purpose)
+
+
+@partial(jax.jit, static_argnums=(1, 2, 3, 4))
+def build_systems(kds, dim, action_dim, protocol, h_max):
+    """Systems, J*(1..h_max) and the spectral data for a batch of seed keys."""
+    noise = protocol.cost_noise == "included"
+
+    def one(kd):
+        sys = make_system(_key(kd, KEY_SYSTEM), dim, action_dim, protocol)
+        return (sys, optimal_costs(sys, h_max, noise),
+                spectral_radius(sys.A + sys.B @ sys.K0), jnp.max(jnp.abs(sys.s)))
+
+    return jax.vmap(one)(kds)
+
+
+def make_loop(learner, protocol, max_checks: int, divergence_factor: float | None):
+    """jit(vmap(one seed's samples-to-threshold loop)); H and budget are traced."""
+    cross = protocol.policy_cost == "exact"
+    noise = protocol.cost_noise == "included"
+    thr = protocol.threshold
+
+    def one(sys, j_star, kd, H, budget):
+        k_env, k_alg = _key(kd, KEY_ENV), _key(kd, KEY_ALG)
+        state = learner.init(sys)
+        per = learner.samples_per_update(H)
+        j0 = policy_cost(sys, learner.gain(state), H, cross, noise)
+        limit = jnp.inf if divergence_factor is None else \
+            divergence_factor * jnp.maximum(j0, j_star)
+        costs = jnp.full((max_checks,), jnp.nan, sys.A.dtype)
+        false = jnp.zeros((), bool)
+        zero = jnp.zeros((), jnp.int64)
+
+        def body(c):
+            state, e, used, _, _, _, costs = c
+            J = policy_cost(sys, learner.gain(state), H, cross, noise)
+            costs = costs.at[e].set(J)
+            reached = jnp.abs(J - j_star) / j_star < thr
+            # a non-finite learner state also ends the run: e.g. Adam's second moment
+            # overflows (g^2 > 1.8e308 at large H) and every later step is 0
+            finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in
+                                        jax.tree_util.tree_leaves(state)
+                                        if jnp.issubdtype(x.dtype, jnp.floating)]))
+            bad = ~jnp.isfinite(J) | (J > limit) | ~finite
+            done = reached | bad | ((e + 1) * per > budget)
+            new, n = learner.update(state, sys, jax.random.fold_in(k_alg, e),
+                                    jax.random.fold_in(k_env, e), H)
+            state = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), state, new)
+            return (state, e + jnp.where(done, 0, 1), used + jnp.where(done, 0, n), done,
+                    reached, bad, costs)
+
+        init = (state, zero, zero, false, false, false, costs)
+        state, e, used, _, reached, bad, costs = lax.while_loop(lambda c: ~c[3], body, init)
+        return e, used, reached, bad, costs, learner.gain(state)
+
+    return jax.jit(jax.vmap(one, in_axes=(0, 0, 0, None, None)))
+
+
+# ---------------------------------------------------------------------------------------
+# Driver
+
+
+def experiment_id(cfg: LQRConfig, horizon: int) -> str:
+    m = "" if cfg.action_dim == 1 else f"-m{cfg.action_dim}"
+    return f"lqr-d{cfg.dim}{m}-H{horizon}"
+
+
+def systems_table(cfg: LQRConfig, systems, j_star_all, rho, max_eig) -> pd.DataFrame:
+    cross = cfg.protocol.policy_cost == "exact"
+    noise = cfg.protocol.cost_noise == "included"
+    cost = jax.jit(jax.vmap(lambda s, K, H: policy_cost(s, K, H, cross, noise),
+                            in_axes=(0, 0, None)))
+    rows = []
+    for h in cfg.horizons:
+        jk0 = np.asarray(cost(systems, systems.K0, h))
+        j0 = np.asarray(cost(systems, jnp.zeros_like(systems.K0), h))
+        js = np.asarray(j_star_all[:, h - 1])
+        for i, s in enumerate(cfg.seeds):
+            rows.append({"seed": s, "horizon": h, "optimal_cost": js[i], "k0_cost": jk0[i],
+                         "zero_cost": j0[i], "zero_gap": (j0[i] - js[i]) / js[i],
+                         "k0_gap": (jk0[i] - js[i]) / js[i],
+                         "rho_closed_loop_k0": float(rho[i]), "max_eig_A": float(max_eig[i])})
+    return pd.DataFrame(rows)
+
+
+def run_lqr(cfg: LQRConfig, out: str | Path, log: Callable[[str], None] | None = None,
+            progress: Callable | None = None) -> pd.DataFrame:
+    """Run the sweep (skipping finished runs in ``out``); write tables; return summary."""
+    cfg.validate()
+    with rng.use(cfg.rng):
+        return _run_lqr(cfg, Path(out), log or (lambda s: None), progress)
+
+
+def _run_lqr(cfg: LQRConfig, out: Path, say, progress) -> pd.DataFrame:
+    from ..api import versions
+
+    store = Store(out)
+    kds = seed_keys(cfg.seeds)
+    h_max = max(cfg.horizons)
+    systems, j_star_all, rho, max_eig = build_systems(kds, cfg.dim, cfg.action_dim,
+                                                      cfg.protocol, h_max)
+    sys_tab = systems_table(cfg, systems, j_star_all, rho, max_eig)
+    atomic_write_text(out / "systems.csv", sys_tab.to_csv(index=False))
+    say(_q24_line(sys_tab, cfg))
+    total = len(cfg.methods) * len(cfg.horizons)
+    done_batches = 0
+    tick = progress("lqr sweep", len(cfg.seeds), total) if progress else None
+    for method, hp in cfg.methods.items():
+        learner = build_learner(method, hp, cfg.protocol)
+        max_checks = max(cfg.budget // learner.samples_per_update(h) for h in cfg.horizons) + 1
+        loop = None
+        for h in cfg.horizons:
+            mcfg = cfg.method_config(method, h)
+            chash = config_hash(mcfg)
+            exp_id = experiment_id(cfg, h)
+            idx = [i for i, s in enumerate(cfg.seeds)
+                   if not store.has_run(exp_id, cfg.protocol_name, method, s, chash)]
+            if idx:
+                if loop is None:
+                    loop = make_loop(learner, cfg.protocol, max_checks, cfg.divergence_factor)
+                per = int(learner.samples_per_update(h))
+                ix = np.asarray(idx)
+                sub = jax.tree_util.tree_map(lambda a, ix=ix: a[ix], systems)
+                js = j_star_all[ix, h - 1]
+                t0 = time.time()
+                e, used, reached, bad, costs, gains = jax.block_until_ready(
+                    loop(sub, js, kds[ix], h, cfg.budget))
+                wall = time.time() - t0
+                e, used, reached, bad = (np.asarray(v) for v in (e, used, reached, bad))
+                costs, gains, js = np.asarray(costs), np.asarray(gains), np.asarray(js)
+                for j, i in enumerate(idx):
+                    status = "reached" if reached[j] else ("diverged" if bad[j] else "censored")
+                    n_checks = int(e[j]) + 1
+                    vals = [float(v) if np.isfinite(v) else None for v in costs[j, :n_checks]]
+                    store.write_run({
+                        "experiment": "lqr", "experiment_id": exp_id,
+                        "coords": {"dim": cfg.dim, "action_dim": cfg.action_dim, "horizon": h},
+                        "columns": {"optimal_cost": float(js[j])},
+                        "protocol": cfg.protocol_name, "method": method,
+                        "seed": int(cfg.seeds[i]), "config_hash": chash, "config": mcfg,
+                        "status": status, "updates": int(e[j]),
+                        "samples_to_threshold": int(used[j]) if reached[j] else None,
+                        "samples_used": int(used[j]),
+                        "diverged_at": int(used[j]) if status == "diverged" else None,
+                        "samples_per_update": per, "metric": "cost",
+                        "samples": [k * per for k in range(n_checks)], "values": vals,
+                        "optimal_cost": float(js[j]), "final_gain": gains[j].tolist(),
+                        "wall_s": wall / len(idx), "batch_seeds": len(idx),
+                        "versions": versions(),
+                    })
+                n_r = int(reached.sum())
+                say(f"{method} H={h}: {len(idx)} seed(s), {per} samples/update, "
+                    f"{wall:.1f}s; reached {n_r}/{len(idx)}"
+                    + (f", diverged {int(bad.sum())}" if bad.any() else ""))
+            else:
+                say(f"{method} H={h}: all {len(cfg.seeds)} seeds already finished, skipped")
+            done_batches += 1
+            if tick:
+                tick(done_batches, total)
+    store.write_tables()
+    summary = summary_table(store, cfg)
+    atomic_write_text(out / "summary.csv", summary.to_csv(index=False))
+    agg = aggregate(summary, cfg.budget)
+    atomic_write_text(out / "aggregate.csv", agg.to_csv(index=False))
+    return summary
+
+
+def _q24_line(sys_tab: pd.DataFrame, cfg: LQRConfig) -> str:
+    g = sys_tab["zero_gap"]
+    inside = float((g.abs() < cfg.protocol.threshold).mean())
+    return (f"K = 0 costs {100 * g.min():.2f}% to {100 * g.max():.2f}% above J* over these "
+            f"systems ({100 * inside:.0f}% of (seed, H) within {100 * cfg.protocol.threshold:g}%"
+            "): the task measures how fast a method removes K0's unstable part (Q24)")
+
+
+def summary_table(store: Store, cfg: LQRConfig | None = None) -> pd.DataFrame:
+    """One row per (method, horizon, seed) run in the store (filtered to ``cfg``'s)."""
+    rows = []
+    for r in store.read_runs():
+        if r.get("experiment") != "lqr":
+            continue
+        c = r["config"]
+        if cfg is not None and (c["dim"] != cfg.dim or c["action_dim"] != cfg.action_dim
+                                or r["protocol"] != cfg.protocol_name
+                                or r["method"] not in cfg.methods
+                                or c["horizon"] not in cfg.horizons
+                                or r["seed"] not in cfg.seeds
+                                or r["config_hash"] != config_hash(
+                                    cfg.method_config(r["method"], c["horizon"]))):
+            continue
+        vals = [v for v in r["values"] if v is not None]
+        last = vals[-1] if vals else math.nan
+        rows.append({
+            "protocol": r["protocol"], "method": r["method"], "dim": c["dim"],
+            "action_dim": c["action_dim"], "horizon": c["horizon"], "seed": r["seed"],
+            "status": r["status"], "censored": r["status"] != "reached",
+            "samples_to_threshold": r["samples_to_threshold"],
+            "samples_used": r["samples_used"], "budget": c["budget"],
+            "updates": r["updates"], "samples_per_update": r["samples_per_update"],
+            "optimal_cost": r["optimal_cost"], "final_cost": last,
+            "final_gap": (last - r["optimal_cost"]) / r["optimal_cost"],
+            "wall_s": r["wall_s"],
+        })
+    cols = ["protocol", "method", "dim", "action_dim", "horizon", "seed", "status", "censored",
+            "samples_to_threshold", "samples_used", "budget", "updates", "samples_per_update",
+            "optimal_cost", "final_cost", "final_gap", "wall_s"]
+    df = pd.DataFrame(rows, columns=cols)
+    return df.sort_values(["protocol", "method", "horizon", "seed"], ignore_index=True)
+
+
+def aggregate(summary: pd.DataFrame, budget: int | None = None) -> pd.DataFrame:
+    """Per (protocol, method, horizon): counts by status and the samples statistics.
+
+    A run that did not reach the threshold (censored or diverged) enters ``mean`` and
+    ``se`` at the budget, so wherever ``n_censored`` > 0 they are lower bounds
+    (``mean_is_lower_bound``).  ``median`` is reported only when more than half of the
+    runs reached the threshold (a censored median is unknown), ``mean_reached`` only
+    over the runs that reached it."""
+    rows = []
+    for (proto, method, h), g in summary.groupby(["protocol", "method", "horizon"]):
+        cap = g["budget"].astype(float)
+        val = np.where(g["status"] == "reached", g["samples_to_threshold"].astype(float), cap)
+        n = len(g)
+        ok = g["status"] == "reached"
+        med = float(np.median(val)) if ok.sum() > n / 2 else math.nan
+        rows.append({
+            "protocol": proto, "method": method, "horizon": int(h), "n": n,
+            "n_reached": int(ok.sum()), "n_censored": int((g["status"] == "censored").sum()),
+            "n_diverged": int((g["status"] == "diverged").sum()),
+            "censored_fraction": float(1 - ok.mean()),
+            "mean": float(val.mean()),
+            "se": float(val.std(ddof=0) / math.sqrt(n)),  # PROTOCOL 0.3: population std
+            "mean_is_lower_bound": bool((~ok).any()),
+            "median": med,
+            "mean_reached": float(g.loc[ok, "samples_to_threshold"].mean()) if ok.any()
+            else math.nan,
+            "min": float(val.min()), "max": float(val.max()),
+        })
+    return pd.DataFrame(rows)

@@ -39,7 +39,7 @@ from .problems.linreg import LinReg
 from .store import Store
 from .train import KEY_INSTANCE, Runner, sample_grid, samples_per_update, seed_key, stack_instances
 
-EXPERIMENTS = ("linreg", "mnist")
+EXPERIMENTS = ("linreg", "mnist", "lqr")
 PROTOCOLS = ("faithful", "corrected")
 
 
@@ -302,11 +302,20 @@ def run(experiment: str = "linreg", *, out: str | Path = "results/run", dim: int
         methods: Sequence[str] | str | None = None, seeds: int | Sequence[int] = 10,
         budget: int | None = None, protocol: str = "faithful", sets: Sequence[str] = (),
         grid: str | None = None, grid_points: int | None = None,
-        mnist_dir: str | Path | None = None,
+        mnist_dir: str | Path | None = None, horizons: Sequence[int] | str | None = None,
         progress: Callable | None = None, log: Callable | None = None) -> pd.DataFrame:
-    """Run an experiment and return its tidy curves table (also written to ``out``)."""
+    """Run an experiment and return its tidy curves table (also written to ``out``).
+
+    ``lqr`` returns its summary table instead: one row per (method, horizon, seed) with
+    the samples to the threshold and the run's status; ``dim`` is the state dimension.
+    """
     if experiment not in EXPERIMENTS:
         raise ConfigError("experiment", experiment, "allowed: " + ", ".join(EXPERIMENTS))
+    if experiment == "lqr":
+        from .lqr import lqr_config, run_lqr
+
+        cfg = lqr_config(horizons, dim, None, methods, seeds, budget, protocol, sets)
+        return run_lqr(cfg, out, log=log)
     if experiment == "mnist":
         cfg = mnist_config(methods, seeds, budget, protocol, sets, grid, grid_points,
                            mnist_dir=mnist_dir)

@@ -18,6 +18,8 @@ EPILOG = """examples:
   actionspace run mnist --seeds 3 --budget 200000       MNIST bandit on the built-in data
   actionspace run mnist --mnist-dir ~/data/mnist        ... on the full MNIST IDX files
   actionspace data mnist --download ~/data/mnist        fetch the official IDX files
+  actionspace run lqr                                   LQG: samples to 5% of J* vs H
+  actionspace run lqr --horizons 10,40,160 --methods ars_v1t,reinforce --seeds 3
   actionspace plot results/d1000 --xscale log
   actionspace reproduce --quick --out results
   actionspace methods
@@ -60,10 +62,14 @@ def build_parser() -> argparse.ArgumentParser:
                                    "interrupted ones resume.  Writes curves.csv, runs.csv, "
                                    "runs/**.json and the figure into --out.",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    r.add_argument("experiment", choices=["linreg", "mnist"], help="which experiment")
-    r.add_argument("--dim", type=_int, default=100,
-                   help="linreg: input dimension d (presets exist for 10, 100, 1000; other d "
-                        "use the nearest)")
+    r.add_argument("experiment", choices=["linreg", "mnist", "lqr"], help="which experiment")
+    r.add_argument("--dim", type=_int, default=None,
+                   help="linreg: input dimension d (default 100; presets exist for 10, 100, "
+                        "1000, other d use the nearest); lqr: state dimension (default 100)")
+    r.add_argument("--horizons", default=None, metavar="H1,H2,...",
+                   help="lqr: horizons (default 10,20,40,...,160)")
+    r.add_argument("--action-dim", type=_int, default=None,
+                   help="lqr: action dimension m (default 1)")
     r.add_argument("--mnist-dir", default=None, metavar="DIR",
                    help="mnist: read the four official IDX files (gzipped or not) from DIR "
                         "or DIR/MNIST/raw; default: the built-in 5,000-image subset")
@@ -74,14 +80,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a count (the paper's evaluation seeds 5488, 7151, ... in order) or a "
                         "comma list of seeds")
     r.add_argument("--budget", type=_int, default=None,
-                   help="samples per run (default: the paper's, linreg 300000, mnist 1000000)")
+                   help="samples per run (default: the paper's, linreg 300000, mnist 1000000; "
+                        "lqr: the censoring budget, 100000)")
     r.add_argument("--protocol", default="faithful", choices=["faithful", "corrected"],
                    help="faithful = what the authors' code did; corrected = the paper's text "
                         "with the defects fixed")
     r.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one setting, repeatable: METHOD.KEY (e.g. ars_v2t.step_size="
                         "0.02), protocol.FIELD (e.g. protocol.test_set=expected), run.KEY "
-                        "(divergence_factor, dtype, rng)")
+                        "(divergence_factor, dtype, rng; lqr: curve_horizon)")
     r.add_argument("--grid", choices=["log", "linear"], default=None,
                    help="spacing of the evaluation points (default log)")
     r.add_argument("--grid-points", type=_int, default=None,
@@ -89,7 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--xscale", choices=["log", "linear"], default=None,
                    help="x axis of the figure (default: the paper's for that d)")
     r.add_argument("--out", default=None,
-                   help="output directory (default results/linreg-dD or results/mnist)")
+                   help="output directory (default results/linreg-dD, results/mnist or "
+                        "results/lqr)")
     r.add_argument("--quiet", action="store_true", help="no progress display or log lines")
 
     pl = sub.add_parser("plot", help="(re)draw the figures of an output directory",
@@ -127,6 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also print every method's linreg preset hyperparameters for this d")
     me.add_argument("--mnist", action="store_true",
                     help="also print the MNIST preset hyperparameters and protocol")
+    me.add_argument("--lqr", action="store_true",
+                    help="also print the LQR preset hyperparameters and protocol")
     me.add_argument("--protocol", default="faithful", choices=["faithful", "corrected"])
     return p
 
@@ -173,6 +183,12 @@ def cmd_run(args) -> int:
     from .api import linreg_config, mnist_config, run_config
     from .plots import plot_store
 
+    if args.experiment != "lqr":
+        for flag, v in (("--horizons", args.horizons), ("--action-dim", args.action_dim)):
+            if v is not None:
+                raise ConfigError(flag, v, "only for the lqr experiment")
+    if args.experiment == "lqr":
+        return _run_lqr_cmd(args)
     if args.experiment == "mnist":
         cfg = mnist_config(args.methods, args.seeds, args.budget, args.protocol, args.sets,
                            args.grid, args.grid_points, xscale=args.xscale,
@@ -181,6 +197,7 @@ def cmd_run(args) -> int:
     else:
         if args.mnist_dir is not None:
             raise ConfigError("--mnist-dir", args.mnist_dir, "only for the mnist experiment")
+        args.dim = 100 if args.dim is None else args.dim
         cfg = linreg_config(args.dim, args.methods, args.seeds, args.budget, args.protocol,
                             args.sets, args.grid, args.grid_points, xscale=args.xscale)
         out = args.out or f"results/linreg-d{args.dim}"
@@ -195,6 +212,38 @@ def cmd_run(args) -> int:
             log(f"wrote {path}")
     if log:
         log(f"wrote {out}/curves.csv and {out}/runs.csv")
+    return 0
+
+
+def _run_lqr_cmd(args) -> int:
+    import pandas as pd
+
+    from .lqr import aggregate, lqr_config, run_lqr
+    from .plots import plot_lqr
+
+    if args.mnist_dir is not None:
+        raise ConfigError("--mnist-dir", args.mnist_dir, "only for the mnist experiment")
+    for flag, v in (("--grid", args.grid), ("--grid-points", args.grid_points),
+                    ("--xscale", args.xscale)):
+        if v is not None:
+            raise ConfigError(flag, v, "not used by lqr (it reports samples to a threshold)")
+    cfg = lqr_config(args.horizons, args.dim, args.action_dim, args.methods, args.seeds,
+                     args.budget, args.protocol, args.sets)
+    out = args.out or "results/lqr"
+    log = _log(args.quiet)
+    summary = run_lqr(cfg, out, log=log)
+    paths = plot_lqr(out)
+    agg = aggregate(summary)
+    cols = ["method", "horizon", "n", "n_reached", "n_censored", "n_diverged", "mean", "se",
+            "median"]
+    with pd.option_context("display.width", 200, "display.max_columns", 20):
+        print(agg[cols].to_string(index=False, float_format=lambda v: f"{v:,.0f}"))
+    if log:
+        log("mean and se count a run that did not reach the threshold at the budget (a lower "
+            "bound); median only where more than half reached it")
+        for p in paths:
+            log(f"wrote {p}")
+        log(f"wrote {out}/summary.csv, aggregate.csv, systems.csv, curves.csv, runs.csv")
     return 0
 
 
@@ -260,6 +309,16 @@ def cmd_methods(args) -> int:
         print(f"{m.name:<19} {m.level:<10} {m.summary}")
     print("\nlevels: full = sees x and y; action = sees x and its own action's reward; "
           "parameter = sees only the return of proposed parameters")
+    from .lqr.learners import LQR_METHODS
+
+    print(f"\n{'lqr method':<19} summary")
+    for name, (_, _, _, summary) in LQR_METHODS.items():
+        print(f"{name:<19} {summary}")
+    if args.lqr:
+        from .lqr import lqr_config
+
+        cfg = lqr_config(methods=list(LQR_METHODS), seeds=1, protocol=args.protocol)
+        _print_presets(f"lqr d = {cfg.dim}, m = {cfg.action_dim} ({args.protocol})", cfg)
     if args.mnist:
         from .api import mnist_config
         from .problems.mnist import MNIST

@@ -21,10 +21,12 @@ import pandas as pd  # noqa: E402
 # the authors' colours: ars red, reinforce blue, sgd green, n_reinforce black, newton magenta
 COLORS = {"ars_v2t": "tab:red", "ars_v2": "salmon", "ars_v1t": "darkred", "ars_v1": "orange",
           "reinforce": "tab:blue", "sgd": "tab:green", "natural_reinforce": "black",
-          "newton": "magenta"}
+          "newton": "magenta", "ars_v1t_onepoint": "indianred", "exact": "tab:purple",
+          "exact_onepoint": "plum"}
 LABELS = {"ars_v2t": "ARS V2-t", "ars_v2": "ARS V2", "ars_v1t": "ARS V1-t", "ars_v1": "ARS V1",
           "reinforce": "REINFORCE", "sgd": "SGD", "natural_reinforce": "natural REINFORCE",
-          "newton": "Newton"}
+          "newton": "Newton", "ars_v1t_onepoint": "ARS V1-t one-point", "exact": "ExAct",
+          "exact_onepoint": "ExAct one-point"}
 METRIC_LABELS = {"test_loss": "test squared loss", "accuracy": "test accuracy"}
 
 
@@ -103,6 +105,9 @@ def plot_store(root: str | Path, xscale: str | None = None) -> list[Path]:
     out = []
     if df.empty:
         return out
+    if (df["experiment"] == "lqr").any():
+        out += plot_lqr(root)
+        df = df[df["experiment"] != "lqr"]
     protocols = df["protocol"].unique()
     for (exp, dim, protocol), g in df.groupby(["experiment", "dim", "protocol"]):
         suffix = "" if len(protocols) == 1 else f"-{protocol}"
@@ -125,3 +130,113 @@ def _default_xscale(dim: int) -> str:
 
     fig = load_preset("linreg").get("figure", {}).get(f"d{dim}", {})
     return fig.get("xscale", "log")
+
+
+# ---------------------------------------------------------------------------------------
+# LQG (PROTOCOL 5A.6): samples to within 5% of J* against the horizon
+
+
+def plot_lqr_samples(agg: pd.DataFrame, path: str | Path, title: str = "",
+                     budget: int | None = None) -> Path:
+    """Mean +- standard error of the samples to threshold against H, log y.
+
+    Where some runs did not reach the threshold they enter at the budget, so the mean
+    is a lower bound: such points are hollow and the legend counts the censored runs."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=110)
+    for method, g in agg.groupby("method", sort=False):
+        g = g.sort_values("horizon")
+        color = COLORS.get(method)
+        n_cens = int(g["n_censored"].sum() + g["n_diverged"].sum())
+        n_runs = int(g["n"].sum())
+        label = LABELS.get(method, method)
+        if n_cens:
+            label += f" ({n_cens}/{n_runs} runs not reached)"
+        h, m, se = (g[c].to_numpy(float) for c in ("horizon", "mean", "se"))
+        ax.plot(h, m, color=color, lw=1.6, label=label)
+        ax.fill_between(h, np.maximum(m - se, 1), m + se, color=color, alpha=0.2, lw=0)
+        full = ~g["mean_is_lower_bound"].to_numpy(bool)
+        ax.scatter(h[full], m[full], color=color, s=22, zorder=3)
+        ax.scatter(h[~full], m[~full], facecolors="white", edgecolors=color, s=30, zorder=3)
+    if budget:
+        ax.axhline(budget, color="gray", ls=":", lw=1)
+        ax.text(ax.get_xlim()[0], budget, " budget", va="bottom", fontsize=7, color="gray")
+    ax.set_yscale("log")
+    ax.set_xlabel("horizon H")
+    ax.set_ylabel("samples to within 5% of J* (env steps)")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_lqr_costs(curves: pd.DataFrame, path: str | Path, title: str = "",
+                   threshold: float = 0.05) -> Path:
+    """(J(K) - J*) / J* before every update against samples for one H; one thin line per
+    seed (each ends where it reached the threshold, ran out of budget or diverged)."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=110)
+    for method, g in curves.groupby("method", sort=False):
+        color = COLORS.get(method)
+        first = True
+        for _, r in g.groupby("seed"):
+            gap = (r["value"].to_numpy(float) - r["optimal_cost"].to_numpy(float)) \
+                / r["optimal_cost"].to_numpy(float)
+            x = r["samples"].to_numpy(float)
+            ok = np.isfinite(gap) & (gap > 0)
+            ax.plot(x[ok], gap[ok], color=color, lw=0.9, alpha=0.7,
+                    label=LABELS.get(method, method) if first else None)
+            first = False
+    ax.axhline(threshold, color="gray", ls="--", lw=1)
+    step = curves.loc[curves["samples"] > 0, "samples"]
+    ax.set_xscale("symlog", linthresh=float(step.min()) if len(step) else 1.0)
+    ax.set_yscale("log")
+    ax.set_xlabel("samples (env steps; symlog: K0 is at 0)")
+    ax.set_ylabel("(J(K) - J*) / J*")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _save(fig, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_lqr(root: str | Path) -> list[Path]:
+    """``lqr[-PROTOCOL].png`` and ``lqr_cost_H{H}[-PROTOCOL].png`` from a store."""
+    from .lqr.experiment import aggregate, summary_table
+    from .store import Store
+
+    root = Path(root)
+    store = Store(root)
+    summary = summary_table(store)
+    if summary.empty:
+        return []
+    curves = store.curves()
+    curves = curves[curves["experiment"] == "lqr"]
+    out = []
+    protocols = summary["protocol"].unique()
+    for (protocol, dim, m), g in summary.groupby(["protocol", "dim", "action_dim"]):
+        suffix = "" if len(protocols) == 1 else f"-{protocol}"
+        agg = aggregate(g)
+        n_seeds = g["seed"].nunique()
+        budget = int(g["budget"].max())
+        what = f"LQG d = {dim}" + (f", m = {m}" if m != 1 else "")
+        out.append(plot_lqr_samples(
+            agg, root / f"lqr{suffix}.png", budget=budget,
+            title=f"{what}: samples to 5% of J* ({protocol}, mean $\\pm$ SE, {n_seeds} seeds;"
+                  "\nhollow = some runs censored at the budget: a lower bound)"))
+        hs = sorted(g["horizon"].unique())
+        h = 40 if 40 in hs else hs[0]
+        c = curves[(curves["protocol"] == protocol) & (curves["horizon"] == h)
+                   & (curves["dim"] == dim)]
+        if not c.empty:
+            out.append(plot_lqr_costs(c, root / f"lqr_cost_H{h}{suffix}.png",
+                                      title=f"{what}, H = {h}: cost gap before every update "
+                                            f"({protocol})"))
+    return out

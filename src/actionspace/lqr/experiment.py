@@ -279,15 +279,18 @@ def systems_table(cfg: LQRConfig, systems, j_star_all, rho, max_eig) -> pd.DataF
     return pd.DataFrame(rows)
 
 
-def run_lqr(cfg: LQRConfig, out: str | Path, log: Callable[[str], None] | None = None,
-            progress: Callable | None = None) -> pd.DataFrame:
-    """Run the sweep (skipping finished runs in ``out``); write tables; return summary."""
+def run_lqr(cfg: LQRConfig, out: str | Path,
+            log: Callable[[str], None] | None = None) -> pd.DataFrame:
+    """Run the sweep (skipping finished runs in ``out``); write tables; return summary.
+
+    Each (method, horizon) batch is written as soon as it finishes, so an interruption
+    loses at most the batch in flight; rerunning the same command resumes."""
     cfg.validate()
     with rng.use(cfg.rng):
-        return _run_lqr(cfg, Path(out), log or (lambda s: None), progress)
+        return _run_lqr(cfg, Path(out), log or (lambda s: None))
 
 
-def _run_lqr(cfg: LQRConfig, out: Path, say, progress) -> pd.DataFrame:
+def _run_lqr(cfg: LQRConfig, out: Path, say) -> pd.DataFrame:
     from ..api import versions
 
     store = Store(out)
@@ -298,9 +301,6 @@ def _run_lqr(cfg: LQRConfig, out: Path, say, progress) -> pd.DataFrame:
     sys_tab = systems_table(cfg, systems, j_star_all, rho, max_eig)
     atomic_write_text(out / "systems.csv", sys_tab.to_csv(index=False))
     say(_q24_line(sys_tab, cfg))
-    total = len(cfg.methods) * len(cfg.horizons)
-    done_batches = 0
-    tick = progress("lqr sweep", len(cfg.seeds), total) if progress else None
     for method, hp in cfg.methods.items():
         learner = build_learner(method, hp, cfg.protocol)
         max_checks = max(cfg.budget // learner.samples_per_update(h) for h in cfg.horizons) + 1
@@ -350,9 +350,6 @@ def _run_lqr(cfg: LQRConfig, out: Path, say, progress) -> pd.DataFrame:
                     + (f", diverged {int(bad.sum())}" if bad.any() else ""))
             else:
                 say(f"{method} H={h}: all {len(cfg.seeds)} seeds already finished, skipped")
-            done_batches += 1
-            if tick:
-                tick(done_batches, total)
     store.write_tables()
     summary = summary_table(store, cfg)
     atomic_write_text(out / "summary.csv", summary.to_csv(index=False))

@@ -105,7 +105,8 @@ class Reinforce:
     def samples_per_update(self, H):
         return self.hp.trajectories * H
 
-    def update(self, state: ReinforceState, sys: LQRSystem, key_alg, key_env, H):
+    def gradient(self, state: ReinforceState, sys: LQRSystem, key_alg, key_env, H):
+        """The ascent estimate (g_K, g_log_std) from one fresh batch, and its samples."""
         n, p = self.hp.trajectories, self.p
         K, log_std = state.K, state.log_std
         std = jnp.exp(log_std)
@@ -137,10 +138,15 @@ class Reinforce:
         gK = jnp.einsum("n,nmd->md", w, sK) - (jnp.sum(cK, 0) if to_go else 0.0)
         gs = jnp.einsum("n,nm->m", w, ss) - (jnp.sum(cs, 0) if to_go else 0.0)
         denom = n * H if p.reinforce_average == "steps" else n
-        grads = (-gK / denom, -gs / denom)  # Adam minimises: negate the ascent direction
-        upd, opt_state = self.opt.update(grads, state.opt_state, (K, log_std))
-        K, log_std = optax.apply_updates((K, log_std), upd)
-        return ReinforceState(K, log_std, opt_state), n * H
+        return gK / denom, gs / denom, n * H
+
+    def update(self, state: ReinforceState, sys: LQRSystem, key_alg, key_env, H):
+        gK, gs, samples = self.gradient(state, sys, key_alg, key_env, H)
+        params = (state.K, state.log_std)
+        # Adam minimises: negate the ascent direction (PROTOCOL 5A.2)
+        upd, opt_state = self.opt.update((-gK, -gs), state.opt_state, params)
+        K, log_std = optax.apply_updates(params, upd)
+        return ReinforceState(K, log_std, opt_state), samples
 
 
 class ExAct:

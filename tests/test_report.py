@@ -4,15 +4,16 @@ import re
 
 import pandas as pd
 
-from actionspace.report import mean_at, ordering_check, reproduce
+from actionspace.report import lqr_checks, mean_at, ordering_check, reproduce
 
 
 def test_reproduce_builds_the_report(tmp_path):
     path = reproduce(tmp_path, protocol="faithful", sizes={6: (2, 3000)}, mnist=(2, 5000),
-                     mnist_points=5)
+                     mnist_points=5, lqr=(2, (3, 6)), lqr_dim=5, lqr_budget=3000)
     text = path.read_text()
     figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
-    assert figures == ["linreg-d6-faithful.png", "mnist-faithful.png"]
+    assert figures == ["linreg-d6-faithful.png", "mnist-faithful.png", "lqr-faithful.png",
+                       "lqr_cost_H3-faithful.png"]
     for f in figures:
         assert (tmp_path / f).stat().st_size > 1000
     summary = pd.read_csv(tmp_path / "summary.csv")
@@ -23,6 +24,31 @@ def test_reproduce_builds_the_report(tmp_path):
     assert "Versions:" in text and "## Final metrics" in text
     assert "ARS V2-t < REINFORCE < SGD" in text
     assert "| SGD (published) | 0.8 |" in text  # PROTOCOL 7: 0.80 at 5,000 samples
+    assert "REINFORCE needs fewer samples than ARS V1-t for every H <= 40" in text
+    assert "K = 0 is already within" in text
+    lqr = pd.read_csv(tmp_path / "lqr" / "summary.csv")
+    assert len(lqr) == 3 * 2 * 2 and set(lqr.horizon) == {3, 6}
+
+
+def test_lqr_checks_on_hand_made_tables():
+    def agg(rows):
+        return pd.DataFrame([{"method": m, "horizon": h, "n": 10, "n_reached": nr,
+                              "mean": mean, "se": se, "median": med}
+                             for m, h, nr, mean, se, med in rows])
+
+    good = agg([("reinforce", 10, 10, 100, 5, 90), ("ars_v1t", 10, 10, 500, 5, 480),
+                ("reinforce", 160, 7, 9e4, 9e3, float("nan")),
+                ("ars_v1t", 160, 10, 2e4, 1e3, 2e4)])
+    checks = lqr_checks(good)
+    assert checks[0].startswith("REINFORCE needs fewer samples than ARS V1-t") and \
+        ": holds; by median: holds" in checks[0]
+    assert "3 of 20" in checks[1]
+    assert "failing in some run: holds" in checks[2]
+    bad = agg([("reinforce", 10, 10, 600, 5, 600), ("ars_v1t", 10, 10, 500, 5, 480),
+               ("reinforce", 160, 10, 1e3, 9, 1e3), ("ars_v1t", 160, 10, 2e4, 1e3, 2e4)])
+    checks = lqr_checks(bad)
+    assert ": does not hold; by median: does not hold" in checks[0]
+    assert "failing in some run: does not hold" in checks[2]
 
 
 def _table(values):

@@ -27,6 +27,9 @@ PAPER = {10: (10, 300_000), 100: (10, 300_000), 1000: (10, 300_000)}
 QUICK_MNIST = (2, 20_000)
 PAPER_MNIST = (10, 1_000_000)
 QUICK_MNIST_POINTS = 50  # the issue's minimum: evaluation is most of a quick run's cost
+# LQG (seeds, horizons): quick keeps five horizons; paper is the figure's nine and 10 seeds
+QUICK_LQR = (5, (10, 20, 40, 80, 160))
+PAPER_LQR = (10, (10, 20, 40, 60, 80, 100, 120, 140, 160))
 
 
 def mean_at(df: pd.DataFrame, samples: float) -> tuple[float, float, int]:
@@ -103,11 +106,15 @@ def final_table(df: pd.DataFrame) -> pd.DataFrame:
 
 def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "both",
               progress=None, log=None, sizes: dict | None = None,
-              mnist: tuple[int, int] | None = None, mnist_points: int | None = None) -> Path:
+              mnist: tuple[int, int] | None = None, mnist_points: int | None = None,
+              lqr: tuple[int, tuple[int, ...]] | None = None,
+              lqr_dim: int | None = None, lqr_budget: int | None = None) -> Path:
     """Run every experiment; write figures, ``summary.csv`` and ``report.md`` into ``out``.
 
     ``sizes`` maps linreg d -> (seeds, budget); ``mnist`` is (seeds, budget), or (0, 0)
-    to leave MNIST out; ``mnist_points`` its number of evaluation points (preset: 100)."""
+    to leave MNIST out; ``mnist_points`` its number of evaluation points (preset: 100);
+    ``lqr`` is (seeds, horizons), or (0, ()) to leave LQG out; ``lqr_dim`` its state
+    dimension and ``lqr_budget`` its censoring budget (preset: 100, 100,000)."""
     out = Path(out)
     t0 = time.time()
     sizes = sizes or (QUICK if quick else PAPER)
@@ -151,12 +158,140 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
         ms.insert(0, "experiment", "mnist")
         summary = pd.concat([summary, ms], ignore_index=True)
     atomic_write_text(out / "summary.csv", summary.to_csv(index=False))
+    lqr = lqr or (QUICK_LQR if quick else PAPER_LQR)
+    lqr_parts = None
+    if lqr[0] > 0:
+        lqr_parts = _run_lqr_section(out, protocols, lqr, lqr_dim, lqr_budget, log)
     wall = time.time() - t0
     report = _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir)
     report += _mnist_md(mnist_df, mnist_figs, protocols)
+    if lqr_parts is not None:
+        report += _lqr_md(*lqr_parts)
     path = out / "report.md"
     atomic_write_text(path, report)
     return path
+
+
+def _run_lqr_section(out: Path, protocols, lqr, dim, budget, log):
+    from .lqr import aggregate, lqr_config, run_lqr
+    from .plots import plot_lqr_costs, plot_lqr_samples
+
+    seeds, horizons = lqr
+    store_dir = out / "lqr"
+    results = {}
+    for proto in protocols:
+        cfg = lqr_config(list(horizons), dim, seeds=seeds, budget=budget, protocol=proto)
+        if log:
+            log(f"== lqr d = {cfg.dim}, {proto}: {seeds} seeds, H = "
+                f"{', '.join(map(str, cfg.horizons))}, budget {cfg.budget:,}")
+        summary = run_lqr(cfg, store_dir, log=log)
+        agg = aggregate(summary)
+        systems = pd.read_csv(store_dir / "systems.csv")
+        curves = Store(store_dir).curves()
+        curves = curves[(curves.protocol == proto) & (curves.horizon == cfg.curve_horizon)]
+        fig = plot_lqr_samples(agg, out / f"lqr-{proto}.png", budget=cfg.budget,
+                               title=f"LQG d = {cfg.dim}: samples to 5% of J* ({proto}, mean "
+                                     f"$\\pm$ SE, {seeds} seeds;\nhollow = some runs censored "
+                                     "at the budget: a lower bound)")
+        cost_fig = plot_lqr_costs(curves, out / f"lqr_cost_H{cfg.curve_horizon}-{proto}.png",
+                                  threshold=cfg.protocol.threshold,
+                                  title=f"LQG d = {cfg.dim}, H = {cfg.curve_horizon}: cost gap "
+                                        f"before every update ({proto})")
+        results[proto] = (cfg, summary, agg, systems, fig, cost_fig)
+    return results, store_dir
+
+
+def _cell_lqr(row) -> str:
+    lb = "≥ " if row["mean_is_lower_bound"] else ""
+    med = "n/a" if math.isnan(row["median"]) else f"{row['median']:,.0f}"
+    return (f"{lb}{row['mean']:,.0f} ± {row['se']:,.0f} (med {med}; "
+            f"{row['n_reached']}/{row['n']})")
+
+
+def lqr_checks(agg: pd.DataFrame, ars: str = "ars_v1t", rf: str = "reinforce") -> list[str]:
+    """The paper's LQG claims (section III-C), each computed from the aggregate table."""
+    out = []
+    a = agg[agg.method == ars].set_index("horizon")
+    r = agg[agg.method == rf].set_index("horizon")
+    hs = sorted(set(a.index) & set(r.index))
+    if not hs:
+        return ["LQG checks: not run (ARS V1-t or REINFORCE missing)"]
+    small = [h for h in hs if h <= 40]
+    if small:
+        ok = all(r.loc[h, "mean"] < a.loc[h, "mean"] for h in small)
+        okm = all(_lt(r.loc[h, "median"], a.loc[h, "median"]) for h in small)
+        out.append(f"REINFORCE needs fewer samples than ARS V1-t for every H <= 40 (mean, "
+                   f"censored at the budget): {'holds' if ok else 'does not hold'}; by "
+                   f"median: {'holds' if okm else 'does not hold'} ("
+                   + "; ".join(f"H = {h}: {r.loc[h, 'mean']:,.0f} vs {a.loc[h, 'mean']:,.0f}"
+                               for h in small) + ")")
+    lo, hi = hs[0], hs[-1]
+    out.append(f"REINFORCE's spread across seeds (standard error) at H = {lo} / {hi}: "
+               f"{r.loc[lo, 'se']:,.0f} / {r.loc[hi, 'se']:,.0f}; ARS V1-t: "
+               f"{a.loc[lo, 'se']:,.0f} / {a.loc[hi, 'se']:,.0f}; runs of REINFORCE not "
+               f"reaching 5% over all H: {int(r['n'].sum() - r['n_reached'].sum())} of "
+               f"{int(r['n'].sum())} (ARS V1-t: {int(a['n'].sum() - a['n_reached'].sum())})")
+    ahead = a.loc[hi, "mean"] < r.loc[hi, "mean"]
+    hit = r.loc[hi, "n_reached"] < r.loc[hi, "n"]
+    out.append(f"At H = {hi}, ARS V1-t ahead of REINFORCE or REINFORCE failing in some run: "
+               f"{'holds' if (ahead or hit) else 'does not hold'} (ARS "
+               f"{a.loc[hi, 'mean']:,.0f}, REINFORCE {r.loc[hi, 'mean']:,.0f}, REINFORCE "
+               f"reached {int(r.loc[hi, 'n_reached'])}/{int(r.loc[hi, 'n'])})")
+    for m in agg.method.unique():
+        if m in (ars, rf):
+            continue
+        g = agg[agg.method == m].set_index("horizon")
+        out.append(f"{LABELS.get(m, m)} reaches 5% in "
+                   + ", ".join(f"{int(g.loc[h, 'n_reached'])}/{int(g.loc[h, 'n'])} at H = {h}"
+                               for h in g.index))
+    return out
+
+
+def _lt(x: float, y: float) -> bool:
+    """x < y where NaN (a median unknown because of censoring) is +infinity."""
+    x = math.inf if math.isnan(x) else x
+    y = math.inf if math.isnan(y) else y
+    return x < y
+
+
+def _lqr_md(results: dict, store_dir: Path) -> str:
+    lines = ["", "## LQG: samples to within 5% of the optimum against the horizon", ""]
+    for proto, (cfg, _, agg, systems, fig, cost_fig) in results.items():
+        sysp = systems[(systems.protocol == proto) & (systems.dim == cfg.dim)
+                       & (systems.action_dim == cfg.action_dim)
+                       & systems.horizon.isin(cfg.horizons)]
+        p = cfg.protocol
+        lines += [f"### LQG ({proto})", "",
+                  f"d = {cfg.dim}, m = {cfg.action_dim}, R = {p.control_cost:g}, process noise "
+                  f"variance {p.noise_var:g}, J(K) by the {p.policy_cost} covariance recursion "
+                  f"with noise {p.cost_noise}; {len(cfg.seeds)} seeds (a new random system "
+                  f"each), budget {cfg.budget:,} environment steps.  J* = "
+                  f"{sysp.optimal_cost.min():.4g} to {sysp.optimal_cost.max():.4g}; K0 costs "
+                  f"{sysp.k0_gap.min():.3g} to {sysp.k0_gap.max():.3g} times J* above it, the "
+                  f"spectral radius of A + B K0 is {sysp.rho_closed_loop_k0.min():.3f} to "
+                  f"{sysp.rho_closed_loop_k0.max():.3f}, and **K = 0 is already within "
+                  f"{100 * sysp.zero_gap.abs().max():.2g}% of J*** (Q24): the task measures how "
+                  "fast a method removes K0's unstable part.", "",
+                  f"![lqr {proto}]({fig.name})", ""]
+        lines += [f"- {c}" for c in lqr_checks(agg)] + [""]
+        methods = list(dict.fromkeys(agg.method))
+        lines += ["Samples to 5% (mean ± SE over seeds, median, reached / seeds; '≥': some "
+                  "runs did not reach it and count at the budget, so the mean is a lower bound; "
+                  "a median is shown only when more than half reached it):", "",
+                  "| H | " + " | ".join(LABELS.get(m, m) for m in methods) + " |",
+                  "|" + "---|" * (len(methods) + 1)]
+        for h in cfg.horizons:
+            cells = []
+            for m in methods:
+                row = agg[(agg.method == m) & (agg.horizon == h)]
+                cells.append(_cell_lqr(row.iloc[0]) if len(row) else "–")
+            lines.append(f"| {h} | " + " | ".join(cells) + " |")
+        lines += ["", f"![lqr cost {proto}]({cost_fig.name})", ""]
+    lines += ["The paper gives no LQG numbers (no PNG exists; PROTOCOL 7): only the pattern "
+              "checked above.  LQG tables: `lqr/summary.csv` (one row per method, horizon and "
+              "seed), `lqr/aggregate.csv`, `lqr/systems.csv` (J*, J(K0), J(0) per seed and H), "
+              "`lqr/curves.csv` (J(K) before every update).", ""]
+    return "\n".join(lines)
 
 
 def _mnist_md(df: pd.DataFrame, figures, protocols) -> str:

@@ -272,7 +272,9 @@ def systems_table(cfg: LQRConfig, systems, j_star_all, rho, max_eig) -> pd.DataF
         j0 = np.asarray(cost(systems, jnp.zeros_like(systems.K0), h))
         js = np.asarray(j_star_all[:, h - 1])
         for i, s in enumerate(cfg.seeds):
-            rows.append({"seed": s, "horizon": h, "optimal_cost": js[i], "k0_cost": jk0[i],
+            rows.append({"protocol": cfg.protocol_name, "dim": cfg.dim,
+                         "action_dim": cfg.action_dim, "seed": s, "horizon": h,
+                         "optimal_cost": js[i], "k0_cost": jk0[i],
                          "zero_cost": j0[i], "zero_gap": (j0[i] - js[i]) / js[i],
                          "k0_gap": (jk0[i] - js[i]) / js[i],
                          "rho_closed_loop_k0": float(rho[i]), "max_eig_A": float(max_eig[i])})
@@ -299,7 +301,8 @@ def _run_lqr(cfg: LQRConfig, out: Path, say) -> pd.DataFrame:
     systems, j_star_all, rho, max_eig = build_systems(kds, cfg.dim, cfg.action_dim,
                                                       cfg.protocol, h_max)
     sys_tab = systems_table(cfg, systems, j_star_all, rho, max_eig)
-    atomic_write_text(out / "systems.csv", sys_tab.to_csv(index=False))
+    _merge_csv(out / "systems.csv", sys_tab,
+               ["protocol", "dim", "action_dim", "seed", "horizon"])
     say(_q24_line(sys_tab, cfg))
     for method, hp in cfg.methods.items():
         learner = build_learner(method, hp, cfg.protocol)
@@ -351,11 +354,21 @@ def _run_lqr(cfg: LQRConfig, out: Path, say) -> pd.DataFrame:
             else:
                 say(f"{method} H={h}: all {len(cfg.seeds)} seeds already finished, skipped")
     store.write_tables()
-    summary = summary_table(store, cfg)
-    atomic_write_text(out / "summary.csv", summary.to_csv(index=False))
-    agg = aggregate(summary, cfg.budget)
-    atomic_write_text(out / "aggregate.csv", agg.to_csv(index=False))
-    return summary
+    everything = summary_table(store)  # the files cover every run in the store
+    atomic_write_text(out / "summary.csv", everything.to_csv(index=False))
+    atomic_write_text(out / "aggregate.csv", aggregate(everything).to_csv(index=False))
+    return summary_table(store, cfg)
+
+
+def _merge_csv(path: Path, new: pd.DataFrame, key: list[str]) -> None:
+    """Write ``new`` into ``path``, replacing the rows with the same ``key``."""
+    if path.exists():
+        old = pd.read_csv(path)
+        if set(key) <= set(old.columns):
+            keys = set(map(tuple, new[key].to_numpy().tolist()))
+            keep = [tuple(r) not in keys for r in old[key].to_numpy().tolist()]
+            new = pd.concat([old[keep], new], ignore_index=True)
+    atomic_write_text(path, new.to_csv(index=False))
 
 
 def _q24_line(sys_tab: pd.DataFrame, cfg: LQRConfig) -> str:
@@ -392,17 +405,18 @@ def summary_table(store: Store, cfg: LQRConfig | None = None) -> pd.DataFrame:
             "updates": r["updates"], "samples_per_update": r["samples_per_update"],
             "optimal_cost": r["optimal_cost"], "final_cost": last,
             "final_gap": (last - r["optimal_cost"]) / r["optimal_cost"],
-            "wall_s": r["wall_s"],
+            "max_gap": (max(vals) - r["optimal_cost"]) / r["optimal_cost"] if vals else math.nan,
+            "wall_s": r["wall_s"], "config": r["config_hash"],
         })
     cols = ["protocol", "method", "dim", "action_dim", "horizon", "seed", "status", "censored",
             "samples_to_threshold", "samples_used", "budget", "updates", "samples_per_update",
-            "optimal_cost", "final_cost", "final_gap", "wall_s"]
+            "optimal_cost", "final_cost", "final_gap", "max_gap", "wall_s", "config"]
     df = pd.DataFrame(rows, columns=cols)
     return df.sort_values(["protocol", "method", "horizon", "seed"], ignore_index=True)
 
 
-def aggregate(summary: pd.DataFrame, budget: int | None = None) -> pd.DataFrame:
-    """Per (protocol, method, horizon): counts by status and the samples statistics.
+def aggregate(summary: pd.DataFrame) -> pd.DataFrame:
+    """Per (protocol, method, dim, horizon, config): counts by status and statistics.
 
     A run that did not reach the threshold (censored or diverged) enters ``mean`` and
     ``se`` at the budget, so wherever ``n_censored`` > 0 they are lower bounds
@@ -410,14 +424,17 @@ def aggregate(summary: pd.DataFrame, budget: int | None = None) -> pd.DataFrame:
     runs reached the threshold (a censored median is unknown), ``mean_reached`` only
     over the runs that reached it."""
     rows = []
-    for (proto, method, h), g in summary.groupby(["protocol", "method", "horizon"]):
+    keys = [k for k in ("protocol", "method", "dim", "action_dim", "horizon", "config")
+            if k in summary.columns]
+    for vals, g in summary.groupby(keys, sort=False):
+        key = dict(zip(keys, vals))
         cap = g["budget"].astype(float)
         val = np.where(g["status"] == "reached", g["samples_to_threshold"].astype(float), cap)
         n = len(g)
         ok = g["status"] == "reached"
         med = float(np.median(val)) if ok.sum() > n / 2 else math.nan
         rows.append({
-            "protocol": proto, "method": method, "horizon": int(h), "n": n,
+            **key, "n": n,
             "n_reached": int(ok.sum()), "n_censored": int((g["status"] == "censored").sum()),
             "n_diverged": int((g["status"] == "diverged").sum()),
             "censored_fraction": float(1 - ok.mean()),

@@ -32,10 +32,16 @@ figures: reproduce
 	cp results/linreg-d*-faithful.png docs/
 	$(BIN)/actionspace run mnist --seeds 3 --budget 200000 --out results/mnist-accept --quiet
 	cp results/mnist-accept/mnist.png docs/mnist-faithful-3seeds.png
+	$(BIN)/actionspace run lqr --out results/lqr-faithful --quiet
+	cp results/lqr-faithful/lqr.png docs/lqr-faithful.png
+	cp results/lqr-faithful/lqr_cost_H40.png docs/lqr-cost-H40-faithful.png
+	$(BIN)/actionspace run lqr --protocol corrected --out results/lqr-corrected --quiet
+	cp results/lqr-corrected/lqr.png docs/lqr-corrected.png
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_linreg.py --out benchmarks/latest.csv
 	$(BIN)/python benchmarks/bench_mnist.py --out benchmarks/mnist_latest.csv
+	$(BIN)/python benchmarks/bench_lqr.py --out benchmarks/lqr_latest.csv
 
 clean:
 	rm -rf results .pytest_cache .ruff_cache .cache

@@ -42,7 +42,7 @@ def test_lqr_checks_on_hand_made_tables():
     checks = lqr_checks(good)
     assert checks[0].startswith("REINFORCE needs fewer samples than ARS V1-t") and \
         ": holds; by median: holds" in checks[0]
-    assert "3 of 20" in checks[1]
+    assert "REINFORCE 3 of 20" in checks[1] and "REINFORCE 5 / 9,000" in checks[1]
     assert "failing in some run: holds" in checks[2]
     bad = agg([("reinforce", 10, 10, 600, 5, 600), ("ars_v1t", 10, 10, 500, 5, 480),
                ("reinforce", 160, 10, 1e3, 9, 1e3), ("ars_v1t", 160, 10, 2e4, 1e3, 2e4)])

@@ -225,12 +225,14 @@ def lqr_checks(agg: pd.DataFrame, ars: str = "ars_v1t", rf: str = "reinforce") -
                    f"median: {'holds' if okm else 'does not hold'} ("
                    + "; ".join(f"H = {h}: {r.loc[h, 'mean']:,.0f} vs {a.loc[h, 'mean']:,.0f}"
                                for h in small) + ")")
-    lo, hi = hs[0], hs[-1]
-    out.append(f"REINFORCE's spread across seeds (standard error) at H = {lo} / {hi}: "
-               f"{r.loc[lo, 'se']:,.0f} / {r.loc[hi, 'se']:,.0f}; ARS V1-t: "
-               f"{a.loc[lo, 'se']:,.0f} / {a.loc[hi, 'se']:,.0f}; runs of REINFORCE not "
-               f"reaching 5% over all H: {int(r['n'].sum() - r['n_reached'].sum())} of "
-               f"{int(r['n'].sum())} (ARS V1-t: {int(a['n'].sum() - a['n_reached'].sum())})")
+    hi = hs[-1]
+    out.append("Spread across seeds (standard error, unreached runs at the budget) by H = "
+               + " / ".join(str(h) for h in hs) + ": REINFORCE "
+               + " / ".join(f"{r.loc[h, 'se']:,.0f}" for h in hs) + "; ARS V1-t "
+               + " / ".join(f"{a.loc[h, 'se']:,.0f}" for h in hs)
+               + f"; runs not reaching 5% over all H: REINFORCE "
+               f"{int(r['n'].sum() - r['n_reached'].sum())} of {int(r['n'].sum())}, ARS V1-t "
+               f"{int(a['n'].sum() - a['n_reached'].sum())} of {int(a['n'].sum())}")
     ahead = a.loc[hi, "mean"] < r.loc[hi, "mean"]
     hit = r.loc[hi, "n_reached"] < r.loc[hi, "n"]
     out.append(f"At H = {hi}, ARS V1-t ahead of REINFORCE or REINFORCE failing in some run: "
@@ -266,8 +268,8 @@ def _lqr_md(results: dict, store_dir: Path) -> str:
                   f"variance {p.noise_var:g}, J(K) by the {p.policy_cost} covariance recursion "
                   f"with noise {p.cost_noise}; {len(cfg.seeds)} seeds (a new random system "
                   f"each), budget {cfg.budget:,} environment steps.  J* = "
-                  f"{sysp.optimal_cost.min():.4g} to {sysp.optimal_cost.max():.4g}; K0 costs "
-                  f"{sysp.k0_gap.min():.3g} to {sysp.k0_gap.max():.3g} times J* above it, the "
+                  f"{sysp.optimal_cost.min():.4g} to {sysp.optimal_cost.max():.4g}; (J(K0) - J*) / "
+                  f"J* = {sysp.k0_gap.min():.3g} to {sysp.k0_gap.max():.3g}, the "
                   f"spectral radius of A + B K0 is {sysp.rho_closed_loop_k0.min():.3f} to "
                   f"{sysp.rho_closed_loop_k0.max():.3f}, and **K = 0 is already within "
                   f"{100 * sysp.zero_gap.abs().max():.2g}% of J*** (Q24): the task measures how "

@@ -62,7 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "interrupted ones resume.  Writes curves.csv, runs.csv, "
                                    "runs/**.json and the figure into --out.",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    r.add_argument("experiment", choices=["linreg", "mnist", "lqr"], help="which experiment")
+    r.add_argument("experiment", choices=["linreg", "mnist", "lqr", "regret"],
+                   help="which experiment")
     r.add_argument("--dim", type=_int, default=None,
                    help="linreg: input dimension d (default 100; presets exist for 10, 100, "
                         "1000, other d use the nearest); lqr: state dimension (default 100)")
@@ -70,6 +71,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="lqr: horizons (default 10,20,40,...,160)")
     r.add_argument("--action-dim", type=_int, default=None,
                    help="lqr: action dimension m (default 1)")
+    r.add_argument("--dims", default=None, metavar="D1,D2,...",
+                   help="regret: dimensions (default 10,30,100,300,1000)")
+    r.add_argument("--rounds", default=None, metavar="T1,T2,...",
+                   help="regret: horizons T, multiples of 1000 (default 1e3,3e3,...,1e6)")
+    r.add_argument("--target", type=float, default=None,
+                   help="regret: the average regret for 'rounds to target' (default 0.02)")
     r.add_argument("--mnist-dir", default=None, metavar="DIR",
                    help="mnist: read the four official IDX files (gzipped or not) from DIR "
                         "or DIR/MNIST/raw; default: the built-in 5,000-image subset")
@@ -187,8 +194,15 @@ def cmd_run(args) -> int:
         for flag, v in (("--horizons", args.horizons), ("--action-dim", args.action_dim)):
             if v is not None:
                 raise ConfigError(flag, v, "only for the lqr experiment")
+    if args.experiment != "regret":
+        for flag, v in (("--dims", args.dims), ("--rounds", args.rounds),
+                        ("--target", args.target)):
+            if v is not None:
+                raise ConfigError(flag, v, "only for the regret experiment")
     if args.experiment == "lqr":
         return _run_lqr_cmd(args)
+    if args.experiment == "regret":
+        return _run_regret_cmd(args)
     if args.experiment == "mnist":
         cfg = mnist_config(args.methods, args.seeds, args.budget, args.protocol, args.sets,
                            args.grid, args.grid_points, xscale=args.xscale,
@@ -244,6 +258,56 @@ def _run_lqr_cmd(args) -> int:
         for p in paths:
             log(f"wrote {p}")
         log(f"wrote {out}/summary.csv, aggregate.csv, systems.csv, curves.csv, runs.csv")
+    return 0
+
+
+def _int_csv(flag: str, text: str | None):
+    if text is None:
+        return None
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(flag, text, "expected a comma list of integers") from None
+    if not all(v.is_integer() for v in vals):
+        raise ConfigError(flag, text, "expected a comma list of integers")
+    return tuple(int(v) for v in vals)
+
+
+def _run_regret_cmd(args) -> int:
+    import dataclasses
+
+    import pandas as pd
+
+    from .config import evaluation_seeds
+    from .theory.regret import RegretConfig, run_regret
+
+    for flag, v in (("--dim", args.dim), ("--budget", args.budget), ("--methods", args.methods),
+                    ("--grid", args.grid), ("--grid-points", args.grid_points),
+                    ("--xscale", args.xscale), ("--mnist-dir", args.mnist_dir)):
+        if v is not None:
+            raise ConfigError(flag, v, "not used by regret (see --dims, --rounds, --target)")
+    if args.protocol != "faithful" or args.sets:
+        raise ConfigError("--protocol/--set", args.protocol, "regret has no protocol: the "
+                                                             "paper runs no such code")
+    seeds = evaluation_seeds(args.seeds) if isinstance(args.seeds, int) else tuple(args.seeds)
+    cfg = RegretConfig(seeds=seeds)
+    kw = {}
+    if args.dims is not None:
+        kw["dims"] = _int_csv("--dims", args.dims)
+    if args.rounds is not None:
+        kw["rounds"] = _int_csv("--rounds", args.rounds)
+    if args.target is not None:
+        kw["target"] = args.target
+    cfg = dataclasses.replace(cfg, **kw)
+    out = args.out or "results/regret"
+    summary = run_regret(cfg, out, log=_log(args.quiet))
+    cols = ["fit", "method", "metric", "dim", "measured", "lo", "hi", "theory", "verdict"]
+    show = summary[summary.metric == "regret_played"][cols]
+    with pd.option_context("display.width", 200, "display.max_colwidth", 60):
+        print(show.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    if not args.quiet:
+        print(f"wrote {out}/curves.csv, summary.csv, constants.json and the figures",
+              file=sys.stderr)
     return 0
 
 

@@ -1,0 +1,221 @@
+"""Experiment ``regret``: the appendix's online learners, measured against its theorems.
+
+For each d, all seeds run as one vmapped pass over the stream (``online.run_all``),
+every learner and every horizon T of the grid at once.  The comparator is the best
+fixed w in the ball on each realised prefix, computed exactly.  Outputs in ``out``:
+
+* ``curves.csv``: experiment ``regret``, method, seed, ``samples`` = T (rounds),
+  ``dim``, metric ``regret`` (the centres w_t) and ``regret_played`` (the points
+  played), value; plus the theorem's bound at that T as ``bound``;
+* ``summary.csv``: one row per fitted exponent (regret against T per d, regret at the
+  largest T against d, rounds to an average regret ``target`` against d), the
+  measured slope with a 95% bootstrap interval over seeds, and the theory's exponent;
+* ``regret_vs_T.png``, ``regret_vs_d.png``, ``rounds_vs_d.png``; ``constants.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import jax
+import numpy as np
+import pandas as pd
+
+from ..config import ConfigError, evaluation_seeds
+from ..store import atomic_write_text
+from .fit import bootstrap_slope, first_crossing
+from .online import LEARNERS, THEORY, StreamParams, best_in_ball, bound, make_stream, run_all
+
+KEY_STREAM, KEY_LEARNER = 0, 1
+DIMS = (10, 30, 100, 300, 1000)
+ROUNDS = (1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000)
+CHUNK = 1000
+
+
+@dataclass(frozen=True)
+class RegretConfig:
+    dims: tuple[int, ...] = DIMS
+    rounds: tuple[int, ...] = ROUNDS
+    seeds: tuple[int, ...] = field(default_factory=lambda: evaluation_seeds(10))
+    learners: tuple[str, ...] = LEARNERS
+    stream: StreamParams = StreamParams()
+    target: float = 0.02  # the average regret (played points) for "rounds to target"
+
+    def validate(self) -> None:
+        if not self.dims or any(not isinstance(d, int) or d < 2 for d in self.dims):
+            raise ConfigError("dims", list(self.dims), "integers >= 2")
+        if len(self.rounds) < 2 or any(not isinstance(t, int) or t < CHUNK or t % CHUNK
+                                       for t in self.rounds):
+            raise ConfigError("rounds", list(self.rounds),
+                              f"at least two horizons, each a multiple of {CHUNK}")
+        if list(self.rounds) != sorted(set(self.rounds)):
+            raise ConfigError("rounds", list(self.rounds), "increasing, without repeats")
+        for m in self.learners:
+            if m not in LEARNERS:
+                raise ConfigError("learners", m, "allowed: " + ", ".join(LEARNERS))
+        if len(set(self.seeds)) != len(self.seeds) or not self.seeds:
+            raise ConfigError("seeds", list(self.seeds), "distinct, at least one")
+        p = self.stream
+        for name, v in (("radius", p.radius), ("feature_norm", p.feature_norm)):
+            if not v > 0:
+                raise ConfigError(f"stream.{name}", v, "must be positive")
+        if not 0 <= p.planted < 1:
+            raise ConfigError("stream.planted", p.planted, "must be in [0, 1)")
+        if not self.target > 0:
+            raise ConfigError("target", self.target, "must be positive")
+
+
+def _compiled(d: int, learners: tuple, rounds: tuple, pt: tuple):
+    return jax.jit(jax.vmap(lambda s, k: run_all(s, k, pt, d, learners, rounds, CHUNK)))
+
+
+def run_regret(cfg: RegretConfig, out: str | Path,
+               log: Callable[[str], None] | None = None) -> pd.DataFrame:
+    """Run every d; write curves.csv, summary.csv, the figures; return the summary."""
+    cfg.validate()
+    say = log or (lambda s: None)
+    out = Path(out)
+    p = cfg.stream
+    pt = (p.radius, p.feature_norm, p.noise, p.planted)
+    rows = []
+    done = _read_done(out / "curves.csv", cfg)
+    for d in cfg.dims:
+        if d in done:
+            say(f"regret d={d}: already in {out}/curves.csv, skipped")
+            rows.append(done[d])
+            continue
+        keys = [jax.random.key(int(s)) for s in cfg.seeds]
+        streams = jax.vmap(lambda k, d=d: make_stream(jax.random.fold_in(k, KEY_STREAM), d, p))(
+            jax.numpy.stack(keys))
+        lkeys = jax.numpy.stack([jax.random.fold_in(k, KEY_LEARNER) for k in keys])
+        t0 = time.time()
+        lp, lc, (S, b, c) = jax.block_until_ready(
+            _compiled(d, cfg.learners, cfg.rounds, pt)(streams, lkeys))
+        S, b, c = np.asarray(S), np.asarray(b), np.asarray(c)
+        t1 = time.time()
+        best = np.array([[best_in_ball(S[i, k], b[i, k], c[i, k], p.radius)[0]
+                          for k in range(len(cfg.rounds))] for i in range(len(cfg.seeds))])
+        say(f"regret d={d}: {len(cfg.seeds)} seeds x {max(cfg.rounds):,} rounds in "
+            f"{t1 - t0:.1f}s, comparators in {time.time() - t1:.1f}s")
+        recs = []
+        for m in cfg.learners:
+            for i, s in enumerate(cfg.seeds):
+                for k, T in enumerate(cfg.rounds):
+                    for metric, arr in (("regret", lc), ("regret_played", lp)):
+                        recs.append({"experiment": "regret", "protocol": "theory",
+                                     "method": m, "seed": int(s), "samples": T,
+                                     "metric": metric,
+                                     "value": float(np.asarray(arr[m])[i, k]) - best[i, k],
+                                     "dim": d, "bound": bound(m, p, d, T),
+                                     "comparator_loss": best[i, k]})
+        df = pd.DataFrame(recs)
+        rows.append(df)
+        curves = pd.concat(rows, ignore_index=True)
+        atomic_write_text(out / "curves.csv", curves.to_csv(index=False))  # after every d
+    curves = pd.concat(rows, ignore_index=True)
+    atomic_write_text(out / "curves.csv", curves.to_csv(index=False))
+    atomic_write_text(out / "constants.json", json.dumps(
+        {"stream": asdict(p), **p.constants(), "target": cfg.target,
+         "seeds": list(cfg.seeds), "rounds": list(cfg.rounds), "dims": list(cfg.dims),
+         "schedules": _schedules(cfg)}, indent=1))
+    summary = exponents(curves, cfg.target)
+    atomic_write_text(out / "summary.csv", summary.to_csv(index=False))
+    from .plots import plot_regret
+
+    for path in plot_regret(curves, summary, out, cfg.target):
+        say(f"wrote {path}")
+    return summary
+
+
+def _schedules(cfg: RegretConfig) -> dict:
+    from .online import schedule
+
+    return {m: {str(d): {str(T): dict(zip(("mu", "delta"), schedule(m, cfg.stream, d, T)))
+                         for T in cfg.rounds} for d in cfg.dims} for m in cfg.learners}
+
+
+def _read_done(path: Path, cfg: RegretConfig) -> dict[int, pd.DataFrame]:
+    """Dimensions already finished in ``path`` with exactly this config's seeds, rounds,
+    learners and bounds (the bound column pins the stream constants)."""
+    if not path.exists():
+        return {}
+    df = pd.read_csv(path)
+    out = {}
+    for d, g in df.groupby("dim"):
+        if d not in cfg.dims:
+            continue
+        ok = (set(g.seed) == set(cfg.seeds) and set(g.samples) == set(cfg.rounds)
+              and set(g.method) == set(cfg.learners))
+        if ok:
+            b = {(m, T): bound(m, cfg.stream, int(d), int(T)) for m in cfg.learners
+                 for T in cfg.rounds}
+            ok = all(math.isclose(r.bound, b[(r.method, r.samples)], rel_tol=1e-9)
+                     for r in g.itertuples())
+        if ok:
+            out[int(d)] = g
+    return out
+
+
+def exponents(curves: pd.DataFrame, target: float) -> pd.DataFrame:
+    """The fitted exponents with bootstrap intervals, beside the theory's."""
+    rows = []
+    for (m, metric), g in curves.groupby(["method", "metric"]):
+        T_max = int(g.samples.max())
+        for d, gd in g.groupby("dim"):
+            wide = gd.pivot_table(index="seed", columns="samples", values="value")
+            est, lo, hi = bootstrap_slope(wide.columns.to_numpy(float), wide.to_numpy(float))
+            rows.append({"fit": "regret vs T", "method": m, "metric": metric, "dim": int(d),
+                         "at": "", "measured": est, "lo": lo, "hi": hi,
+                         "theory": THEORY[m]["T"], "theory_kind": "upper bound"})
+        at = g[g.samples == T_max].pivot_table(index="seed", columns="dim", values="value")
+        if at.shape[1] >= 2:
+            est, lo, hi = bootstrap_slope(at.columns.to_numpy(float), at.to_numpy(float))
+            rows.append({"fit": "regret at T_max vs d", "method": m, "metric": metric,
+                         "dim": "", "at": f"T = {T_max}", "measured": est, "lo": lo, "hi": hi,
+                         "theory": THEORY[m]["d"], "theory_kind": "upper bound"})
+        if metric == "regret_played" and g.dim.nunique() >= 2:
+            dims = sorted(g.dim.unique())
+            cube = np.stack([g[g.dim == d].pivot_table(index="seed", columns="samples",
+                                                       values="value").to_numpy(float)
+                             for d in dims], axis=1)  # (seeds, dims, T)
+            Ts = np.sort(g.samples.unique()).astype(float)
+
+            def rounds_slope(dims_, mean_cube, Ts=Ts):
+                r = [first_crossing(Ts, mean_cube[j] / Ts, target) for j in range(len(dims_))]
+                from .fit import slope
+
+                return slope(dims_, r) if all(np.isfinite(r)) else math.nan
+
+            flat = cube.reshape(cube.shape[0], -1)
+            shape = cube.shape[1:]
+            est, lo, hi = bootstrap_slope(np.asarray(dims, float), flat,
+                                          stat=lambda x, mc, sh=shape: rounds_slope(
+                                              x, mc.reshape(sh)))
+            crossings = [first_crossing(Ts, cube[:, j].mean(0) / Ts, target)
+                         for j in range(len(dims))]
+            rows.append({"fit": "rounds to average regret vs d", "method": m, "metric": metric,
+                         "dim": "", "at": f"target {target:g}; rounds " + ", ".join(
+                             "censored" if not np.isfinite(r) else f"{r:,.0f}"
+                             for r in crossings),
+                         "measured": est, "lo": lo, "hi": hi, "theory": THEORY[m]["rounds"],
+                         "theory_kind": "upper bound (O(d^2 / eps^4) / O(1 / eps^4))"})
+    df = pd.DataFrame(rows)
+    if not df.empty:
+        df["verdict"] = [_verdict(r) for r in df.itertuples()]
+    return df
+
+
+def _verdict(r) -> str:
+    """How a measured exponent sits against the theorem's (an upper bound on the rate)."""
+    if not np.isfinite(r.measured):
+        return "undetermined (some d never reached the target within T_max)"
+    if np.isfinite(r.hi) and r.hi < r.theory:
+        return "below the bound's exponent"
+    if np.isfinite(r.lo) and r.lo > r.theory:
+        return "above the bound's exponent (pre-asymptotic or not covered by the bound)"
+    return "consistent with the bound's exponent"

@@ -1,0 +1,180 @@
+"""The appendix's online learners: hand-computed steps, unbiasedness, projection, the
+exact comparator, the one-pass runner against a plain loop, the exponent fits."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pytest
+
+from actionspace.cli import main
+from actionspace.theory.fit import bootstrap_slope, first_crossing, slope
+from actionspace.theory.online import (
+    LEARNERS,
+    StreamParams,
+    best_in_ball,
+    make_stream,
+    project,
+    run_all,
+    schedule,
+    step,
+    stream_chunk,
+    unit_sphere,
+)
+
+P = StreamParams()
+
+
+def test_ogd_bgd_rsas_steps_by_hand():
+    w = np.array([0.3, -0.2, 0.1])
+    x = np.array([0.6, 0.0, 0.8])
+    y = 0.25
+    r = w @ x - y  # -0.07
+    mu, delta, t = 0.4, 0.5, 3
+    w1, lp, lc = step("ogd", jnp.asarray(w), jnp.asarray(x), y, None, t, mu, 0.0, 1.0)
+    np.testing.assert_allclose(w1, w - mu / np.sqrt(t + 1) * r * x)
+    assert lp == lc == pytest.approx(r**2)
+    u = np.array([0.0, 1.0, 0.0])
+    w1, lp, lc = step("bgd", jnp.asarray(w), jnp.asarray(x), y, jnp.asarray(u), t, mu, delta,
+                      1.0)
+    played = ((w + delta * u) @ x - y) ** 2
+    np.testing.assert_allclose(w1, w - mu * 3 * played / delta * u)
+    assert lp == pytest.approx(played) and lc == pytest.approx(r**2)
+    w1, lp, lc = step("rsas", jnp.asarray(w), jnp.asarray(x), y, -1.0, t, mu, delta, 1.0)
+    played = (r - delta) ** 2
+    np.testing.assert_allclose(w1, w - mu * played * (-1.0) / delta * x)
+    assert lp == pytest.approx(played)
+    # a step that leaves the ball is projected back onto it
+    w1, _, _ = step("rsas", jnp.asarray(w), jnp.asarray(x), y, -1.0, t, 50.0, delta, 0.5)
+    assert np.linalg.norm(w1) == pytest.approx(0.5)
+
+
+def test_projection():
+    inside = jnp.array([0.1, 0.2])
+    np.testing.assert_array_equal(project(inside, 1.0), inside)
+    out = project(jnp.array([3.0, 4.0]), 2.0)
+    np.testing.assert_allclose(out, [1.2, 1.6])
+
+
+def test_bandit_estimates_are_unbiased_for_the_smoothed_losses():
+    """BGD: E[(d / delta) l(w + delta u) u] = grad E_ball l = 2 (w'x - y) x; RSAS:
+    E_e[(l(w'x + delta e) e / delta) x] = 2 (w'x - y) x, exactly over e = +-1."""
+    d, n = 4, 400_000
+    w, x, y, delta = np.array([0.2, -0.1, 0.3, 0.0]), np.array([0.5, 0.5, -0.5, 0.5]), 0.1, 0.3
+    truth = 2 * (w @ x - y) * x
+    u = np.asarray(unit_sphere(jax.random.key(0), (n, d)))
+    est = (d / delta) * (((w + delta * u) @ x - y) ** 2)[:, None] * u
+    se = est.std(0) / np.sqrt(n)
+    assert np.all(np.abs(est.mean(0) - truth) < 4 * se)
+    r = w @ x - y
+    pair = [((r + delta * e) ** 2 * e / delta) * x for e in (1.0, -1.0)]
+    np.testing.assert_allclose(np.mean(pair, axis=0), truth, rtol=1e-12)
+
+
+def _pgd(S, b, c, radius, iters=20000):
+    lam = np.linalg.eigvalsh(S).max()
+    w = np.zeros(len(b))
+    for _ in range(iters):
+        w = w - (2 * (S @ w) - 2 * b) / (2 * lam)
+        n = np.linalg.norm(w)
+        if n > radius:
+            w *= radius / n
+    return w @ S @ w - 2 * b @ w + c
+
+
+@pytest.mark.parametrize("radius", [0.05, 10.0])  # constraint active / inactive
+def test_comparator_equals_projected_gradient_descent(radius):
+    r = np.random.default_rng(1)
+    X = r.normal(size=(50, 3))
+    y = X @ np.array([0.5, -1.0, 2.0]) + 0.1 * r.normal(size=50)
+    S, b, c = X.T @ X, X.T @ y, y @ y
+    val, w = best_in_ball(S, b, c, radius)
+    assert np.linalg.norm(w) <= radius * (1 + 1e-9)
+    assert val == pytest.approx(_pgd(S, b, c, radius), rel=1e-8, abs=1e-8)
+    assert val == pytest.approx(np.sum((X @ w - y) ** 2), rel=1e-10)
+
+
+def test_comparator_with_fewer_rounds_than_dimensions():
+    r = np.random.default_rng(2)
+    X = r.normal(size=(2, 5))
+    y = np.array([1.0, -1.0])
+    val, w = best_in_ball(X.T @ X, X.T @ y, y @ y, 100.0)
+    assert val == pytest.approx(0.0, abs=1e-9)  # an exact fit inside a large ball
+
+
+def test_one_pass_runner_equals_a_plain_loop_of_steps():
+    d, grid, chunk = 3, (1000, 2000), 1000
+    pt = (P.radius, P.feature_norm, P.noise, P.planted)
+    stream = make_stream(jax.random.key(4), d, P)
+    key = jax.random.key(5)
+    lp, lc, (S, b, c) = jax.jit(lambda s, k: run_all(s, k, pt, d, LEARNERS, grid, chunk))(
+        stream, key)
+    for m in LEARNERS:
+        for k, T in enumerate(grid):
+            mu, delta = schedule(m, P, d, T)
+            w, tot_p, tot_c = jnp.zeros(d), 0.0, 0.0
+            step_j = jax.jit(step, static_argnums=(0,))
+            for ch in range(T // chunk):
+                x, y = stream_chunk(stream, P, ch, chunk)
+                ku, ke = jax.random.split(jax.random.fold_in(key, ch))
+                U = unit_sphere(ku, (chunk, d))
+                E = jnp.where(jax.random.bernoulli(ke, shape=(chunk,)), 1.0, -1.0)
+                for i in range(chunk):
+                    draw = U[i] if m == "bgd" else E[i]
+                    w, a, bb = step_j(m, w, x[i], y[i], draw, ch * chunk + i, mu, delta,
+                                      P.radius)
+                    tot_p, tot_c = tot_p + a, tot_c + bb
+            assert float(lp[m][k]) == pytest.approx(float(tot_p), rel=1e-10)
+            assert float(lc[m][k]) == pytest.approx(float(tot_c), rel=1e-10)
+    xs = [stream_chunk(stream, P, ch, chunk)[0] for ch in range(2)]
+    np.testing.assert_allclose(S[0], xs[0].T @ xs[0], rtol=1e-10)
+    np.testing.assert_allclose(S[1], xs[0].T @ xs[0] + xs[1].T @ xs[1], rtol=1e-10)
+
+
+def test_stream_is_bounded_as_documented():
+    stream = make_stream(jax.random.key(7), 20, P)
+    x, y = stream_chunk(stream, P, 0, 1000)
+    np.testing.assert_allclose(np.linalg.norm(x, axis=1), P.feature_norm, rtol=1e-12)
+    assert np.all(np.abs(y) <= P.target_bound + 1e-12)
+    assert np.linalg.norm(stream.w_star) == pytest.approx(P.radius / 2)
+    v = stream.w_star / np.linalg.norm(stream.w_star)
+    assert np.mean((np.asarray(x) @ np.asarray(v)) ** 2) == pytest.approx(P.planted, rel=1e-9)
+
+
+def test_exponent_fit_recovers_a_known_slope():
+    """The estimate is near the true 0.6 and the 95% interval covers it in about 95% of
+    synthetic replicates (10 seeds with 5% multiplicative noise each)."""
+    T = np.array([1e3, 1e4, 1e5, 1e6])
+    covered = 0
+    for rep in range(40):
+        r = np.random.default_rng(rep)
+        vals = 2.0 * T**0.6 * np.exp(0.05 * r.normal(size=(10, 4)))
+        est, lo, hi = bootstrap_slope(T, vals, n_boot=300, seed=rep)
+        assert abs(est - 0.6) < 0.03
+        covered += lo < 0.6 < hi
+    assert covered >= 32  # binomial(40, 0.95): P(< 32) < 1e-3
+    assert slope([1, 10], [3, 30]) == pytest.approx(1.0)
+
+
+def test_first_crossing():
+    assert first_crossing([10, 100, 1000], [1.0, 0.1, 0.01], 0.1) == pytest.approx(100)
+    assert first_crossing([10, 100], [1.0, 0.01], 0.1) == pytest.approx(10**1.5)
+    assert np.isnan(first_crossing([10, 100], [1.0, 0.5], 0.1))
+
+
+def test_cli_run_regret(tmp_path, capsys):
+    out = tmp_path / "r"
+    args = ["run", "regret", "--dims", "3,6", "--rounds", "1000,2000", "--seeds", "2",
+            "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    assert "verdict" in capsys.readouterr().out
+    curves = pd.read_csv(out / "curves.csv")
+    assert set(curves.metric) == {"regret", "regret_played"}
+    assert set(curves.dim) == {3, 6} and set(curves.samples) == {1000, 2000}
+    summary = pd.read_csv(out / "summary.csv")
+    assert {"measured", "lo", "hi", "theory", "verdict"} <= set(summary.columns)
+    for f in ("regret_vs_T.png", "regret_vs_d.png", "rounds_vs_d.png", "constants.json"):
+        assert (out / f).exists()
+    assert main(args) == 0  # finished dimensions are not recomputed
+    assert main(["run", "regret", "--rounds", "1500,3000"]) == 2
+    assert main(["run", "linreg", "--dims", "3"]) == 2

@@ -62,17 +62,23 @@ def build_parser() -> argparse.ArgumentParser:
                                    "interrupted ones resume.  Writes curves.csv, runs.csv, "
                                    "runs/**.json and the figure into --out.",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    r.add_argument("experiment", choices=["linreg", "mnist", "lqr", "regret"],
-                   help="which experiment")
+    r.add_argument("experiment",
+                   choices=["linreg", "mnist", "lqr", "regret", "estimator-norms",
+                            "linreg-dims"], help="which experiment")
     r.add_argument("--dim", type=_int, default=None,
                    help="linreg: input dimension d (default 100; presets exist for 10, 100, "
                         "1000, other d use the nearest); lqr: state dimension (default 100)")
     r.add_argument("--horizons", default=None, metavar="H1,H2,...",
-                   help="lqr: horizons (default 10,20,40,...,160)")
+                   help="lqr: horizons (default 10,20,40,...,160); estimator-norms: "
+                        "(default 5,10,...,500)")
     r.add_argument("--action-dim", type=_int, default=None,
                    help="lqr: action dimension m (default 1)")
     r.add_argument("--dims", default=None, metavar="D1,D2,...",
-                   help="regret: dimensions (default 10,30,100,300,1000)")
+                   help="regret, linreg-dims: dimensions (default 10,30,100,300,1000); "
+                        "estimator-norms: state dimensions (default 5,10,...,500)")
+    r.add_argument("--fraction", type=float, default=None,
+                   help="linreg-dims: samples to this fraction of the initial test loss "
+                        "(default 0.1)")
     r.add_argument("--rounds", default=None, metavar="T1,T2,...",
                    help="regret: horizons T, multiples of 1000 (default 1e3,3e3,...,1e6)")
     r.add_argument("--target", type=float, default=None,
@@ -83,13 +89,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--methods", default=None,
                    help="comma list of methods (default: those of the paper's figure); "
                         "see `actionspace methods`")
-    r.add_argument("--seeds", type=_seeds, default=10,
-                   help="a count (the paper's evaluation seeds 5488, 7151, ... in order) or a "
-                        "comma list of seeds")
+    r.add_argument("--seeds", type=_seeds, default=None,
+                   help="a count (the paper's evaluation seeds 5488, 7151, ... in order; lqr: "
+                        "77402712, ...) or a comma list of seeds (default 10; "
+                        "estimator-norms: 2 systems per cell)")
     r.add_argument("--budget", type=_int, default=None,
                    help="samples per run (default: the paper's, linreg 300000, mnist 1000000; "
                         "lqr: the censoring budget, 100000)")
-    r.add_argument("--protocol", default="faithful", choices=["faithful", "corrected"],
+    r.add_argument("--protocol", default=None, choices=["faithful", "corrected"],
                    help="faithful = what the authors' code did; corrected = the paper's text "
                         "with the defects fixed")
     r.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VALUE",
@@ -190,19 +197,25 @@ def cmd_run(args) -> int:
     from .api import linreg_config, mnist_config, run_config
     from .plots import plot_store
 
-    if args.experiment != "lqr":
-        for flag, v in (("--horizons", args.horizons), ("--action-dim", args.action_dim)):
-            if v is not None:
-                raise ConfigError(flag, v, "only for the lqr experiment")
-    if args.experiment != "regret":
-        for flag, v in (("--dims", args.dims), ("--rounds", args.rounds),
-                        ("--target", args.target)):
-            if v is not None:
-                raise ConfigError(flag, v, "only for the regret experiment")
+    only = {"--horizons": ("lqr", "estimator-norms"), "--action-dim": ("lqr", "estimator-norms"),
+            "--dims": ("regret", "estimator-norms", "linreg-dims"), "--rounds": ("regret",),
+            "--target": ("regret",), "--fraction": ("linreg-dims",)}
+    for flag, exps in only.items():
+        v = getattr(args, flag[2:].replace("-", "_"))
+        if v is not None and args.experiment not in exps:
+            raise ConfigError(flag, v, "only for " + ", ".join(exps))
     if args.experiment == "lqr":
         return _run_lqr_cmd(args)
     if args.experiment == "regret":
         return _run_regret_cmd(args)
+    if args.experiment == "estimator-norms":
+        return _run_norms_cmd(args)
+    if args.experiment == "linreg-dims":
+        return _run_dims_cmd(args)
+    if args.seeds is None:
+        args.seeds = 10
+    if args.protocol is None:
+        args.protocol = "faithful"
     if args.experiment == "mnist":
         cfg = mnist_config(args.methods, args.seeds, args.budget, args.protocol, args.sets,
                            args.grid, args.grid_points, xscale=args.xscale,
@@ -241,8 +254,9 @@ def _run_lqr_cmd(args) -> int:
                     ("--xscale", args.xscale)):
         if v is not None:
             raise ConfigError(flag, v, "not used by lqr (it reports samples to a threshold)")
-    cfg = lqr_config(args.horizons, args.dim, args.action_dim, args.methods, args.seeds,
-                     args.budget, args.protocol, args.sets)
+    cfg = lqr_config(args.horizons, args.dim, args.action_dim, args.methods,
+                     10 if args.seeds is None else args.seeds, args.budget,
+                     args.protocol or "faithful", args.sets)
     out = args.out or "results/lqr"
     log = _log(args.quiet)
     summary = run_lqr(cfg, out, log=log)
@@ -286,10 +300,11 @@ def _run_regret_cmd(args) -> int:
                     ("--xscale", args.xscale), ("--mnist-dir", args.mnist_dir)):
         if v is not None:
             raise ConfigError(flag, v, "not used by regret (see --dims, --rounds, --target)")
-    if args.protocol != "faithful" or args.sets:
-        raise ConfigError("--protocol/--set", args.protocol, "regret has no protocol: the "
-                                                             "paper runs no such code")
-    seeds = evaluation_seeds(args.seeds) if isinstance(args.seeds, int) else tuple(args.seeds)
+    if args.protocol is not None or args.sets:
+        raise ConfigError("--protocol/--set", args.protocol or args.sets,
+                          "regret has no protocol: the paper runs no such code")
+    seeds = args.seeds if args.seeds is not None else 10
+    seeds = evaluation_seeds(seeds) if isinstance(seeds, int) else tuple(seeds)
     cfg = RegretConfig(seeds=seeds)
     kw = {}
     if args.dims is not None:
@@ -308,6 +323,57 @@ def _run_regret_cmd(args) -> int:
     if not args.quiet:
         print(f"wrote {out}/curves.csv, summary.csv, constants.json and the figures",
               file=sys.stderr)
+    return 0
+
+
+def _unused(args, experiment: str, flags: tuple[str, ...]) -> None:
+    for flag in flags:
+        v = getattr(args, "sets" if flag == "--set" else flag[2:].replace("-", "_"))
+        if v is not None and v != []:
+            raise ConfigError(flag, v, f"not used by {experiment}")
+
+
+def _run_norms_cmd(args) -> int:
+    import dataclasses
+
+    from .theory.norms import NormsConfig, run_norms
+
+    _unused(args, "estimator-norms", ("--dim", "--budget", "--methods", "--grid",
+                                      "--grid-points", "--xscale", "--mnist-dir", "--set",
+                                      "--protocol"))
+    kw = {}
+    if args.dims is not None:
+        kw["dims"] = _int_csv("--dims", args.dims)
+    if args.horizons is not None:
+        kw["horizons"] = _int_csv("--horizons", args.horizons)
+    if args.action_dim is not None:
+        kw["action_dim"] = args.action_dim
+    if args.seeds is not None:
+        kw["seeds"] = tuple(range(args.seeds)) if isinstance(args.seeds, int) \
+            else tuple(args.seeds)
+    cfg = dataclasses.replace(NormsConfig(), **kw)
+    out = args.out or "results/estimator-norms"
+    summary = run_norms(cfg, out, log=_log(args.quiet))
+    print(summary.to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+    return 0
+
+
+def _run_dims_cmd(args) -> int:
+    from .theory.dims import DIMS, METHODS, run_dims
+
+    _unused(args, "linreg-dims", ("--dim", "--grid", "--grid-points", "--xscale",
+                                  "--mnist-dir", "--set"))
+    out = args.out or "results/linreg-dims"
+    methods = tuple(m.strip() for m in args.methods.split(",")) if args.methods else METHODS
+    dims = _int_csv("--dims", args.dims) if args.dims else DIMS
+    protocol = args.protocol or "corrected"  # the exact expected loss: a clean threshold
+    log = _log(args.quiet)
+    with progress_display(not args.quiet) as prog:
+        summary = run_dims(out, dims, methods, 10 if args.seeds is None else args.seeds,
+                           args.budget or 300_000, protocol,
+                           args.fraction if args.fraction is not None else 0.1, log=log,
+                           progress=prog)
+    print(summary.to_string(index=False, float_format=lambda v: f"{v:,.3g}"))
     return 0
 
 

@@ -89,3 +89,71 @@ def plot_regret(curves: pd.DataFrame, summary: pd.DataFrame, out: Path,
     fig.tight_layout()
     paths.append(_save(fig, out / "rounds_vs_d.png"))
     return paths
+
+
+def plot_norms(df: pd.DataFrame, out: Path) -> list[Path]:
+    """Heat maps of log10(MSE parameter / MSE action) over (d, H), one per rho, with
+    the line H m = d; positive (red) = action space has the smaller error."""
+    from .norms import ratio_table
+
+    rhos = sorted(df.rho.unique())
+    m = int(df.action_dim.iloc[0])
+    fig, axes = plt.subplots(1, len(rhos), figsize=(5.0 * len(rhos), 4.2), dpi=110,
+                             squeeze=False)
+    for ax, rho in zip(axes[0], rhos):
+        tab = ratio_table(df, rho)
+        ds, hs = tab.index.to_numpy(float), tab.columns.to_numpy(float)
+        v = tab.to_numpy(float)
+        lim = max(np.nanmax(np.abs(v)), 1e-9)
+        im = ax.pcolormesh(np.arange(len(hs) + 1), np.arange(len(ds) + 1), v, cmap="RdBu_r",
+                           vmin=-min(lim, 6), vmax=min(lim, 6), shading="flat")
+        for i in range(len(ds)):
+            for j in range(len(hs)):
+                ax.text(j + 0.5, i + 0.5, f"{v[i, j]:.1f}", ha="center", va="center",
+                        fontsize=6)
+        # the line H m = d in cell coordinates (log-interpolated positions)
+        xs = np.interp(np.log(ds / m), np.log(hs), np.arange(len(hs))) + 0.5
+        ax.plot(xs, np.arange(len(ds)) + 0.5, "k--", lw=1.2, label="H m = d")
+        ax.set_xticks(np.arange(len(hs)) + 0.5, [f"{int(h)}" for h in hs])
+        ax.set_yticks(np.arange(len(ds)) + 0.5, [f"{int(d)}" for d in ds])
+        ax.set_xlabel("horizon H")
+        ax.set_ylabel("state dimension d")
+        ax.set_title(f"log10 MSE(parameter) / MSE(action), rho = {rho:g}", fontsize=9)
+        ax.legend(fontsize=7, loc="lower right")
+        fig.colorbar(im, ax=ax, shrink=0.8)
+    fig.tight_layout()
+    return [_save(fig, out / "estimator_norms.png")]
+
+
+def plot_dims(per_seed: pd.DataFrame, summary: pd.DataFrame, out: Path, fraction: float,
+              budget: float) -> list[Path]:
+    """Median samples to ``fraction`` of the initial loss against d (log-log), per
+    method, with the seeds as dots; unreached seeds as hollow triangles at the budget."""
+    from ..plots import COLORS, LABELS
+
+    fig, ax = plt.subplots(figsize=(5.6, 4.2), dpi=110)
+    for m, g in per_seed.groupby("method"):
+        color = COLORS.get(m)
+        ok = g.status == "reached"
+        ax.scatter(g.dim[ok], g.samples[ok], color=color, s=8, alpha=0.5)
+        if (~ok).any():
+            ax.scatter(g.dim[~ok], [budget] * int((~ok).sum()), marker="^", facecolors="white",
+                       edgecolors=color, s=24, zorder=3)
+        med = g.assign(v=np.where(ok, g.samples, np.inf)).groupby("dim").v.median()
+        fin = np.isfinite(med.values)
+        row = summary[summary.method == m]
+        lab = LABELS.get(m, m)
+        if len(row) and np.isfinite(row.slope_vs_d.iloc[0]):
+            r = row.iloc[0]
+            lab += f": slope {r.slope_vs_d:.2f} [{r.lo:.2f}, {r.hi:.2f}]"
+        ax.plot(med.index[fin], med.values[fin], color=color, marker="o", label=lab)
+    ax.axhline(budget, color="gray", ls=":", lw=1)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("dimension d")
+    ax.set_ylabel(f"samples to {fraction:g} x the initial test loss")
+    ax.set_title("linear regression: samples against d (median over seeds)", fontsize=9)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return [_save(fig, out / "linreg_dims.png")]

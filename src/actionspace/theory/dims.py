@@ -1,0 +1,109 @@
+"""Experiment ``linreg-dims``: the paper's thesis as one curve.
+
+Linear regression at several d: the samples SGD, REINFORCE and ARS V2-t need to bring
+the test loss below ``fraction`` of its value at 0 samples, per seed (the first
+evaluation point at or below it; censored at the budget if none), and per method the
+slope of log(samples) against log(d) with a 95% bootstrap interval over seeds (on the
+median, over the dimensions where more than half of the seeds reached the fraction).
+The runs are ordinary ``linreg`` runs (presets of the nearest d, the chosen protocol)
+stored under ``out/linreg``; finished runs are reused.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..api import linreg_config, run_config
+from ..config import ConfigError
+from ..store import Store, atomic_write_text
+from .fit import slope
+
+DIMS = (10, 30, 100, 300, 1000)
+METHODS = ("sgd", "reinforce", "ars_v2t")
+
+
+def samples_to_fraction(curves: pd.DataFrame, fraction: float) -> pd.DataFrame:
+    """One row per (method, dim, seed): the first evaluated sample count whose loss is
+    at most ``fraction`` times the loss at 0, or censored."""
+    rows = []
+    for (m, d, s), g in curves.groupby(["method", "dim", "seed"]):
+        g = g.sort_values("samples")
+        v = g["value"].to_numpy(float)
+        x = g["samples"].to_numpy(float)
+        start = v[0]
+        hit = np.nonzero(np.isfinite(v) & (v <= fraction * start))[0]
+        diverged = bool((g["status"] == "diverged").any()) if "status" in g else False
+        rows.append({"method": m, "dim": int(d), "seed": int(s), "initial_loss": start,
+                     "samples": float(x[hit[0]]) if len(hit) else math.nan,
+                     "status": "reached" if len(hit) else ("diverged" if diverged
+                                                           else "censored"),
+                     "budget": float(x[-1])})
+    return pd.DataFrame(rows)
+
+
+def fit_dims(per_seed: pd.DataFrame, n_boot: int = 1000, seed: int = 0) -> pd.DataFrame:
+    """Per method: median samples per d (censored runs at +inf), and the slope of
+    log(median) on log(d) with a bootstrap interval over seeds."""
+    rows = []
+    r = np.random.default_rng(seed)
+    for m, g in per_seed.groupby("method"):
+        wide = g.pivot_table(index="seed", columns="dim", values="samples", dropna=False)
+        dims = wide.columns.to_numpy(float)
+        vals = np.where(np.isfinite(wide.to_numpy(float)), wide.to_numpy(float), np.inf)
+
+        def fit(v, dims=dims):
+            med = np.median(v, axis=0)
+            ok = np.isfinite(med)
+            return slope(dims[ok], med[ok]) if ok.sum() >= 2 else math.nan
+
+        est = fit(vals)
+        n = vals.shape[0]
+        boots = np.array([fit(vals[r.integers(0, n, n)]) for _ in range(n_boot)])
+        boots = boots[np.isfinite(boots)]
+        lo, hi = (np.percentile(boots, [2.5, 97.5]) if len(boots) and n > 1
+                  else (math.nan, math.nan))
+        med = np.median(vals, axis=0)
+        rows.append({"method": m, "slope_vs_d": est, "lo": float(lo), "hi": float(hi),
+                     "dims_fitted": ",".join(str(int(d)) for d, v in zip(dims, med)
+                                             if np.isfinite(v)),
+                     **{f"median_d{int(d)}": (float(v) if np.isfinite(v) else math.nan)
+                        for d, v in zip(dims, med)},
+                     **{f"reached_d{int(d)}": int(np.isfinite(vals[:, j]).sum())
+                        for j, d in enumerate(dims)}})
+    return pd.DataFrame(rows)
+
+
+def run_dims(out: str | Path, dims: Sequence[int] = DIMS, methods: Sequence[str] = METHODS,
+             seeds: int | Sequence[int] = 10, budget: int = 300_000,
+             protocol: str = "corrected", fraction: float = 0.1,
+             log: Callable[[str], None] | None = None, progress=None) -> pd.DataFrame:
+    if not 0 < fraction < 1:
+        raise ConfigError("fraction", fraction, "must be in (0, 1)")
+    if not dims or any(not isinstance(d, int) or d < 1 for d in dims):
+        raise ConfigError("dims", list(dims), "positive integers")
+    out = Path(out)
+    say = log or (lambda s: None)
+    cfgs = [linreg_config(d, list(methods), seeds, budget, protocol, grid="log",
+                          grid_points=100) for d in dims]  # all validated before any work
+    for cfg in cfgs:
+        say(f"== linreg-dims d = {cfg.dim} ({protocol}; preset d = {cfg.extra['preset_dim']})")
+        run_config(cfg, out / "linreg", progress=progress, log=log)
+    curves = Store(out / "linreg").curves()
+    curves = curves[(curves.protocol == protocol) & curves.dim.isin(list(dims))
+                    & curves.method.isin(list(methods))
+                    & (curves.samples <= budget)]
+    per_seed = samples_to_fraction(curves, fraction)
+    atomic_write_text(out / "samples_to_fraction.csv", per_seed.to_csv(index=False))
+    summary = fit_dims(per_seed)
+    summary.insert(1, "fraction", fraction)
+    atomic_write_text(out / "summary.csv", summary.to_csv(index=False))
+    from .plots import plot_dims
+
+    for p in plot_dims(per_seed, summary, out, fraction, budget):
+        say(f"wrote {p}")
+    return summary

@@ -1,0 +1,231 @@
+"""Experiment ``estimator-norms`` (appendix B): parameter-space vs action-space random
+search for the policy gradient of a deterministic linear system, against d and H.
+
+System: x_{t+1} = A x_t + B a_t, A = rho * (a random orthogonal matrix), so under
+a = 0 every state has norm rho^(t-1) (rho = 1: norm-preserving; rho > 1: the unstable
+case the appendix mentions); B ~ N(0, 1/d)^(d x m); a fixed x_1 on the unit sphere;
+cost sum_t x_t'x_t + a_t'a_t; the linear policy a = w x evaluated at w = 0.
+
+Estimators (one point, directions uniform on unit spheres, the paper's equations):
+
+* parameter space (eq. parameter_space_rl): (n_w J(w + delta u) / delta) u, u on the
+  sphere of R^(n_w), n_w = d m;
+* action space (eq. action_space_rl): (H m J(a + delta u_H) / delta) X u_H, u_H on the
+  sphere of R^(H m), a + delta u_H replayed open loop from x_1, X u_H = sum_t u_t x_t'
+  over the visited states (at w = 0 open and closed loop agree, so this is unbiased
+  for the smoothed objective's gradient);
+
+each against the exact gradient jax.grad(J)(w).  Per (d, H) and seed (a new system per
+seed): the mean norm, the bias ||E g - grad J||, and the mean squared error E||g - grad J||^2 over
+``draws`` draws; the map shows the MSEs averaged over seeds.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+from jax import lax
+
+from .. import rng
+from ..config import ConfigError
+from ..store import atomic_write_text
+
+GRID = (5, 10, 20, 50, 100, 200, 500)
+
+
+@dataclass(frozen=True)
+class NormsConfig:
+    dims: tuple[int, ...] = GRID
+    horizons: tuple[int, ...] = GRID
+    action_dim: int = 1
+    rhos: tuple[float, ...] = (1.0, 1.02)
+    draws: int = 200
+    delta: float = 0.01
+    seeds: tuple[int, ...] = (0, 1)  # one random system per seed and cell
+
+    def validate(self) -> None:
+        for name, vals in (("dims", self.dims), ("horizons", self.horizons)):
+            if not vals or any(not isinstance(v, int) or v < 1 for v in vals):
+                raise ConfigError(name, list(vals), "positive integers")
+        if not isinstance(self.action_dim, int) or self.action_dim < 1:
+            raise ConfigError("action_dim", self.action_dim, "a positive integer")
+        if not self.rhos or any(not r > 0 for r in self.rhos):
+            raise ConfigError("rhos", list(self.rhos), "positive spectral radii")
+        if not isinstance(self.draws, int) or self.draws < 2:
+            raise ConfigError("draws", self.draws, "an integer >= 2")
+        if not self.delta > 0:
+            raise ConfigError("delta", self.delta, "must be positive")
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds):
+            raise ConfigError("seeds", list(self.seeds), "distinct, at least one")
+
+
+def make_system(key, d: int, m: int, rho: float):
+    kA, kB, kx = jax.random.split(key, 3)
+    Qo, R = jnp.linalg.qr(jax.random.normal(kA, (d, d), jnp.float64))
+    Qo = Qo * jnp.sign(jnp.diag(R))  # Haar-distributed orthogonal
+    B = jax.random.normal(kB, (d, m), jnp.float64) / jnp.sqrt(d)
+    x1 = jax.random.normal(kx, (d,), jnp.float64)
+    return rho * Qo, B, x1 / jnp.linalg.norm(x1)
+
+
+def cost_closed(A, B, x1, w, H):
+    """J(w) of the policy a = w x (w: (m, d)) over H steps; H may be traced."""
+    def body(_, c):
+        x, J = c
+        a = w @ x
+        return A @ x + B @ a, J + x @ x + a @ a
+
+    return lax.fori_loop(0, H, body, (x1, jnp.zeros(())))[1]
+
+
+def cost_open(A, B, x1, acts, H):
+    """J of the open-loop action sequence acts (Hmax, m), first H used."""
+    def body(t, c):
+        x, J = c
+        a = acts[t]
+        return A @ x + B @ a, J + x @ x + a @ a
+
+    return lax.fori_loop(0, H, body, (x1, jnp.zeros(())))[1]
+
+
+def _sphere_masked(key, n, h_max, m, H):
+    g = rng.normal(key, (n, h_max, m), jnp.float64)
+    g = jnp.where((jnp.arange(h_max) < H)[None, :, None], g, 0.0)
+    return g / jnp.sqrt(jnp.sum(g**2, axis=(1, 2), keepdims=True))
+
+
+@partial(jax.jit, static_argnums=(1, 2, 3, 4))
+def cell(key, d: int, m: int, h_max: int, draws: int, H, rho, delta):
+    """The statistics of both estimators at one (d, H) (H traced, up to h_max)."""
+    A, B, x1 = make_system(jax.random.fold_in(key, 0), d, m, 1.0)
+    A = rho * A
+    w = jnp.zeros((m, d))
+    grad = jax.grad(lambda w_: _cost_scan(A, B, x1, w_, H, h_max))(w)
+    J0 = cost_closed(A, B, x1, w, H)
+    # parameter space
+    U = rng.normal(jax.random.fold_in(key, 1), (draws, m, d), jnp.float64)
+    U = U / jnp.sqrt(jnp.sum(U**2, axis=(1, 2), keepdims=True))
+    Jp = jax.vmap(lambda u: cost_closed(A, B, x1, w + delta * u, H))(U)
+    Gp = (m * d) * (Jp / delta)[:, None, None] * U
+    # action space: the base trajectory's states and actions (a = w x = 0 here)
+
+    def base(t, c):
+        x, X = c
+        return A @ x + B @ (w @ x), X.at[t].set(x)
+
+    _, X = lax.fori_loop(0, H, base, (x1, jnp.zeros((h_max, d))))
+    acts = jnp.einsum("md,td->tm", w, X)
+    V = _sphere_masked(jax.random.fold_in(key, 2), draws, h_max, m, H)
+    Ja = jax.vmap(lambda v: cost_open(A, B, x1, acts + delta * v, H))(V)
+    Ga = (H * m) * (Ja / delta)[:, None, None] * jnp.einsum("nhm,hd->nmd", V, X)
+
+    def stats(G):
+        err = G - grad
+        return (jnp.mean(jnp.sqrt(jnp.sum(G**2, axis=(1, 2)))),
+                jnp.sqrt(jnp.sum((jnp.mean(G, 0) - grad) ** 2)),
+                jnp.mean(jnp.sum(err**2, axis=(1, 2))))
+
+    x_norm = jnp.sqrt(jnp.sum(X**2))
+    return stats(Gp), stats(Ga), jnp.sqrt(jnp.sum(grad**2)), J0, x_norm
+
+
+def _cost_scan(A, B, x1, w, H, h_max):
+    """cost_closed with a static-length scan (reverse-mode differentiable), masked at H."""
+    def body(c, t):
+        x, J = c
+        a = w @ x
+        live = t < H
+        return (jnp.where(live, A @ x + B @ a, x), J + jnp.where(live, x @ x + a @ a, 0.0)), None
+
+    (_, J), _ = lax.scan(body, (x1, jnp.zeros(())), jnp.arange(h_max))
+    return J
+
+
+def run_norms(cfg: NormsConfig, out: str | Path,
+              log: Callable[[str], None] | None = None) -> pd.DataFrame:
+    cfg.validate()
+    say = log or (lambda s: None)
+    out = Path(out)
+    h_max = max(cfg.horizons)
+    rows = []
+    t0 = time.time()
+    for rho in cfg.rhos:
+        for d in cfg.dims:
+            for H in cfg.horizons:
+                for seed in cfg.seeds:
+                    key = jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), d), H)
+                    rows += _cell_rows(key, cfg, d, H, h_max, rho, seed)
+        say(f"estimator-norms rho={rho:g}: {len(cfg.dims)} x {len(cfg.horizons)} cells, "
+            f"{cfg.draws} draws each, {time.time() - t0:.1f}s so far")
+    df = pd.DataFrame(rows)
+    atomic_write_text(out / "norms.csv", df.to_csv(index=False))
+    summary = crossover(df)
+    atomic_write_text(out / "summary.csv", summary.to_csv(index=False))
+    from .plots import plot_norms
+
+    for p in plot_norms(df, out):
+        say(f"wrote {p}")
+    return summary
+
+
+def _cell_rows(key, cfg: NormsConfig, d: int, H: int, h_max: int, rho: float, seed: int):
+    (pn, pb, pm), (an, ab, am), gn, J0, xn = jax.block_until_ready(
+        cell(key, d, cfg.action_dim, h_max, cfg.draws, H, rho, cfg.delta))
+    base = {"rho": rho, "dim": d, "horizon": H, "action_dim": cfg.action_dim, "seed": seed,
+            "grad_norm": float(gn), "cost": float(J0), "states_norm": float(xn)}
+    return [{**base, "estimator": "parameter", "mean_norm": float(pn), "bias": float(pb),
+             "mse": float(pm)},
+            {**base, "estimator": "action", "mean_norm": float(an), "bias": float(ab),
+             "mse": float(am)}]
+
+
+def ratio_table(df: pd.DataFrame, rho: float) -> pd.DataFrame:
+    """log10(MSE parameter / MSE action), MSEs averaged over seeds; rows d, columns H."""
+    g = df[df.rho == rho]
+    wide = g.pivot_table(index=["dim", "horizon"], columns="estimator", values="mse",
+                         aggfunc="mean")
+    r = np.log10(wide["parameter"] / wide["action"])
+    return r.unstack("horizon")
+
+
+def crossover(df: pd.DataFrame) -> pd.DataFrame:
+    """Per rho and d: the horizon H* where the two MSEs are equal (log-log interpolated
+    along H), and the slope of log H* on log d (the appendix: H* m = d, slope 1)."""
+    from .fit import slope
+
+    rows = []
+    for rho in sorted(df.rho.unique()):
+        tab = ratio_table(df, rho)
+        m = int(df.action_dim.iloc[0])
+        hs = tab.columns.to_numpy(float)
+        stars = []
+        for d, row in tab.iterrows():
+            v = row.to_numpy(float)
+            h_star = math.nan
+            for i in range(len(v) - 1):
+                if v[i] > 0 >= v[i + 1]:  # parameter worse below H*, better above
+                    f = v[i] / (v[i] - v[i + 1])
+                    h_star = float(np.exp(np.log(hs[i]) + f * (np.log(hs[i + 1]) - np.log(hs[i]))))
+                    break
+            stars.append((int(d), h_star))
+            rows.append({"rho": rho, "dim": int(d), "crossover_horizon": h_star,
+                         "crossover_times_m_over_d": h_star * m / d if np.isfinite(h_star)
+                         else math.nan,
+                         "log10_ratio_min": float(np.nanmin(v)),
+                         "log10_ratio_max": float(np.nanmax(v))})
+        ds = [d for d, h in stars if np.isfinite(h)]
+        hs_ = [h for _, h in stars if np.isfinite(h)]
+        rows.append({"rho": rho, "dim": "all", "crossover_horizon": math.nan,
+                     "crossover_times_m_over_d": math.nan,
+                     "slope_log_Hstar_vs_log_d": slope(ds, hs_) if len(ds) >= 2 else math.nan,
+                     "theory_slope": 1.0})
+    return pd.DataFrame(rows)

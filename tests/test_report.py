@@ -9,11 +9,15 @@ from actionspace.report import lqr_checks, mean_at, ordering_check, reproduce
 
 def test_reproduce_builds_the_report(tmp_path):
     path = reproduce(tmp_path, protocol="faithful", sizes={6: (2, 3000)}, mnist=(2, 5000),
-                     mnist_points=5, lqr=(2, (3, 6)), lqr_dim=5, lqr_budget=3000)
+                     mnist_points=5, lqr=(2, (3, 6)), lqr_dim=5, lqr_budget=3000,
+                     theory={"regret": dict(dims=(3, 6), rounds=(1000, 2000), seeds=2),
+                             "norms": dict(dims=(4, 8), horizons=(4, 8), seeds=(0,), draws=20),
+                             "dims": dict(dims=(6, 12), seeds=2, budget=3000)})
     text = path.read_text()
     figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
     assert figures == ["linreg-d6-faithful.png", "mnist-faithful.png", "lqr-faithful.png",
-                       "lqr_cost_H3-faithful.png"]
+                       "lqr_cost_H3-faithful.png", "regret_vs_T.png", "regret_vs_d.png",
+                       "rounds_vs_d.png", "estimator_norms.png", "linreg_dims.png"]
     for f in figures:
         assert (tmp_path / f).stat().st_size > 1000
     summary = pd.read_csv(tmp_path / "summary.csv")

@@ -178,3 +178,68 @@ def test_cli_run_regret(tmp_path, capsys):
     assert main(args) == 0  # finished dimensions are not recomputed
     assert main(["run", "regret", "--rounds", "1500,3000"]) == 2
     assert main(["run", "linreg", "--dims", "3"]) == 2
+
+
+# --- estimator norms (appendix B) --------------------------------------------------------
+
+
+def test_both_one_point_estimators_are_unbiased_at_w0():
+    """At w = 0 J is quadratic in w and in the actions, so both sphere estimators are
+    unbiased for the exact gradient: the bias is within the sampling error."""
+    from actionspace.theory.norms import cell
+
+    for d, H in ((4, 6), (6, 3)):
+        (pn, pb, pm), (an, ab, am), gn, J0, _ = jax.tree_util.tree_map(
+            float, cell(jax.random.key(3), d, 1, 8, 4000, H, 1.0, 0.01))
+        assert pb < 4 * np.sqrt(pm / 4000) and ab < 4 * np.sqrt(am / 4000)
+        assert pn == pytest.approx(d * J0 / 0.01, rel=1e-3)  # ||u|| = 1: n_w J / delta
+        assert gn > 0
+
+
+def test_crossover_and_ratio_table():
+    from actionspace.theory.norms import crossover
+
+    rows = []
+    for d in (10, 100):
+        for H in (5, 10, 50, 100, 500):
+            for est, mse in (("parameter", d**2), ("action", H**2)):
+                rows.append({"rho": 1.0, "dim": d, "horizon": H, "action_dim": 1, "seed": 0,
+                             "estimator": est, "mse": float(mse)})
+    out = crossover(pd.DataFrame(rows))
+    per_d = out[out.dim != "all"].set_index("dim")
+    assert per_d.loc[10, "crossover_horizon"] == pytest.approx(10, rel=1e-9)
+    assert per_d.loc[100, "crossover_horizon"] == pytest.approx(100, rel=1e-9)
+    assert out[out.dim == "all"].slope_log_Hstar_vs_log_d.iloc[0] == pytest.approx(1.0)
+
+
+def test_cli_estimator_norms(tmp_path):
+    out = tmp_path / "n"
+    assert main(["run", "estimator-norms", "--dims", "4,8", "--horizons", "4,8", "--seeds",
+                 "1", "--out", str(out), "--quiet"]) == 0
+    norms = pd.read_csv(out / "norms.csv")
+    assert set(norms.estimator) == {"parameter", "action"} and len(norms) == 2 * 2 * 2 * 2
+    assert (out / "estimator_norms.png").exists() and (out / "summary.csv").exists()
+
+
+# --- linreg-dims ---------------------------------------------------------------------------
+
+
+def test_samples_to_fraction_and_the_slope_fit():
+    from actionspace.theory.dims import fit_dims, samples_to_fraction
+
+    rows = []
+    for d in (10, 100):
+        for seed in range(4):
+            for x, v in ((0, 10.0), (100, 5.0), (10 * d, 0.9), (1000 * d, 0.1)):
+                rows.append({"method": "a", "dim": d, "seed": seed, "samples": x, "value": v,
+                             "status": "finished"})
+            for x, v in ((0, 10.0), (100, 8.0), (1000 * d, 2.0)):
+                rows.append({"method": "b", "dim": d, "seed": seed, "samples": x, "value": v,
+                             "status": "finished"})
+    per = samples_to_fraction(pd.DataFrame(rows), 0.1)
+    a = per[per.method == "a"]
+    assert (a.status == "reached").all() and set(a.samples) == {100.0, 1000.0}
+    assert (per[per.method == "b"].status == "censored").all()
+    fit = fit_dims(per).set_index("method")
+    assert fit.loc["a", "slope_vs_d"] == pytest.approx(1.0)
+    assert np.isnan(fit.loc["b", "slope_vs_d"])

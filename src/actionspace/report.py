@@ -30,6 +30,18 @@ QUICK_MNIST_POINTS = 50  # the issue's minimum: evaluation is most of a quick ru
 # LQG (seeds, horizons): quick keeps five horizons; paper is the figure's nine and 10 seeds
 QUICK_LQR = (5, (10, 20, 40, 80, 160))
 PAPER_LQR = (10, (10, 20, 40, 60, 80, 100, 120, 140, 160))
+# the appendix's theory, measured (not in the paper's code): quick sizes and full sizes
+QUICK_THEORY = {"regret": dict(dims=(10, 30, 100), rounds=(1_000, 3_000, 10_000, 30_000,
+                                                          100_000), seeds=5),
+                "norms": dict(dims=(5, 10, 20, 50, 100), horizons=(5, 10, 20, 50, 100),
+                              seeds=(0,), draws=100),
+                "dims": dict(dims=(10, 30, 100), seeds=3, budget=50_000)}
+PAPER_THEORY = {"regret": dict(dims=(10, 30, 100, 300, 1000),
+                               rounds=(1_000, 3_000, 10_000, 30_000, 100_000, 300_000,
+                                       1_000_000), seeds=10),
+                "norms": dict(dims=(5, 10, 20, 50, 100, 200, 500),
+                              horizons=(5, 10, 20, 50, 100, 200, 500), seeds=(0, 1), draws=200),
+                "dims": dict(dims=(10, 30, 100, 300, 1000), seeds=10, budget=300_000)}
 
 
 def mean_at(df: pd.DataFrame, samples: float) -> tuple[float, float, int]:
@@ -108,13 +120,16 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
               progress=None, log=None, sizes: dict | None = None,
               mnist: tuple[int, int] | None = None, mnist_points: int | None = None,
               lqr: tuple[int, tuple[int, ...]] | None = None,
-              lqr_dim: int | None = None, lqr_budget: int | None = None) -> Path:
+              lqr_dim: int | None = None, lqr_budget: int | None = None,
+              theory: dict | None = None) -> Path:
     """Run every experiment; write figures, ``summary.csv`` and ``report.md`` into ``out``.
 
     ``sizes`` maps linreg d -> (seeds, budget); ``mnist`` is (seeds, budget), or (0, 0)
     to leave MNIST out; ``mnist_points`` its number of evaluation points (preset: 100);
     ``lqr`` is (seeds, horizons), or (0, ()) to leave LQG out; ``lqr_dim`` its state
-    dimension and ``lqr_budget`` its censoring budget (preset: 100, 100,000)."""
+    dimension and ``lqr_budget`` its censoring budget (preset: 100, 100,000);
+    ``theory`` the sizes of the regret / estimator-norms / linreg-dims experiments
+    (QUICK_THEORY's keys; ``{}`` leaves them out)."""
     out = Path(out)
     t0 = time.time()
     sizes = sizes or (QUICK if quick else PAPER)
@@ -162,11 +177,14 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
     lqr_parts = None
     if lqr[0] > 0:
         lqr_parts = _run_lqr_section(out, protocols, lqr, lqr_dim, lqr_budget, log)
+    theory = (QUICK_THEORY if quick else PAPER_THEORY) if theory is None else theory
+    theory_md = _run_theory(out, theory, log) if theory else ""
     wall = time.time() - t0
     report = _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir)
     report += _mnist_md(mnist_df, mnist_figs, protocols)
     if lqr_parts is not None:
         report += _lqr_md(*lqr_parts)
+    report += theory_md
     path = out / "report.md"
     atomic_write_text(path, report)
     return path
@@ -293,6 +311,92 @@ def _lqr_md(results: dict, store_dir: Path) -> str:
               "checked above.  LQG tables: `lqr/summary.csv` (one row per method, horizon and "
               "seed), `lqr/aggregate.csv`, `lqr/systems.csv` (J*, J(K0), J(0) per seed and H), "
               "`lqr/curves.csv` (J(K) before every update).", ""]
+    return "\n".join(lines)
+
+
+def _run_theory(out: Path, sizes: dict, log) -> str:
+    """The appendix's experiments at ``sizes``; their report section."""
+    import dataclasses
+    import shutil
+
+    from .config import evaluation_seeds
+    from .theory.dims import run_dims
+    from .theory.norms import NormsConfig, run_norms
+    from .theory.regret import RegretConfig, run_regret
+
+    lines = ["", "## The appendix's theory, measured", "",
+             "None of this is in the authors' code (PROTOCOL 3): the online learners of the "
+             "appendix with the theorems' step sizes, the estimator norms of appendix B, and "
+             "the dimension sweep.", ""]
+    if "regret" in sizes:
+        kw = dict(sizes["regret"])
+        kw["seeds"] = evaluation_seeds(kw["seeds"])
+        cfg = dataclasses.replace(RegretConfig(), **kw)
+        if log:
+            log(f"== regret: d = {', '.join(map(str, cfg.dims))}, T up to "
+                f"{max(cfg.rounds):,}, {len(cfg.seeds)} seeds")
+        summ = run_regret(cfg, out / "regret", log=log)
+        for f in ("regret_vs_T.png", "regret_vs_d.png", "rounds_vs_d.png"):
+            shutil.copy(out / "regret" / f, out / f)
+        p = cfg.stream.constants()
+        lines += ["### Online regret: OGD, BGD (parameter space), random search in action space",
+                  "", "Stream: " + ", ".join(f"{k} = {v:g}" for k, v in p.items())
+                  + f"; {len(cfg.seeds)} seeds; T = " + ", ".join(f"{t:,}" for t in cfg.rounds)
+                  + ".  Each T is its own run with the theorem's step size and perturbation "
+                  "for that T; the comparator is the exact best w in the ball.", "",
+                  "![regret vs T](regret_vs_T.png)", "",
+                  "![regret vs d](regret_vs_d.png) ![rounds vs d](rounds_vs_d.png)", "",
+                  "Measured exponents (played points; 95% bootstrap interval over seeds) "
+                  "beside the theorem's, which are upper bounds on the rate:", "",
+                  "| fit | method | d | measured | 95% interval | theory | verdict |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in summ[summ.metric == "regret_played"].itertuples():
+            where = r.at if r.dim == "" else f"d = {r.dim}"
+            lines.append(f"| {r.fit} | {r.method} | {where} | {r.measured:.3f} | "
+                         f"[{r.lo:.3f}, {r.hi:.3f}] | {r.theory:g} | {r.verdict} |")
+        lines += ["", "Where BGD's exponent in T exceeds 3/4 the learner is still in its "
+                  "first phase: the theorem's step size is so small that over these T it "
+                  "barely leaves w = 0, so its regret grows almost linearly; the bound itself "
+                  "(its constant included, `regret/curves.csv` column `bound`) is not "
+                  "violated.  Tables: `regret/summary.csv`, `regret/curves.csv`, "
+                  "`regret/constants.json`.", ""]
+    if "norms" in sizes:
+        cfg = dataclasses.replace(NormsConfig(), **sizes["norms"])
+        if log:
+            log(f"== estimator-norms: d, H in {cfg.dims}")
+        summ = run_norms(cfg, out / "estimator-norms", log=log)
+        shutil.copy(out / "estimator-norms" / "estimator_norms.png", out / "estimator_norms.png")
+        lines += ["### Estimator norms: parameter space against action space (appendix B)", "",
+                  "![estimator norms](estimator_norms.png)", "",
+                  "Horizon H* where the two mean squared errors are equal, per d (the appendix "
+                  "predicts H* m = d):", "", "| rho | d | H* | H* m / d |", "|---|---|---|---|"]
+        for r in summ[summ.dim != "all"].itertuples():
+            lines.append(f"| {r.rho:g} | {r.dim} | {r.crossover_horizon:.3g} | "
+                         f"{r.crossover_times_m_over_d:.3g} |")
+        for r in summ[summ.dim == "all"].itertuples():
+            lines.append(f"| {r.rho:g} | slope of log H* on log d | "
+                         f"{r.slope_log_Hstar_vs_log_d:.3f} | theory 1 |")
+        lines += ["", "rho = 1: norm-preserving dynamics; rho > 1: the unstable case, where the "
+                  "states' norm grows with H and the action-space estimator loses earlier.  "
+                  "Tables: `estimator-norms/norms.csv`, `estimator-norms/summary.csv`.", ""]
+    if "dims" in sizes:
+        kw = sizes["dims"]
+        if log:
+            log(f"== linreg-dims: d = {kw['dims']}")
+        summ = run_dims(out / "linreg-dims", kw["dims"], seeds=kw["seeds"], budget=kw["budget"],
+                        log=log)
+        shutil.copy(out / "linreg-dims" / "linreg_dims.png", out / "linreg_dims.png")
+        lines += ["### Samples against d on linear regression (the paper's thesis)", "",
+                  "![linreg dims](linreg_dims.png)", "",
+                  f"Samples to 10% of the initial expected loss (`corrected`; budget "
+                  f"{kw['budget']:,}; hyperparameters of the nearest preset d), slope of log "
+                  "median samples on log d:", "", "| method | slope | 95% interval | fitted d |",
+                  "|---|---|---|---|"]
+        for r in summ.itertuples():
+            lines.append(f"| {LABELS.get(r.method, r.method)} | {r.slope_vs_d:.3f} | "
+                         f"[{r.lo:.3f}, {r.hi:.3f}] | {r.dims_fitted} |")
+        lines += ["", "Tables: `linreg-dims/summary.csv`, `linreg-dims/samples_to_fraction.csv`.",
+                  ""]
     return "\n".join(lines)
 
 

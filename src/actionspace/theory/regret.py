@@ -83,6 +83,7 @@ def run_regret(cfg: RegretConfig, out: str | Path,
     p = cfg.stream
     pt = (p.radius, p.feature_norm, p.noise, p.planted)
     rows = []
+    say("stream constants: " + ", ".join(f"{k} = {v:g}" for k, v in p.constants().items()))
     done = _read_done(out / "curves.csv", cfg)
     for d in cfg.dims:
         if d in done:

@@ -390,11 +390,15 @@ def _run_theory(out: Path, sizes: dict, log) -> str:
                   "![linreg dims](linreg_dims.png)", "",
                   f"Samples to 10% of the initial expected loss (`corrected`; budget "
                   f"{kw['budget']:,}; hyperparameters of the nearest preset d), slope of log "
-                  "median samples on log d:", "", "| method | slope | 95% interval | fitted d |",
-                  "|---|---|---|---|"]
+                  "median samples on log d (over the d where most seeds reached it; past a "
+                  "censored d the growth is at least the last column):", "",
+                  "| method | slope | 95% interval | fitted d | runs by status | slope to the "
+                  "first censored d, at least |", "|---|---|---|---|---|---|"]
         for r in summ.itertuples():
+            lb = r.slope_lower_bound_past_censoring
             lines.append(f"| {LABELS.get(r.method, r.method)} | {r.slope_vs_d:.3f} | "
-                         f"[{r.lo:.3f}, {r.hi:.3f}] | {r.dims_fitted} |")
+                         f"[{r.lo:.3f}, {r.hi:.3f}] | {r.dims_fitted} | {r.statuses} | "
+                         + ("–" if not math.isfinite(lb) else f"{lb:.2f}") + " |")
         lines += ["", "Tables: `linreg-dims/summary.csv`, `linreg-dims/samples_to_fraction.csv`.",
                   ""]
     return "\n".join(lines)

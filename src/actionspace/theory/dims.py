@@ -4,7 +4,9 @@ Linear regression at several d: the samples SGD, REINFORCE and ARS V2-t need to 
 the test loss below ``fraction`` of its value at 0 samples, per seed (the first
 evaluation point at or below it; censored at the budget if none), and per method the
 slope of log(samples) against log(d) with a 95% bootstrap interval over seeds (on the
-median, over the dimensions where more than half of the seeds reached the fraction).
+median, over the dimensions where more than half of the seeds reached the fraction; if
+a larger d has most seeds censored, the growth to it is at least log(budget / last
+median) / log(d ratio), reported as ``slope_lower_bound_past_censoring``).
 The runs are ordinary ``linreg`` runs (presets of the nearest d, the chosen protocol)
 stored under ``out/linreg``; finished runs are reused.
 """
@@ -68,7 +70,24 @@ def fit_dims(per_seed: pd.DataFrame, n_boot: int = 1000, seed: int = 0) -> pd.Da
         lo, hi = (np.percentile(boots, [2.5, 97.5]) if len(boots) and n > 1
                   else (math.nan, math.nan))
         med = np.median(vals, axis=0)
+        # a d whose median is censored after the last reached one bounds the slope below:
+        # samples there exceed the budget
+        lower = math.nan
+        reached = [j for j in range(len(dims)) if np.isfinite(med[j])]
+        if reached:
+            last = reached[-1]
+            later = [j for j in range(last + 1, len(dims))
+                     if not np.isfinite(med[j]) and (g[g.dim == dims[j]].status == "censored")
+                     .sum() > len(g[g.dim == dims[j]]) / 2]
+            if later:
+                j = later[0]
+                budget = float(g["budget"].max())
+                lower = math.log(budget / med[last]) / math.log(dims[j] / dims[last])
+        statuses = g.groupby("dim").status.agg(lambda s: ",".join(
+            f"{k} {v}" for k, v in s.value_counts().items()))
         rows.append({"method": m, "slope_vs_d": est, "lo": float(lo), "hi": float(hi),
+                     "slope_lower_bound_past_censoring": lower,
+                     "statuses": "; ".join(f"d={int(d)}: {v}" for d, v in statuses.items()),
                      "dims_fitted": ",".join(str(int(d)) for d, v in zip(dims, med)
                                              if np.isfinite(v)),
                      **{f"median_d{int(d)}": (float(v) if np.isfinite(v) else math.nan)

@@ -135,12 +135,17 @@ def plot_dims(per_seed: pd.DataFrame, summary: pd.DataFrame, out: Path, fraction
     for m, g in per_seed.groupby("method"):
         color = COLORS.get(m)
         ok = g.status == "reached"
+        cens, div = g.status == "censored", g.status == "diverged"
         ax.scatter(g.dim[ok], g.samples[ok], color=color, s=8, alpha=0.5)
-        if (~ok).any():
-            ax.scatter(g.dim[~ok], [budget] * int((~ok).sum()), marker="^", facecolors="white",
+        if cens.any():
+            ax.scatter(g.dim[cens], [budget] * int(cens.sum()), marker="^", facecolors="white",
                        edgecolors=color, s=24, zorder=3)
+        if div.any():
+            ax.scatter(g.dim[div], [budget] * int(div.sum()), marker="x", color=color, s=30,
+                       zorder=3)
         med = g.assign(v=np.where(ok, g.samples, np.inf)).groupby("dim").v.median()
-        fin = np.isfinite(med.values)
+        med[~np.isfinite(med.values)] = np.nan  # a gap in the line, not a jump over it
+        fin = np.ones(len(med), bool)
         row = summary[summary.method == m]
         lab = LABELS.get(m, m)
         if len(row) and np.isfinite(row.slope_vs_d.iloc[0]):
@@ -152,7 +157,8 @@ def plot_dims(per_seed: pd.DataFrame, summary: pd.DataFrame, out: Path, fraction
     ax.set_yscale("log")
     ax.set_xlabel("dimension d")
     ax.set_ylabel(f"samples to {fraction:g} x the initial test loss")
-    ax.set_title("linear regression: samples against d (median over seeds)", fontsize=9)
+    ax.set_title("linear regression: samples against d (median over seeds)\n"
+                 "triangle: not reached within the budget; x: diverged", fontsize=9)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
     fig.tight_layout()

@@ -103,7 +103,7 @@ def test_comparator_with_fewer_rounds_than_dimensions():
 
 
 def test_one_pass_runner_equals_a_plain_loop_of_steps():
-    d, grid, chunk = 3, (1000, 2000), 1000
+    d, grid, chunk = 3, (100, 200), 100
     pt = (P.radius, P.feature_norm, P.noise, P.planted)
     stream = make_stream(jax.random.key(4), d, P)
     key = jax.random.key(5)

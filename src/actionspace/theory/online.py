@@ -166,49 +166,62 @@ def run_all(stream: Stream, key, pt: tuple, d: int, learners: tuple[str, ...],
 
     Each (learner, T) run uses the theorem's schedule for its T and stops after T
     rounds; all runs see the same rounds (x_t, y_t) and share the learner's draws (u_t
-    for BGD, e_t for RSAS): common random numbers.  Returns, per learner, the
-    cumulative loss of the played points and of the centres over the first T rounds
-    (shape (len(T_grid),)), and the stream's moments (S, b, c) at each T."""
+    for BGD, e_t for RSAS): common random numbers.  The pass goes in phases between
+    consecutive T of the grid, updating only the runs still playing, so the work is
+    sum(T) rounds, not len(T_grid) * max(T).  Returns, per learner, the cumulative loss
+    of the played points and of the centres over the first T rounds (shape
+    (len(T_grid),)), and the stream's moments (S, b, c) at each T."""
     p = StreamParams(*pt)
     nT = len(T_grid)
-    Ts = jnp.asarray(T_grid, jnp.float64)
     sched = {m: np.array([schedule(m, p, d, T) for T in T_grid]) for m in learners}
     vstep = jax.vmap(step, in_axes=(None, 0, None, None, None, None, 0, 0, None))
 
-    def one_chunk(c, carry):
-        ws, lp, lc, S, b, cc, snaps = carry
-        x, y = stream_chunk(stream, p, c, chunk)
-        ku, ke = jax.random.split(jax.random.fold_in(key, c))
-        U = unit_sphere(ku, (chunk, d)) if "bgd" in learners else jnp.zeros((chunk, 1))
-        E = jnp.where(jax.random.bernoulli(ke, shape=(chunk,)), 1.0, -1.0)
+    def phase(j, ws, lp, lc, S, b, cc, c0, c1):
+        """Rounds [c0 chunk, c1 chunk) for the runs j, j+1, ... (those with T > c0 chunk)."""
+        def one_chunk(c, carry):
+            ws, lp, lc, S, b, cc = carry
+            x, y = stream_chunk(stream, p, c, chunk)
+            ku, ke = jax.random.split(jax.random.fold_in(key, c))
+            U = unit_sphere(ku, (chunk, d)) if "bgd" in learners else jnp.zeros((chunk, 1))
+            E = jnp.where(jax.random.bernoulli(ke, shape=(chunk,)), 1.0, -1.0)
 
-        def body(i, carry):
-            ws, lp, lc = carry
-            t = c * chunk + i
-            live = t < Ts  # (nT,): run T plays rounds 0 .. T-1
-            out = ({}, {}, {})
-            for m in learners:
-                draw = U[i] if m == "bgd" else E[i]
-                w2, played, centre = vstep(m, ws[m], x[i], y[i], draw, t, sched[m][:, 0],
-                                           sched[m][:, 1], p.radius)
-                out[0][m] = jnp.where(live[:, None], w2, ws[m])
-                out[1][m] = lp[m] + jnp.where(live, played, 0.0)
-                out[2][m] = lc[m] + jnp.where(live, centre, 0.0)
-            return out
+            def body(i, carry):
+                ws, lp, lc = carry
+                t = c * chunk + i
+                out = ({}, {}, {})
+                for m in learners:
+                    draw = U[i] if m == "bgd" else E[i]
+                    w2, played, centre = vstep(m, ws[m], x[i], y[i], draw, t,
+                                               sched[m][j:, 0], sched[m][j:, 1], p.radius)
+                    out[0][m], out[1][m], out[2][m] = w2, lp[m] + played, lc[m] + centre
+                return out
 
-        ws, lp, lc = lax.fori_loop(0, chunk, body, (ws, lp, lc))
-        S, b, cc = S + x.T @ x, b + x.T @ y, cc + y @ y
-        hit = Ts == (c + 1) * chunk
-        snaps = (jnp.where(hit[:, None, None], S, snaps[0]),
-                 jnp.where(hit[:, None], b, snaps[1]), jnp.where(hit, cc, snaps[2]))
-        return ws, lp, lc, S, b, cc, snaps
+            ws, lp, lc = lax.fori_loop(0, chunk, body, (ws, lp, lc))
+            return ws, lp, lc, S + x.T @ x, b + x.T @ y, cc + y @ y
+
+        return lax.fori_loop(c0, c1, one_chunk, (ws, lp, lc, S, b, cc))
 
     z = jnp.zeros
-    init = ({m: z((nT, d)) for m in learners}, {m: z((nT,)) for m in learners},
-            {m: z((nT,)) for m in learners}, z((d, d)), z((d,)), z(()),
-            (z((nT, d, d)), z((nT, d)), z((nT,))))
-    out = lax.fori_loop(0, max(T_grid) // chunk, one_chunk, init)
-    return out[1], out[2], out[6]
+    ws = {m: z((nT, d)) for m in learners}
+    lp_out = {m: [] for m in learners}
+    lc_out = {m: [] for m in learners}
+    lp = {m: z((nT,)) for m in learners}
+    lc = {m: z((nT,)) for m in learners}
+    S, b, cc = z((d, d)), z((d,)), z(())
+    snaps = ([], [], [])
+    start = 0
+    for j, T in enumerate(T_grid):
+        ws, lp, lc, S, b, cc = phase(j, ws, lp, lc, S, b, cc, start // chunk, T // chunk)
+        for m in learners:  # run j has finished: keep its totals, drop it
+            lp_out[m].append(lp[m][0])
+            lc_out[m].append(lc[m][0])
+            ws[m], lp[m], lc[m] = ws[m][1:], lp[m][1:], lc[m][1:]
+        for k, v in enumerate((S, b, cc)):
+            snaps[k].append(v)
+        start = T
+    stack = {m: jnp.stack(v) for m, v in lp_out.items()}, \
+        {m: jnp.stack(v) for m, v in lc_out.items()}
+    return stack[0], stack[1], tuple(jnp.stack(v) for v in snaps)
 
 
 def best_in_ball(S, b, c, radius: float) -> tuple[float, np.ndarray]:

@@ -37,7 +37,7 @@ figures: reproduce
 	cp results/lqr-faithful/lqr_cost_H40.png docs/lqr-cost-H40-faithful.png
 	$(BIN)/actionspace run lqr --protocol corrected --out results/lqr-corrected --quiet
 	cp results/lqr-corrected/lqr.png docs/lqr-corrected.png
-	$(BIN)/actionspace run regret --dims 10,30,100,300 --out results/regret-full --quiet
+	$(BIN)/actionspace run regret --out results/regret-full --quiet
 	cp results/regret-full/regret_vs_T.png docs/regret-vs-T.png
 	cp results/regret-full/rounds_vs_d.png docs/rounds-vs-d.png
 	$(BIN)/actionspace run estimator-norms --out results/estimator-norms-full --quiet

@@ -303,6 +303,29 @@ class NaturalReinforceParams(ReinforceParams):
         _nonnegative(f"{m}.damping", self.damping)
 
 
+def _validate_search(m: str, hp) -> None:
+    """alpha, N, b, nu of a random search (ARS, ExAct): positive, and b <= N."""
+    _positive(f"{m}.step_size", hp.step_size)
+    _positive(f"{m}.num_directions", hp.num_directions, integer=True)
+    _positive(f"{m}.num_top_directions", hp.num_top_directions, integer=True)
+    _positive(f"{m}.perturbation", hp.perturbation)
+    if hp.num_top_directions > hp.num_directions:
+        raise ConfigError(f"{m}.num_top_directions", hp.num_top_directions,
+                          f"must be <= {m}.num_directions ({hp.num_directions})")
+
+
+def validate_run_parts(methods: dict, seeds, protocol) -> None:
+    """What every experiment's config checks: methods named and valid, seeds distinct,
+    the protocol valid."""
+    if not methods:
+        raise ConfigError("methods", "", "name at least one method")
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError("seeds", list(seeds), "seeds must be distinct")
+    protocol.validate()
+    for name, hp in methods.items():
+        hp.validate(name)
+
+
 @dataclass(frozen=True)
 class ARSParams:
     """Augmented random search (Mania et al.; PROTOCOL 0.5): alpha, N, b, nu."""
@@ -313,13 +336,7 @@ class ARSParams:
     perturbation: float = 0.02
 
     def validate(self, m: str) -> None:
-        _positive(f"{m}.step_size", self.step_size)
-        _positive(f"{m}.num_directions", self.num_directions, integer=True)
-        _positive(f"{m}.num_top_directions", self.num_top_directions, integer=True)
-        _positive(f"{m}.perturbation", self.perturbation)
-        if self.num_top_directions > self.num_directions:
-            raise ConfigError(f"{m}.num_top_directions", self.num_top_directions,
-                              f"must be <= {m}.num_directions ({self.num_directions})")
+        _validate_search(m, self)
         if not m.endswith("t") and self.num_top_directions != self.num_directions:
             raise ConfigError(f"{m}.num_top_directions", self.num_top_directions,
                               f"{m} uses every direction: must equal num_directions "
@@ -353,13 +370,7 @@ class ExActParams:
     perturbation: float = 0.02
 
     def validate(self, m: str) -> None:
-        _positive(f"{m}.step_size", self.step_size)
-        _positive(f"{m}.num_directions", self.num_directions, integer=True)
-        _positive(f"{m}.num_top_directions", self.num_top_directions, integer=True)
-        _positive(f"{m}.perturbation", self.perturbation)
-        if self.num_top_directions > self.num_directions:
-            raise ConfigError(f"{m}.num_top_directions", self.num_top_directions,
-                              f"must be <= {m}.num_directions ({self.num_directions})")
+        _validate_search(m, self)
 
 
 # --------------------------------------------------------------------------------------
@@ -400,13 +411,7 @@ class RunConfig:
         _choice("xscale", self.xscale, ("log", "linear"))
         _choice("dtype", self.dtype, ("float64", "float32"))
         _choice("rng", self.rng, ("philox", "threefry"))
-        if not self.methods:
-            raise ConfigError("methods", "", "name at least one method")
-        if len(set(self.seeds)) != len(self.seeds):
-            raise ConfigError("seeds", list(self.seeds), "seeds must be distinct")
-        self.protocol.validate()
-        for name, hp in self.methods.items():
-            hp.validate(name)
+        validate_run_parts(self.methods, self.seeds, self.protocol)
 
     def method_config(self, method: str) -> dict[str, Any]:
         """Everything that determines one method's curves (hashed into run ids).

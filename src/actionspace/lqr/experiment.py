@@ -43,6 +43,7 @@ from ..config import (
     lqr_seeds,
     parse_sets,
     replace_fields,
+    validate_run_parts,
 )
 from ..store import Store, atomic_write_text
 from .learners import LQR_METHODS, build_learner
@@ -84,13 +85,8 @@ class LQRConfig:
         if self.divergence_factor is not None:
             _positive("divergence_factor", self.divergence_factor)
         _choice("rng", self.rng, ("philox", "threefry"))
-        if not self.methods:
-            raise ConfigError("methods", "", "name at least one method")
-        if len(set(self.seeds)) != len(self.seeds):
-            raise ConfigError("seeds", list(self.seeds), "seeds must be distinct")
-        self.protocol.validate()
+        validate_run_parts(self.methods, self.seeds, self.protocol)
         for name, hp in self.methods.items():
-            hp.validate(name)
             learner = build_learner(name, hp, self.protocol)
             for h in self.horizons:
                 if learner.samples_per_update(h) > self.budget:

@@ -32,7 +32,17 @@ from .system import (
 )
 
 
-class ARS:
+class _GainSearch:
+    """A learner whose state is the gain K itself, starting at the system's K0."""
+
+    def init(self, sys: LQRSystem):
+        return sys.K0
+
+    def gain(self, state):
+        return state
+
+
+class ARS(_GainSearch):
     """ARS V1 / V1-t on the gain K, no state filter (PROTOCOL 5A.3).
 
     Two-point: K +/- nu delta_k, k = 1..N, each scored by one stochastic rollout
@@ -43,12 +53,6 @@ class ARS:
 
     def __init__(self, hp: ARSParams, top: bool, one_point: bool):
         self.hp, self.top, self.one_point = hp, top, one_point
-
-    def init(self, sys: LQRSystem):
-        return sys.K0
-
-    def gain(self, state):
-        return state
 
     def samples_per_update(self, H):
         N = self.hp.num_directions
@@ -149,7 +153,7 @@ class Reinforce:
         return ReinforceState(K, log_std, opt_state), samples
 
 
-class ExAct:
+class ExAct(_GainSearch):
     """ExAct: exploration in action space for RL (appendix eq. action_space_rl).
 
     Roll out K once (states x_t, actions a_t, return r_0); perturb the whole action
@@ -167,12 +171,6 @@ class ExAct:
         self.hp, self.one_point = hp, one_point
         self.closed = protocol.exact_replay == "closed_loop"
         self.common = protocol.exact_noise == "common"
-
-    def init(self, sys: LQRSystem):
-        return sys.K0
-
-    def gain(self, state):
-        return state
 
     def samples_per_update(self, H):
         N = self.hp.num_directions

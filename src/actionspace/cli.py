@@ -248,12 +248,8 @@ def _run_lqr_cmd(args) -> int:
     from .lqr import aggregate, lqr_config, run_lqr
     from .plots import plot_lqr
 
-    if args.mnist_dir is not None:
-        raise ConfigError("--mnist-dir", args.mnist_dir, "only for the mnist experiment")
-    for flag, v in (("--grid", args.grid), ("--grid-points", args.grid_points),
-                    ("--xscale", args.xscale)):
-        if v is not None:
-            raise ConfigError(flag, v, "not used by lqr (it reports samples to a threshold)")
+    _unused(args, "lqr (it reports samples to a threshold)",
+            ("--mnist-dir", "--grid", "--grid-points", "--xscale"))
     cfg = lqr_config(args.horizons, args.dim, args.action_dim, args.methods,
                      10 if args.seeds is None else args.seeds, args.budget,
                      args.protocol or "faithful", args.sets)
@@ -295,14 +291,10 @@ def _run_regret_cmd(args) -> int:
     from .config import evaluation_seeds
     from .theory.regret import RegretConfig, run_regret
 
-    for flag, v in (("--dim", args.dim), ("--budget", args.budget), ("--methods", args.methods),
-                    ("--grid", args.grid), ("--grid-points", args.grid_points),
-                    ("--xscale", args.xscale), ("--mnist-dir", args.mnist_dir)):
-        if v is not None:
-            raise ConfigError(flag, v, "not used by regret (see --dims, --rounds, --target)")
-    if args.protocol is not None or args.sets:
-        raise ConfigError("--protocol/--set", args.protocol or args.sets,
-                          "regret has no protocol: the paper runs no such code")
+    _unused(args, "regret (see --dims, --rounds, --target; it has no protocol: the paper "
+                  "runs no such code)",
+            ("--dim", "--budget", "--methods", "--grid", "--grid-points", "--xscale",
+             "--mnist-dir", "--set", "--protocol"))
     seeds = args.seeds if args.seeds is not None else 10
     seeds = evaluation_seeds(seeds) if isinstance(seeds, int) else tuple(seeds)
     cfg = RegretConfig(seeds=seeds)

@@ -161,12 +161,7 @@ def plot_lqr_samples(agg: pd.DataFrame, path: str | Path, title: str = "",
         ax.axhline(budget, color="gray", ls=":", lw=1)
         ax.text(ax.get_xlim()[0], budget, " budget", va="bottom", fontsize=7, color="gray")
     ax.set_yscale("log")
-    ax.set_xlabel("horizon H")
-    ax.set_ylabel("samples to within 5% of J* (env steps)")
-    ax.set_title(title, fontsize=10)
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
+    finish(fig, ax, "horizon H", "samples to within 5% of J* (env steps)", title)
     return _save(fig, path)
 
 
@@ -190,13 +185,19 @@ def plot_lqr_costs(curves: pd.DataFrame, path: str | Path, title: str = "",
     step = curves.loc[curves["samples"] > 0, "samples"]
     ax.set_xscale("symlog", linthresh=float(step.min()) if len(step) else 1.0)
     ax.set_yscale("log")
-    ax.set_xlabel("samples (env steps; symlog: K0 is at 0)")
-    ax.set_ylabel("(J(K) - J*) / J*")
-    ax.set_title(title, fontsize=10)
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
+    finish(fig, ax, "samples (env steps; symlog: K0 is at 0)", "(J(K) - J*) / J*", title, 8)
     return _save(fig, path)
+
+
+def finish(fig, ax, xlabel: str, ylabel: str, title: str = "", legend: int = 7) -> None:
+    """Labels, a log-scale grid, the legend and a tight layout."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=legend)
+    fig.tight_layout()
 
 
 def _save(fig, path) -> Path:

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..plots import _save, plt
+from ..plots import _save, finish, plt
 
 NAMES = {"ogd": "OGD (full information)", "bgd": "BGD (parameter space)",
          "rsas": "random search in action space"}
@@ -54,11 +54,7 @@ def plot_regret(curves: pd.DataFrame, summary: pd.DataFrame, out: Path,
         ax.plot(mean.index, mean.values, marker="o", label=lab)
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("dimension d")
-    ax.set_ylabel(f"regret at T = {T_max:,} (played)")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
+    finish(fig, ax, "dimension d", f"regret at T = {T_max:,} (played)")
     paths.append(_save(fig, out / "regret_vs_d.png"))
     # rounds to reach the target average regret vs d
     fig, ax = plt.subplots(figsize=(5.2, 4.0), dpi=110)
@@ -82,11 +78,8 @@ def plot_regret(curves: pd.DataFrame, summary: pd.DataFrame, out: Path,
     ax.axhline(T_max, color="gray", ls=":", lw=1)
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("dimension d")
-    ax.set_ylabel(f"rounds to average regret {target:g}\n(hollow triangle: not within T_max)")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
+    finish(fig, ax, "dimension d",
+           f"rounds to average regret {target:g}\n(hollow triangle: not within T_max)")
     paths.append(_save(fig, out / "rounds_vs_d.png"))
     return paths
 
@@ -155,11 +148,7 @@ def plot_dims(per_seed: pd.DataFrame, summary: pd.DataFrame, out: Path, fraction
     ax.axhline(budget, color="gray", ls=":", lw=1)
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("dimension d")
-    ax.set_ylabel(f"samples to {fraction:g} x the initial test loss")
-    ax.set_title("linear regression: samples against d (median over seeds)\n"
-                 "triangle: not reached within the budget; x: diverged", fontsize=9)
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
+    finish(fig, ax, "dimension d", f"samples to {fraction:g} x the initial test loss",
+           "linear regression: samples against d (median over seeds)\n"
+           "triangle: not reached within the budget; x: diverged")
     return [_save(fig, out / "linreg_dims.png")]

@@ -70,13 +70,17 @@ def _method_list(methods, default: Sequence[str], unsupported: Sequence[str] = (
 
 def _resolve(experiment: str, dim: int, table: dict, overrides: dict, fig: dict, exp: dict,
              proto, methods: list[str], seeds, budget, protocol: str, sets, grid, grid_points,
-             xscale, extra: dict, data: str = "", default_dtype: str = "float64") -> RunConfig:
+             xscale, extra: dict, data: str = "", default_dtype: str = "float64",
+             tuning: dict | None = None) -> RunConfig:
     """Hyperparameters from the preset tables, then ``--set`` overrides; validated."""
     hps: dict[str, Any] = {}
     for m in methods:
         spec = get_method(m)
         values = dict(table.get(spec.preset_key, {}))
         values.update(overrides.get(spec.preset_key, {}))
+        if m != spec.preset_key:  # a method's own table (e.g. tuned.toml's) comes last
+            values.update(table.get(m, {}))
+            values.update(overrides.get(m, {}))
         hps[m] = replace_fields(spec.params_cls(), values, m)
 
     top: dict[str, Any] = {}
@@ -108,6 +112,7 @@ def _resolve(experiment: str, dim: int, table: dict, overrides: dict, fig: dict,
         seed_list = tuple(int(s) for s in seeds)
         if not seed_list:
             raise ConfigError("seeds", list(seeds), "name at least one seed")
+    check_tuning_seeds(seed_list, tuning)
     allowed_top = {"divergence_factor", "dtype", "rng"}
     for k in top:
         if k not in allowed_top:
@@ -124,6 +129,17 @@ def _resolve(experiment: str, dim: int, table: dict, overrides: dict, fig: dict,
     )
     cfg.validate()
     return cfg
+
+
+def check_tuning_seeds(seeds, tuning: dict | None) -> None:
+    """A tuned preset records its tuning seeds: evaluating on them is refused (Q30)."""
+    used = set((tuning or {}).get("seeds", []))
+    both = sorted(set(seeds) & used)
+    if both:
+        raise ConfigError("seeds", list(seeds),
+                          f"seeds {', '.join(map(str, both))} tuned this preset (its "
+                          "[tuning] seeds); evaluation seeds must be disjoint from tuning "
+                          "seeds (PROTOCOL Q30)")
 
 
 def _check_protocol(protocol: str) -> None:
@@ -148,7 +164,7 @@ def linreg_config(dim: int, methods: Sequence[str] | None = None, seeds: int | S
     overrides = p.get("protocol_overrides", {}).get(protocol, {}).get(f"d{pdim}", {})
     return _resolve("linreg", dim, p[f"d{pdim}"], overrides, fig, p.get("experiment", {}), proto,
                     methods, seeds, budget, protocol, sets, grid, grid_points, xscale,
-                    extra={"preset_dim": pdim})
+                    extra={"preset_dim": pdim}, tuning=p.get("tuning"))
 
 
 def mnist_config(methods: Sequence[str] | None = None, seeds: int | Sequence[int] = 10,
@@ -176,7 +192,7 @@ def mnist_config(methods: Sequence[str] | None = None, seeds: int | Sequence[int
     return _resolve("mnist", 784, p["methods"], overrides, fig, p.get("experiment", {}), proto,
                     methods, seeds, budget, protocol, sets, grid, grid_points, xscale,
                     extra={"mnist_dir": None if mnist_dir is None else str(mnist_dir)},
-                    data=data.source, default_dtype="float32")
+                    data=data.source, default_dtype="float32", tuning=p.get("tuning"))
 
 
 def versions() -> dict[str, str]:
@@ -217,76 +233,121 @@ def experiment_id(cfg: RunConfig) -> str:
 
 
 def run_config(cfg: RunConfig, out: str | Path, progress: Callable | None = None,
-               log: Callable[[str], None] | None = None) -> pd.DataFrame:
-    """Run every method of ``cfg`` over its seeds; skip finished runs; return the table."""
+               log: Callable[[str], None] | None = None, executor: str = "inline",
+               workers: int | None = None, ray_address: str | None = None) -> pd.DataFrame:
+    """Run every method of ``cfg`` over its seeds; skip finished runs; return the table.
+
+    Each method with unfinished seeds is one job of the sweep engine (``executor``:
+    inline, processes or ray).  Inline jobs also checkpoint after every chunk of
+    evaluation points, so an interrupted method resumes mid-run; under the pools a
+    method is redone from its start."""
+    from .sweep import check_executor
+
     cfg.validate()
+    check_executor(executor, workers, ray_address)
     with rng.use(cfg.rng):  # everything is traced inside: one generator per run
-        return _run_config(cfg, out, progress, log)
+        return _run_config(cfg, out, progress, log, executor, workers, ray_address)
 
 
-def _run_config(cfg: RunConfig, out, progress, log) -> pd.DataFrame:
-    store = Store(out)
+def _method_job(payload: dict) -> dict:
+    """Worker: one method of ``cfg`` over ``seeds`` (no store access)."""
+    cfg = payload["cfg"]
+    with rng.use(cfg.rng):
+        return run_method(cfg, payload["method"], payload["seeds"])
+
+
+def run_method(cfg: RunConfig, method: str, seeds: Sequence[int], store: Store | None = None,
+               batch_id: str | None = None, on_chunk: Callable | None = None,
+               say: Callable[[str], None] | None = None) -> dict:
+    """One method over ``seeds``, vmapped: curves, sample counts and statuses.
+
+    With a ``store`` it checkpoints after each chunk (and resumes from one)."""
     problem = make_problem(cfg)
+    spec = get_method(method)
+    est, opt = spec.build(problem, cfg.methods[method], cfg.protocol)
+    instances = [problem.make_instance(_instance_key(cfg, s)) for s in seeds]
+    insts = stack_instances(instances)
+    keys = np.stack([np.asarray(jax.random.key_data(seed_key(s))) for s in seeds])
+    inst0 = problem.bind(problem.shared_data(), instances[0])
+    per_update = samples_per_update(problem, est, instances[0],
+                                    problem.init_params(jax.random.key(0), inst0))
+    runner = Runner(problem, est, opt, cfg.divergence_factor)
     grid = sample_grid(cfg.budget, cfg.grid_points, cfg.grid)
+    resume = checkpoint = None
+    if store is not None:
+        treedef = jax.tree_util.tree_structure(jax.eval_shape(runner._init, insts, keys))
+        resume = _resume_tree(store.load_partial(batch_id), treedef)
+
+        def checkpoint(next_chunk, carry, outputs):
+            leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(carry)]
+            store.save_partial(batch_id, next_chunk, leaves, outputs)
+    if say:
+        say(f"{method}: {len(seeds)} seed(s), {per_update} samples per update"
+            + (f", resuming at chunk {resume[0]}" if resume else ""))
+    t0 = time.time()
+    metric, samples, carry = runner.run(insts, keys, grid, per_update, on_chunk=on_chunk,
+                                        checkpoint=checkpoint, resume=resume)
+    return {"metric": np.asarray(metric), "samples": np.asarray(samples),
+            "diverged": np.asarray(carry.diverged), "diverged_at": np.asarray(carry.diverged_at),
+            "per_update": int(per_update), "grid": grid, "wall": time.time() - t0,
+            "coords": problem.coords(), "metric_name": problem.metric}
+
+
+def _run_config(cfg: RunConfig, out, progress, log, executor, workers,
+                ray_address) -> pd.DataFrame:
+    from .sweep import Job, execute
+
+    store = Store(out)
     exp_id = experiment_id(cfg)
-    instances: dict[int, Any] = {}
     say = log or (lambda s: None)
-
-    def instance(seed):
-        if seed not in instances:
-            instances[seed] = problem.make_instance(_instance_key(cfg, seed))
-        return instances[seed]
-
+    jobs = []
     for method in cfg.methods:
-        mcfg = cfg.method_config(method)
-        chash = config_hash(mcfg)
+        chash = config_hash(cfg.method_config(method))
         todo = [s for s in cfg.seeds
                 if not store.has_run(exp_id, cfg.protocol_name, method, s, chash)]
         if not todo:
             say(f"{method}: all {len(cfg.seeds)} seeds already finished, skipped")
             continue
-        spec = get_method(method)
-        est, opt = spec.build(problem, cfg.methods[method], cfg.protocol)
-        insts = stack_instances([instance(s) for s in todo])
-        keys = np.stack([np.asarray(jax.random.key_data(seed_key(s))) for s in todo])
-        inst0 = problem.bind(problem.shared_data(), instance(todo[0]))
-        per_update = samples_per_update(problem, est, instance(todo[0]),
-                                        problem.init_params(jax.random.key(0), inst0))
-        runner = Runner(problem, est, opt, cfg.divergence_factor)
         batch_id = f"{exp_id}-{cfg.protocol_name}-{method}-{chash}-{config_hash(list(todo))}"
-        resume = store.load_partial(batch_id)
-        treedef = jax.tree_util.tree_structure(jax.eval_shape(runner._init, insts, keys))
+        jobs.append(Job(batch_id, "actionspace.api:_method_job",
+                        {"cfg": cfg, "method": method, "seeds": todo}, runs=len(todo),
+                        samples=len(todo) * cfg.budget))
 
-        def checkpoint(next_chunk, carry, outputs, _b=batch_id):
-            leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(carry)]
-            store.save_partial(_b, next_chunk, leaves, outputs)
-
-        t0 = time.time()
-        say(f"{method}: {len(todo)} seed(s), {per_update} samples per update"
-            + (f", resuming at chunk {resume[0]}" if resume else ""))
-        on_chunk = progress(method, len(todo), cfg.budget) if progress else None
-        metric, samples, carry = runner.run(insts, keys, grid, per_update, on_chunk=on_chunk,
-                                            checkpoint=checkpoint,
-                                            resume=_resume_tree(resume, treedef))
-        wall = time.time() - t0
-        diverged = np.asarray(carry.diverged)
-        diverged_at = np.asarray(carry.diverged_at)
+    def write(job, res):
+        method, todo = job.payload["method"], job.payload["seeds"]
+        mcfg = cfg.method_config(method)
+        chash = config_hash(mcfg)
         for i, s in enumerate(todo):
-            vals = [None if not np.isfinite(v) else float(v) for v in metric[i]]
+            div = bool(res["diverged"][i])
+            vals = [None if not np.isfinite(v) else float(v) for v in res["metric"][i]]
             store.write_run({
                 "experiment": cfg.experiment, "experiment_id": exp_id,
-                "coords": problem.coords(), "protocol": cfg.protocol_name, "method": method,
+                "coords": res["coords"], "protocol": cfg.protocol_name, "method": method,
                 "seed": int(s), "config_hash": chash, "config": mcfg,
-                "status": "diverged" if diverged[i] else "finished",
-                "diverged_at": int(diverged_at[i]) if diverged[i] else None,
-                "samples_per_update": per_update, "metric": problem.metric,
-                "samples": [int(g) for g in grid], "samples_used": [int(x) for x in samples[i]],
-                "values": vals, "wall_s": wall / len(todo), "batch_seeds": len(todo),
+                "status": "diverged" if div else "finished",
+                "diverged_at": int(res["diverged_at"][i]) if div else None,
+                "samples_per_update": res["per_update"], "metric": res["metric_name"],
+                "samples": [int(g) for g in res["grid"]],
+                "samples_used": [int(x) for x in res["samples"][i]],
+                "values": vals, "wall_s": res["wall"] / len(todo), "batch_seeds": len(todo),
                 "versions": versions(),
             })
-        store.drop_partial(batch_id)
-        n_div = int(diverged.sum())
-        say(f"{method}: done in {wall:.1f}s" + (f"; {n_div} seed(s) diverged" if n_div else ""))
+        store.drop_partial(job.key)
+        n_div = int(np.sum(res["diverged"]))
+        say(f"{method}: done in {res['wall']:.1f}s"
+            + (f"; {n_div} seed(s) diverged" if n_div else ""))
+
+    if executor == "inline" or len(jobs) <= 1:
+        # in this process: chunk checkpoints (resume mid-run) and a per-method display
+        for job in jobs:
+            method, todo = job.payload["method"], job.payload["seeds"]
+            on_chunk = progress(method, len(todo), cfg.budget) if progress else None
+            write(job, run_method(cfg, method, todo, store, job.key, on_chunk, say))
+    else:
+        for job in jobs:
+            say(f"{job.payload['method']}: {len(job.payload['seeds'])} seed(s) -> {executor}")
+        execute(jobs, write, executor, workers, ray_address, progress=progress is not None,
+                title=exp_id)
     return store.write_tables()
 
 
@@ -303,7 +364,9 @@ def run(experiment: str = "linreg", *, out: str | Path = "results/run", dim: int
         budget: int | None = None, protocol: str = "faithful", sets: Sequence[str] = (),
         grid: str | None = None, grid_points: int | None = None,
         mnist_dir: str | Path | None = None, horizons: Sequence[int] | str | None = None,
-        progress: Callable | None = None, log: Callable | None = None) -> pd.DataFrame:
+        progress: Callable | None = None, log: Callable | None = None,
+        executor: str = "inline", workers: int | None = None,
+        ray_address: str | None = None, preset: str | None = None) -> pd.DataFrame:
     """Run an experiment and return its tidy curves table (also written to ``out``).
 
     ``lqr`` returns its summary table instead: one row per (method, horizon, seed) with
@@ -314,11 +377,15 @@ def run(experiment: str = "linreg", *, out: str | Path = "results/run", dim: int
     if experiment == "lqr":
         from .lqr import lqr_config, run_lqr
 
-        cfg = lqr_config(horizons, dim, None, methods, seeds, budget, protocol, sets)
-        return run_lqr(cfg, out, log=log)
+        cfg = lqr_config(horizons, dim, None, methods, seeds, budget, protocol, sets,
+                         preset=preset or "lqr")
+        return run_lqr(cfg, out, log=log, executor=executor, workers=workers,
+                       ray_address=ray_address)
     if experiment == "mnist":
         cfg = mnist_config(methods, seeds, budget, protocol, sets, grid, grid_points,
-                           mnist_dir=mnist_dir)
+                           mnist_dir=mnist_dir, preset=preset or "mnist")
     else:
-        cfg = linreg_config(dim, methods, seeds, budget, protocol, sets, grid, grid_points)
-    return run_config(cfg, out, progress=progress, log=log)
+        cfg = linreg_config(dim, methods, seeds, budget, protocol, sets, grid, grid_points,
+                            preset=preset or "linreg")
+    return run_config(cfg, out, progress=progress, log=log, executor=executor,
+                      workers=workers, ray_address=ray_address)

@@ -20,6 +20,9 @@ EPILOG = """examples:
   actionspace data mnist --download ~/data/mnist        fetch the official IDX files
   actionspace run lqr                                   LQG: samples to 5% of J* vs H
   actionspace run lqr --horizons 10,40,160 --methods ars_v1t,reinforce --seeds 3
+  actionspace tune linreg --dim 100                     Table I's ARS grid on 3 tuning seeds
+  actionspace run linreg --dim 100 --preset results/tune-linreg/tuned.toml
+  actionspace tune lqr --executor ray --ray-address auto   Table V on a Ray cluster
   actionspace plot results/d1000 --xscale log
   actionspace reproduce --quick --out results
   actionspace methods
@@ -45,6 +48,18 @@ def _seeds(text: str):
             raise argparse.ArgumentTypeError(f"expected a count or a comma list, got {text!r}") \
                 from None
     return _int(text)
+
+
+def _executor_flags(parser, default: str = "processes") -> None:
+    parser.add_argument("--executor", choices=["inline", "processes", "ray"], default=default,
+                        help="where the jobs run: inline (this process), processes (a local "
+                             "pool over all cores), ray (a Ray cluster; pip install "
+                             "'actionspace[ray]')")
+    parser.add_argument("--workers", type=_int, default=None,
+                        help="processes / local Ray: number of workers (default: all cores)")
+    parser.add_argument("--ray-address", default=None, metavar="auto|HOST:PORT",
+                        help="ray: join this cluster (e.g. one started by `ray start "
+                             "--head`); default: start a local one for the sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -112,7 +127,48 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None,
                    help="output directory (default results/linreg-dD, results/mnist or "
                         "results/lqr)")
+    r.add_argument("--preset", default=None, metavar="FILE.toml",
+                   help="hyperparameters from this preset file, e.g. the tuned.toml that "
+                        "`actionspace tune` writes (default: the shipped preset)")
+    _executor_flags(r)
     r.add_argument("--quiet", action="store_true", help="no progress display or log lines")
+
+    t = sub.add_parser("tune", help="grid-search hyperparameters on tuning seeds (the paper's "
+                                    "Tables I and V, the authors' script grids, or yours)",
+                       description="Run every setting of a grid on tuning seeds disjoint from "
+                                   "the evaluation seeds, score it by the paper's criterion, "
+                                   "and write tuning.csv, tuning.md and tuned.toml (a preset "
+                                   "for `actionspace run --preset`).  Finished jobs in --out "
+                                   "are skipped, so an interrupted tune resumes.",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    t.add_argument("experiment", choices=["linreg", "mnist", "lqr"])
+    t.add_argument("--dim", type=_int, default=None,
+                   help="linreg: input dimension (default 100); lqr: state dimension "
+                        "(default 100)")
+    t.add_argument("--horizon", type=_int, default=50, help="lqr: the tuning horizon H")
+    t.add_argument("--methods", default=None,
+                   help="comma list (default: ars_v2t; lqr: ars_v1t); linreg's paper grid "
+                        "also has reinforce (the learning rates of PROTOCOL 2.8)")
+    t.add_argument("--grid", default="paper", metavar="paper|code|FILE.toml",
+                   help="paper = Tables I / V; code = the authors' tuning scripts; or a TOML "
+                        "file with one [METHOD] table of value lists")
+    t.add_argument("--tuning-seeds", type=_seeds, default=None,
+                   help="a count (283, 457, 623, ...; lqr: 52205065, 64019225, ...) or a "
+                        "comma list; never evaluation seeds (default 3; lqr 2, as Table V)")
+    t.add_argument("--threshold", type=_int, default=None,
+                   help="samples per tuning run (default 100000); lqr: the censoring budget")
+    t.add_argument("--protocol", default="faithful", choices=["faithful", "corrected"])
+    t.add_argument("--set", dest="sets", action="append", default=[],
+                   metavar="SECTION.KEY=VALUE", help="as for `run`: protocol.FIELD, run.KEY, "
+                                                     "or a non-gridded METHOD.KEY")
+    t.add_argument("--preset", default=None, metavar="FILE.toml",
+                   help="the base preset (default: the shipped one)")
+    t.add_argument("--points-per-job", type=_int, default=None,
+                   help="grid points per job (default: as many as fit in 1 GiB of "
+                        "perturbed parameters)")
+    _executor_flags(t)
+    t.add_argument("--out", default=None, help="output directory (default results/tune-EXP)")
+    t.add_argument("--quiet", action="store_true", help="no progress display or log lines")
 
     pl = sub.add_parser("plot", help="(re)draw the figures of an output directory",
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -129,6 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help="the paper's budgets and 10 seeds")
     rp.add_argument("--protocol", choices=["faithful", "corrected", "both"], default="both")
     rp.add_argument("--out", default="results", help="output directory")
+    _executor_flags(rp)
     rp.add_argument("--quiet", action="store_true", help="no progress display or log lines")
 
     da = sub.add_parser("data", help="describe, check or download a data set",
@@ -219,21 +276,23 @@ def cmd_run(args) -> int:
     if args.experiment == "mnist":
         cfg = mnist_config(args.methods, args.seeds, args.budget, args.protocol, args.sets,
                            args.grid, args.grid_points, xscale=args.xscale,
-                           mnist_dir=args.mnist_dir)
+                           mnist_dir=args.mnist_dir, preset=args.preset or "mnist")
         out = args.out or "results/mnist"
     else:
         if args.mnist_dir is not None:
             raise ConfigError("--mnist-dir", args.mnist_dir, "only for the mnist experiment")
         args.dim = 100 if args.dim is None else args.dim
         cfg = linreg_config(args.dim, args.methods, args.seeds, args.budget, args.protocol,
-                            args.sets, args.grid, args.grid_points, xscale=args.xscale)
+                            args.sets, args.grid, args.grid_points, xscale=args.xscale,
+                            preset=args.preset or "linreg")
         out = args.out or f"results/linreg-d{args.dim}"
     log = _log(args.quiet)
     if log and cfg.experiment == "linreg" and cfg.extra.get("preset_dim") != cfg.dim:
         log(f"no preset for d = {cfg.dim}: using the hyperparameters of d = "
             f"{cfg.extra['preset_dim']}")
     with progress_display(not args.quiet) as prog:
-        run_config(cfg, out, progress=prog, log=log)
+        run_config(cfg, out, progress=prog, log=log, executor=args.executor,
+                   workers=args.workers, ray_address=args.ray_address)
     for path in plot_store(out, xscale=cfg.xscale):
         if log:
             log(f"wrote {path}")
@@ -252,10 +311,11 @@ def _run_lqr_cmd(args) -> int:
             ("--mnist-dir", "--grid", "--grid-points", "--xscale"))
     cfg = lqr_config(args.horizons, args.dim, args.action_dim, args.methods,
                      10 if args.seeds is None else args.seeds, args.budget,
-                     args.protocol or "faithful", args.sets)
+                     args.protocol or "faithful", args.sets, preset=args.preset or "lqr")
     out = args.out or "results/lqr"
     log = _log(args.quiet)
-    summary = run_lqr(cfg, out, log=log)
+    summary = run_lqr(cfg, out, log=log, executor=args.executor, workers=args.workers,
+                      ray_address=args.ray_address)
     paths = plot_lqr(out)
     agg = aggregate(summary)
     cols = ["method", "horizon", "n", "n_reached", "n_censored", "n_diverged", "mean", "se",
@@ -294,7 +354,7 @@ def _run_regret_cmd(args) -> int:
     _unused(args, "regret (see --dims, --rounds, --target; it has no protocol: the paper "
                   "runs no such code)",
             ("--dim", "--budget", "--methods", "--grid", "--grid-points", "--xscale",
-             "--mnist-dir", "--set", "--protocol"))
+             "--mnist-dir", "--set", "--protocol", "--preset"))
     seeds = args.seeds if args.seeds is not None else 10
     seeds = evaluation_seeds(seeds) if isinstance(seeds, int) else tuple(seeds)
     cfg = RegretConfig(seeds=seeds)
@@ -332,7 +392,7 @@ def _run_norms_cmd(args) -> int:
 
     _unused(args, "estimator-norms", ("--dim", "--budget", "--methods", "--grid",
                                       "--grid-points", "--xscale", "--mnist-dir", "--set",
-                                      "--protocol"))
+                                      "--protocol", "--preset"))
     kw = {}
     if args.dims is not None:
         kw["dims"] = _int_csv("--dims", args.dims)
@@ -354,7 +414,7 @@ def _run_dims_cmd(args) -> int:
     from .theory.dims import DIMS, METHODS, run_dims
 
     _unused(args, "linreg-dims", ("--dim", "--grid", "--grid-points", "--xscale",
-                                  "--mnist-dir", "--set"))
+                                  "--mnist-dir", "--set", "--preset"))
     out = args.out or "results/linreg-dims"
     methods = tuple(m.strip() for m in args.methods.split(",")) if args.methods else METHODS
     dims = _int_csv("--dims", args.dims) if args.dims else DIMS
@@ -379,6 +439,26 @@ def cmd_plot(args) -> int:
                                            "`actionspace run`")
     for path in plot_store(args.dir, xscale=args.xscale):
         print(path)
+    return 0
+
+
+def cmd_tune(args) -> int:
+    import shlex
+
+    from .tune import tune
+
+    if args.experiment == "mnist" and args.dim is not None:
+        raise ConfigError("--dim", args.dim, "not for mnist (its model has 21,840 parameters)")
+    if args.experiment != "lqr" and args.horizon != 50:
+        raise ConfigError("--horizon", args.horizon, "only for lqr")
+    out = args.out or f"results/tune-{args.experiment}"
+    tune(args.experiment, out, dim=args.dim, horizon=args.horizon, methods=args.methods,
+         grid=args.grid, tuning_seeds_=args.tuning_seeds, threshold=args.threshold,
+         protocol=args.protocol, sets=args.sets, preset=args.preset, executor=args.executor,
+         workers=args.workers, ray_address=args.ray_address,
+         points_per_job=args.points_per_job, progress=not args.quiet, log=_log(args.quiet),
+         command="actionspace " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    print(f"{out}/tuning.md")
     return 0
 
 
@@ -460,7 +540,7 @@ def cmd_methods(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    handlers = {"run": cmd_run, "plot": cmd_plot, "reproduce": cmd_reproduce,
+    handlers = {"run": cmd_run, "tune": cmd_tune, "plot": cmd_plot, "reproduce": cmd_reproduce,
                 "data": cmd_data, "methods": cmd_methods}
     try:
         return handlers[args.command](args)

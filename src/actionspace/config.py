@@ -14,7 +14,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field, fields
 from importlib import resources
-from typing import Any
+from typing import Any, ClassVar
 
 # PROTOCOL 0.2: the authors' ten evaluation seeds are floor(1e4 * u) for the first
 # uniforms of numpy's legacy RNG seeded with 0; more seeds continue that stream.
@@ -256,6 +256,8 @@ class SGDParams:
     lr: float = 0.1
     batch_size: int = 64
     momentum: float = 0.0  # heavy ball v <- momentum v + g (PyTorch's SGD; MNIST uses 0.5)
+    # fields that change no shape: one compiled program serves many values
+    traced: ClassVar[tuple[str, ...]] = ("lr",)
 
     def validate(self, m: str) -> None:
         _positive(f"{m}.lr", self.lr)
@@ -271,6 +273,8 @@ class NewtonParams:
 
     batch_size: int = 64
     ridge: float = 1e-8
+    # fields that change no shape: one compiled program serves many values
+    traced: ClassVar[tuple[str, ...]] = ("ridge",)
 
     def validate(self, m: str) -> None:
         _positive(f"{m}.batch_size", self.batch_size, integer=True)
@@ -284,6 +288,8 @@ class ReinforceParams:
     lr: float = 0.03
     batch_size: int = 512
     exploration_std: float = 0.5
+    # fields that change no shape: one compiled program serves many values
+    traced: ClassVar[tuple[str, ...]] = ("lr", "exploration_std")
 
     def validate(self, m: str) -> None:
         _positive(f"{m}.lr", self.lr)
@@ -297,6 +303,8 @@ class NaturalReinforceParams(ReinforceParams):
 
     lr: float = 2.0
     damping: float = 1e-3
+    # fields that change no shape: one compiled program serves many values
+    traced: ClassVar[tuple[str, ...]] = ("lr", "exploration_std", "damping")
 
     def validate(self, m: str) -> None:
         super().validate(m)
@@ -312,6 +320,16 @@ def _validate_search(m: str, hp) -> None:
     if hp.num_top_directions > hp.num_directions:
         raise ConfigError(f"{m}.num_top_directions", hp.num_top_directions,
                           f"must be <= {m}.num_directions ({hp.num_directions})")
+
+
+def with_values(hp, values: dict[str, Any]):
+    """``hp`` with some of its ``traced`` fields set to (possibly traced) array values;
+    no validation (the values were validated before tracing)."""
+    bad = [k for k in values if k not in hp.traced]
+    if bad:
+        raise ConfigError(bad[0], values[bad[0]], f"not a traced field of {type(hp).__name__}; "
+                          "traced: " + ", ".join(hp.traced))
+    return dataclasses.replace(hp, **values)
 
 
 def validate_run_parts(methods: dict, seeds, protocol) -> None:
@@ -334,6 +352,8 @@ class ARSParams:
     num_directions: int = 10
     num_top_directions: int = 10
     perturbation: float = 0.02
+    # fields that change no shape: one compiled program serves many values
+    traced: ClassVar[tuple[str, ...]] = ("step_size", "perturbation")
 
     def validate(self, m: str) -> None:
         _validate_search(m, self)
@@ -350,6 +370,8 @@ class LQRReinforceParams:
     lr: float = 0.005
     trajectories: int = 10
     init_log_std: float = 0.0  # the paper: "set alpha = 0", i.e. initial std 1 (Q22)
+    # fields that change no shape: one compiled program serves many values
+    traced: ClassVar[tuple[str, ...]] = ("lr", "init_log_std")
 
     def validate(self, m: str) -> None:
         _positive(f"{m}.lr", self.lr)
@@ -368,6 +390,8 @@ class ExActParams:
     num_directions: int = 20
     num_top_directions: int = 10
     perturbation: float = 0.02
+    # fields that change no shape: one compiled program serves many values
+    traced: ClassVar[tuple[str, ...]] = ("step_size", "perturbation")
 
     def validate(self, m: str) -> None:
         _validate_search(m, self)

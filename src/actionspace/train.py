@@ -76,39 +76,55 @@ class Runner:
     functions, unbatched: one copy for all seeds, and not baked into the program.
     """
 
-    def __init__(self, problem, estimator, optimizer: optax.GradientTransformation,
-                 divergence_factor: float, chunk: int = 10):
+    def __init__(self, problem, estimator, optimizer: optax.GradientTransformation | None,
+                 divergence_factor: float, chunk: int = 10, build: Callable | None = None):
+        """``build(hpv) -> (estimator, optimizer)``, if given, makes the method inside the
+        compiled function from ``hpv``, a dict of traced hyperparameters (step sizes,
+        perturbation lengths, learning rates: the fields that change no shape).  Then
+        ``run(..., points=HPV)`` runs every grid point of HPV (one value per point along
+        the leading axis) for every seed, in one compiled program."""
         self.problem, self.est, self.opt = problem, estimator, optimizer
+        self.build = build
         self.divergence_factor = divergence_factor
         self.chunk = chunk
         self.shared = problem.shared_data()
-        self._init_jit = jax.jit(jax.vmap(self._init_one, in_axes=(None, 0, 0)))
-        self._chunk_jit = jax.jit(jax.vmap(self._chunk_one, in_axes=(None, 0, 0, 0, None, None)))
+        init = jax.vmap(self._init_one, in_axes=(None, 0, 0, None))
+        chunk_ = jax.vmap(self._chunk_one, in_axes=(None, 0, 0, 0, None, None, None))
+        if build is not None:  # grid points outside, seeds inside
+            init = jax.vmap(init, in_axes=(None, None, None, 0))
+            chunk_ = jax.vmap(chunk_, in_axes=(None, None, None, 0, None, None, 0))
+        self._init_jit, self._chunk_jit = jax.jit(init), jax.jit(chunk_)
+        self._hpv: dict = {}
+
+    def _method(self, hpv):
+        return (self.est, self.opt) if self.build is None else self.build(hpv)
 
     def _init(self, instances, key_data):
-        return self._init_jit(self.shared, instances, key_data)
+        return self._init_jit(self.shared, instances, key_data, self._hpv)
 
     def _chunk(self, instances, key_data, carry, seg_iters, seg_index):
-        return self._chunk_jit(self.shared, instances, key_data, carry, seg_iters, seg_index)
+        return self._chunk_jit(self.shared, instances, key_data, carry, seg_iters, seg_index,
+                               self._hpv)
 
     # one seed ------------------------------------------------------------------------
-    def _init_one(self, shared, inst, key_data):
+    def _init_one(self, shared, inst, key_data, hpv):
+        est, opt = self._method(hpv)
         inst = self.problem.bind(shared, inst)
         key = jax.random.wrap_key_data(key_data)
         params = self.problem.init_params(jax.random.fold_in(key, KEY_INIT), inst)
         zero = jnp.zeros((), jnp.int64)
-        return Carry(params, self.est.init(params), self.opt.init(params), zero, zero,
+        return Carry(params, est.init(params), opt.init(params), zero, zero,
                      jnp.zeros((), bool), zero - 1, jnp.full((), jnp.nan, self.problem.dtype))
 
-    def _update(self, inst, alg_key, i, state):
+    def _update(self, est, opt, inst, alg_key, i, state):
         params, est_state, opt_state, samples = state
-        oracle = self.problem.oracle(self.est.level, inst)
-        g, est_state, n = self.est.estimate(jax.random.fold_in(alg_key, i), params, est_state,
-                                            oracle)
-        updates, opt_state = self.opt.update(g, opt_state, params)
+        oracle = self.problem.oracle(est.level, inst)
+        g, est_state, n = est.estimate(jax.random.fold_in(alg_key, i), params, est_state, oracle)
+        updates, opt_state = opt.update(g, opt_state, params)
         return optax.apply_updates(params, updates), est_state, opt_state, samples + n
 
-    def _chunk_one(self, shared, inst, key_data, carry: Carry, seg_iters, seg_index):
+    def _chunk_one(self, shared, inst, key_data, carry: Carry, seg_iters, seg_index, hpv):
+        est, opt = self._method(hpv)
         inst = self.problem.bind(shared, inst)
         key = jax.random.wrap_key_data(key_data)
         alg_key = jax.random.fold_in(key, KEY_ALGORITHM)
@@ -121,12 +137,12 @@ class Runner:
             start = c.iteration
 
             def body(i, s):
-                return self._update(inst, alg_key, i, s)
+                return self._update(est, opt, inst, alg_key, i, s)
 
             params, est_state, opt_state, samples = lax.fori_loop(
                 start, start + n, body, (c.params, c.est_state, c.opt_state, c.samples))
             metric = self.problem.evaluate(inst, jax.random.fold_in(eval_key, j), params,
-                                           self.est.obs_norm(est_state), self.est.test_batch)
+                                           est.obs_norm(est_state), est.test_batch)
             metric = metric.astype(c.ref_metric.dtype)
             ref = jnp.where(j == 0, metric, c.ref_metric)
             finite = jnp.isfinite(metric) & jnp.all(jnp.stack(
@@ -151,12 +167,17 @@ class Runner:
     def run(self, instances, key_data, grid: np.ndarray, per_update: int,
             on_chunk: Callable[[int, int], None] | None = None,
             checkpoint: Callable[[int, Any, list], None] | None = None,
-            resume: tuple[int, Any, list] | None = None):
+            resume: tuple[int, Any, list] | None = None, points: dict | None = None):
         """Run every seed over the whole grid; returns (metrics, samples, final carry).
 
         ``checkpoint(next_chunk, carry, outputs)`` is called after each chunk;
-        ``resume`` is such a triple, from which the run continues exactly.
+        ``resume`` is such a triple, from which the run continues exactly.  With
+        ``points`` (a runner made with ``build``) every output has a leading axis of
+        grid points before the seed axis.
         """
+        if (points is None) != (self.build is None):
+            raise ValueError("points are given exactly when the runner was made with build")
+        self._hpv = {} if points is None else {k: jnp.asarray(v) for k, v in points.items()}
         seg = self.schedule(grid, per_update)
         n_grid = len(grid)
         n_chunks = -(-n_grid // self.chunk)
@@ -176,8 +197,8 @@ class Runner:
                 checkpoint(c + 1, carry, outputs)
             if on_chunk is not None:
                 on_chunk(c + 1, n_chunks)
-        metric = np.concatenate([m for m, _ in outputs], axis=1)[:, :n_grid]
-        samples = np.concatenate([s for _, s in outputs], axis=1)[:, :n_grid]
+        metric = np.concatenate([m for m, _ in outputs], axis=-1)[..., :n_grid]
+        samples = np.concatenate([s for _, s in outputs], axis=-1)[..., :n_grid]
         return metric, samples, carry
 
 

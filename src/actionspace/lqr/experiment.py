@@ -142,7 +142,9 @@ def lqr_config(horizons: Sequence[int] | str | None = None, dim: int | None = No
             raise ConfigError("methods", m, "unknown method for lqr; allowed: "
                               + ", ".join(LQR_METHODS))
         cls, key, _, _ = LQR_METHODS[m]
-        hps[m] = replace_fields(cls(), dict(p.get("methods", {}).get(key, {})), m)
+        values = dict(p.get("methods", {}).get(key, {}))
+        values.update(p.get("methods", {}).get(m, {}) if m != key else {})  # tuned tables
+        hps[m] = replace_fields(cls(), values, m)
     proto = replace_fields(LQRProtocol(), p["protocol"][protocol], "protocol")
     top: dict[str, Any] = {}
     for section, key, value in parse_sets(list(sets)):
@@ -167,6 +169,9 @@ def lqr_config(horizons: Sequence[int] | str | None = None, dim: int | None = No
         seed_list = tuple(int(s) for s in seeds)
         if not seed_list:
             raise ConfigError("seeds", list(seeds), "name at least one seed")
+    from ..api import check_tuning_seeds
+
+    check_tuning_seeds(seed_list, p.get("tuning"))
     hs = _int_list("horizons", horizons if horizons is not None else exp.get("horizons"))
     curve_h = int(top.pop("curve_horizon", exp.get("curve_horizon", 40)))
     if curve_h not in hs:
@@ -206,17 +211,24 @@ def build_systems(kds, dim, action_dim, protocol, h_max):
     return jax.vmap(one)(kds)
 
 
-def make_loop(learner, protocol, max_checks: int, divergence_factor: float | None):
-    """jit(vmap(one seed's samples-to-threshold loop)); H and budget are traced."""
+def make_loop(learner, protocol, max_checks: int, divergence_factor: float | None,
+              build=None):
+    """jit(vmap(one seed's samples-to-threshold loop)); H and budget are traced.
+
+    With ``build(hpv) -> learner`` the learner is made inside the compiled function from
+    traced hyperparameters, and the loop also maps over grid points: call it with
+    ``points`` (a dict of arrays, one value per point) to get outputs of shape
+    (points, seeds, ...)."""
     cross = protocol.policy_cost == "exact"
     noise = protocol.cost_noise == "included"
     thr = protocol.threshold
 
-    def one(sys, j_star, kd, H, budget):
+    def one(sys, j_star, kd, H, budget, hpv):
+        learner_ = learner if build is None else build(hpv)
         k_env, k_alg = _key(kd, KEY_ENV), _key(kd, KEY_ALG)
-        state = learner.init(sys)
-        per = learner.samples_per_update(H)
-        j0 = policy_cost(sys, learner.gain(state), H, cross, noise)
+        state = learner_.init(sys)
+        per = learner_.samples_per_update(H)
+        j0 = policy_cost(sys, learner_.gain(state), H, cross, noise)
         limit = jnp.inf if divergence_factor is None else \
             divergence_factor * jnp.maximum(j0, j_star)
         costs = jnp.full((max_checks,), jnp.nan, sys.A.dtype)
@@ -225,7 +237,7 @@ def make_loop(learner, protocol, max_checks: int, divergence_factor: float | Non
 
         def body(c):
             state, e, used, _, _, _, costs = c
-            J = policy_cost(sys, learner.gain(state), H, cross, noise)
+            J = policy_cost(sys, learner_.gain(state), H, cross, noise)
             costs = costs.at[e].set(J)
             reached = jnp.abs(J - j_star) / j_star < thr
             # a non-finite learner state also ends the run: e.g. Adam's second moment
@@ -235,7 +247,7 @@ def make_loop(learner, protocol, max_checks: int, divergence_factor: float | Non
                                         if jnp.issubdtype(x.dtype, jnp.floating)]))
             bad = ~jnp.isfinite(J) | (J > limit) | ~finite
             done = reached | bad | ((e + 1) * per > budget)
-            new, n = learner.update(state, sys, jax.random.fold_in(k_alg, e),
+            new, n = learner_.update(state, sys, jax.random.fold_in(k_alg, e),
                                     jax.random.fold_in(k_env, e), H)
             state = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), state, new)
             return (state, e + jnp.where(done, 0, 1), used + jnp.where(done, 0, n), done,
@@ -243,9 +255,19 @@ def make_loop(learner, protocol, max_checks: int, divergence_factor: float | Non
 
         init = (state, zero, zero, false, false, false, costs)
         state, e, used, _, reached, bad, costs = lax.while_loop(lambda c: ~c[3], body, init)
-        return e, used, reached, bad, costs, learner.gain(state)
+        return e, used, reached, bad, costs, learner_.gain(state)
 
-    return jax.jit(jax.vmap(one, in_axes=(0, 0, 0, None, None)))
+    f = jax.vmap(one, in_axes=(0, 0, 0, None, None, None))
+    if build is not None:
+        f = jax.vmap(f, in_axes=(None, None, None, None, None, 0))
+    f = jax.jit(f)
+
+    def loop(systems, j_star, kds, H, budget, points=None):
+        if (points is None) != (build is None):
+            raise ValueError("points are given exactly when the loop was made with build")
+        return f(systems, j_star, kds, H, budget, {} if points is None else points)
+
+    return loop
 
 
 # ---------------------------------------------------------------------------------------
@@ -278,77 +300,109 @@ def systems_table(cfg: LQRConfig, systems, j_star_all, rho, max_eig) -> pd.DataF
 
 
 def run_lqr(cfg: LQRConfig, out: str | Path,
-            log: Callable[[str], None] | None = None) -> pd.DataFrame:
+            log: Callable[[str], None] | None = None, executor: str = "inline",
+            workers: int | None = None, ray_address: str | None = None) -> pd.DataFrame:
     """Run the sweep (skipping finished runs in ``out``); write tables; return summary.
 
-    Each (method, horizon) batch is written as soon as it finishes, so an interruption
-    loses at most the batch in flight; rerunning the same command resumes."""
+    Each method is one job of the sweep engine (``executor``: inline, processes, ray);
+    each (method, horizon) batch is written as soon as its job returns, so an
+    interruption loses at most the jobs in flight; rerunning the same command resumes."""
+    from ..sweep import check_executor
+
     cfg.validate()
+    check_executor(executor, workers, ray_address)
     with rng.use(cfg.rng):
-        return _run_lqr(cfg, Path(out), log or (lambda s: None))
+        return _run_lqr(cfg, Path(out), log or (lambda s: None), executor, workers,
+                        ray_address)
 
 
-def _run_lqr(cfg: LQRConfig, out: Path, say) -> pd.DataFrame:
+def _systems(cfg: LQRConfig):
+    kds = seed_keys(cfg.seeds)
+    return (kds,) + tuple(build_systems(kds, cfg.dim, cfg.action_dim, cfg.protocol,
+                                        max(cfg.horizons)))
+
+
+def _method_job(payload: dict) -> dict:
+    """Worker: one method at every horizon, for the seeds not yet finished at each."""
+    cfg, method, todo = payload["cfg"], payload["method"], payload["todo"]
+    with rng.use(cfg.rng):
+        kds, systems, j_star_all, _, _ = _systems(cfg)
+        learner = build_learner(method, cfg.methods[method], cfg.protocol)
+        max_checks = max(cfg.budget // learner.samples_per_update(h) for h in cfg.horizons) + 1
+        loop = make_loop(learner, cfg.protocol, max_checks, cfg.divergence_factor)
+        out = {}
+        for h, idx in todo.items():
+            ix = np.asarray(idx)
+            sub = jax.tree_util.tree_map(lambda a, ix=ix: a[ix], systems)
+            js = j_star_all[ix, h - 1]
+            t0 = time.time()
+            res = jax.block_until_ready(loop(sub, js, kds[ix], h, cfg.budget))
+            out[h] = tuple(np.asarray(v) for v in res) + (np.asarray(js), time.time() - t0,
+                                                           int(learner.samples_per_update(h)))
+    return out
+
+
+def _run_lqr(cfg: LQRConfig, out: Path, say, executor, workers, ray_address) -> pd.DataFrame:
     from ..api import versions
+    from ..sweep import Job, execute
 
     store = Store(out)
-    kds = seed_keys(cfg.seeds)
-    h_max = max(cfg.horizons)
-    systems, j_star_all, rho, max_eig = build_systems(kds, cfg.dim, cfg.action_dim,
-                                                      cfg.protocol, h_max)
+    kds, systems, j_star_all, rho, max_eig = _systems(cfg)
     sys_tab = systems_table(cfg, systems, j_star_all, rho, max_eig)
     _merge_csv(out / "systems.csv", sys_tab,
                ["protocol", "dim", "action_dim", "seed", "horizon"])
     say(_q24_line(sys_tab, cfg))
-    for method, hp in cfg.methods.items():
-        learner = build_learner(method, hp, cfg.protocol)
-        max_checks = max(cfg.budget // learner.samples_per_update(h) for h in cfg.horizons) + 1
-        loop = None
+    jobs = []
+    for method in cfg.methods:
+        todo = {}
         for h in cfg.horizons:
-            mcfg = cfg.method_config(method, h)
-            chash = config_hash(mcfg)
-            exp_id = experiment_id(cfg, h)
+            chash = config_hash(cfg.method_config(method, h))
             idx = [i for i, s in enumerate(cfg.seeds)
-                   if not store.has_run(exp_id, cfg.protocol_name, method, s, chash)]
+                   if not store.has_run(experiment_id(cfg, h), cfg.protocol_name, method, s,
+                                        chash)]
             if idx:
-                if loop is None:
-                    loop = make_loop(learner, cfg.protocol, max_checks, cfg.divergence_factor)
-                per = int(learner.samples_per_update(h))
-                ix = np.asarray(idx)
-                sub = jax.tree_util.tree_map(lambda a, ix=ix: a[ix], systems)
-                js = j_star_all[ix, h - 1]
-                t0 = time.time()
-                e, used, reached, bad, costs, gains = jax.block_until_ready(
-                    loop(sub, js, kds[ix], h, cfg.budget))
-                wall = time.time() - t0
-                e, used, reached, bad = (np.asarray(v) for v in (e, used, reached, bad))
-                costs, gains, js = np.asarray(costs), np.asarray(gains), np.asarray(js)
-                for j, i in enumerate(idx):
-                    status = "reached" if reached[j] else ("diverged" if bad[j] else "censored")
-                    n_checks = int(e[j]) + 1
-                    vals = [float(v) if np.isfinite(v) else None for v in costs[j, :n_checks]]
-                    store.write_run({
-                        "experiment": "lqr", "experiment_id": exp_id,
-                        "coords": {"dim": cfg.dim, "action_dim": cfg.action_dim, "horizon": h},
-                        "columns": {"optimal_cost": float(js[j])},
-                        "protocol": cfg.protocol_name, "method": method,
-                        "seed": int(cfg.seeds[i]), "config_hash": chash, "config": mcfg,
-                        "status": status, "updates": int(e[j]),
-                        "samples_to_threshold": int(used[j]) if reached[j] else None,
-                        "samples_used": int(used[j]),
-                        "diverged_at": int(used[j]) if status == "diverged" else None,
-                        "samples_per_update": per, "metric": "cost",
-                        "samples": [k * per for k in range(n_checks)], "values": vals,
-                        "optimal_cost": float(js[j]), "final_gain": gains[j].tolist(),
-                        "wall_s": wall / len(idx), "batch_seeds": len(idx),
-                        "versions": versions(),
-                    })
-                n_r = int(reached.sum())
-                say(f"{method} H={h}: {len(idx)} seed(s), {per} samples/update, "
-                    f"{wall:.1f}s; reached {n_r}/{len(idx)}"
-                    + (f", diverged {int(bad.sum())}" if bad.any() else ""))
+                todo[h] = idx
             else:
                 say(f"{method} H={h}: all {len(cfg.seeds)} seeds already finished, skipped")
+        if todo:
+            n = sum(len(v) for v in todo.values())
+            jobs.append(Job(f"lqr-{method}-{config_hash([cfg.method_config(method, 0), todo])}",
+                            "actionspace.lqr.experiment:_method_job",
+                            {"cfg": cfg, "method": method, "todo": todo}, runs=n,
+                            samples=n * cfg.budget))
+
+    def write(job, res):
+        method = job.payload["method"]
+        for h, (e, used, reached, bad, costs, gains, js, wall, per) in res.items():
+            idx = job.payload["todo"][h]
+            mcfg = cfg.method_config(method, h)
+            chash = config_hash(mcfg)
+            for j, i in enumerate(idx):
+                status = "reached" if reached[j] else ("diverged" if bad[j] else "censored")
+                n_checks = int(e[j]) + 1
+                vals = [float(v) if np.isfinite(v) else None for v in costs[j, :n_checks]]
+                store.write_run({
+                    "experiment": "lqr", "experiment_id": experiment_id(cfg, h),
+                    "coords": {"dim": cfg.dim, "action_dim": cfg.action_dim, "horizon": h},
+                    "columns": {"optimal_cost": float(js[j])},
+                    "protocol": cfg.protocol_name, "method": method,
+                    "seed": int(cfg.seeds[i]), "config_hash": chash, "config": mcfg,
+                    "status": status, "updates": int(e[j]),
+                    "samples_to_threshold": int(used[j]) if reached[j] else None,
+                    "samples_used": int(used[j]),
+                    "diverged_at": int(used[j]) if status == "diverged" else None,
+                    "samples_per_update": per, "metric": "cost",
+                    "samples": [k * per for k in range(n_checks)], "values": vals,
+                    "optimal_cost": float(js[j]), "final_gain": gains[j].tolist(),
+                    "wall_s": wall / len(idx), "batch_seeds": len(idx),
+                    "versions": versions(),
+                })
+            say(f"{method} H={h}: {len(idx)} seed(s), {per} samples/update, "
+                f"{wall:.1f}s; reached {int(reached.sum())}/{len(idx)}"
+                + (f", diverged {int(bad.sum())}" if bad.any() else ""))
+
+    execute(jobs, write, "inline" if len(jobs) <= 1 else executor, workers, ray_address,
+            progress=False, title="lqr")
     store.write_tables()
     everything = summary_table(store)  # the files cover every run in the store
     atomic_write_text(out / "summary.csv", everything.to_csv(index=False))

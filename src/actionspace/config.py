@@ -353,7 +353,7 @@ class ARSParams:
     num_top_directions: int = 10
     perturbation: float = 0.02
     # fields that change no shape: one compiled program serves many values
-    traced: ClassVar[tuple[str, ...]] = ("step_size", "perturbation")
+    traced: ClassVar[tuple[str, ...]] = ("step_size", "perturbation", "num_top_directions")
 
     def validate(self, m: str) -> None:
         _validate_search(m, self)
@@ -391,7 +391,7 @@ class ExActParams:
     num_top_directions: int = 10
     perturbation: float = 0.02
     # fields that change no shape: one compiled program serves many values
-    traced: ClassVar[tuple[str, ...]] = ("step_size", "perturbation")
+    traced: ClassVar[tuple[str, ...]] = ("step_size", "perturbation", "num_top_directions")
 
     def validate(self, m: str) -> None:
         _validate_search(m, self)

@@ -88,11 +88,11 @@ class Runner:
         self.divergence_factor = divergence_factor
         self.chunk = chunk
         self.shared = problem.shared_data()
-        init = jax.vmap(self._init_one, in_axes=(None, 0, 0, None))
-        chunk_ = jax.vmap(self._chunk_one, in_axes=(None, 0, 0, 0, None, None, None))
-        if build is not None:  # grid points outside, seeds inside
+        init = self._init_one
+        if build is not None:  # grid points: a leading axis of each seed's carry
             init = jax.vmap(init, in_axes=(None, None, None, 0))
-            chunk_ = jax.vmap(chunk_, in_axes=(None, None, None, 0, None, None, 0))
+        init = jax.vmap(init, in_axes=(None, 0, 0, None))
+        chunk_ = jax.vmap(self._chunk_one, in_axes=(None, 0, 0, 0, None, None, None))
         self._init_jit, self._chunk_jit = jax.jit(init), jax.jit(chunk_)
         self._hpv: dict = {}
 
@@ -124,23 +124,28 @@ class Runner:
         return optax.apply_updates(params, updates), est_state, opt_state, samples + n
 
     def _chunk_one(self, shared, inst, key_data, carry: Carry, seg_iters, seg_index, hpv):
-        est, opt = self._method(hpv)
+        """One seed, every segment of a chunk.
+
+        With ``build`` the carry and ``hpv`` have a leading axis of grid points, vmapped
+        *inside* each update: the draws that depend only on this seed's keys (contexts,
+        directions, test batches) are then made once and shared by every point (common
+        random numbers, computed once).  The points share the update counter; a
+        diverged point's later updates are computed and discarded.
+        """
         inst = self.problem.bind(shared, inst)
         key = jax.random.wrap_key_data(key_data)
         alg_key = jax.random.fold_in(key, KEY_ALGORITHM)
         eval_key = jax.random.fold_in(key, KEY_EVAL)
         higher = self.problem.higher_is_better
+        points = self.build is not None
 
-        def segment(c: Carry, xs):
-            n_it, j = xs
-            n = jnp.where(c.diverged, 0, n_it).astype(jnp.int64)
-            start = c.iteration
+        def update(i, state, h):
+            est, opt = self._method(h)
+            return self._update(est, opt, inst, alg_key, i, state)
 
-            def body(i, s):
-                return self._update(est, opt, inst, alg_key, i, s)
-
-            params, est_state, opt_state, samples = lax.fori_loop(
-                start, start + n, body, (c.params, c.est_state, c.opt_state, c.samples))
+        def close(j, c: Carry, params, est_state, opt_state, samples, iteration, h):
+            """Evaluate one point after a segment and check it for divergence."""
+            est, _ = self._method(h)
             metric = self.problem.evaluate(inst, jax.random.fold_in(eval_key, j), params,
                                            est.obs_norm(est_state), est.test_batch)
             metric = metric.astype(c.ref_metric.dtype)
@@ -152,11 +157,35 @@ class Runner:
                 bad = bad | (metric > self.divergence_factor * jnp.maximum(jnp.abs(ref), 1e-12))
             newly = bad & ~c.diverged
             diverged = c.diverged | bad
-            out = Carry(params, est_state, opt_state, start + n, samples, diverged,
+            out = Carry(params, est_state, opt_state, iteration, samples, diverged,
                         jnp.where(newly, samples, c.diverged_at), ref)
             return out, (jnp.where(diverged, jnp.nan, metric), samples)
 
-        return lax.scan(segment, carry, (seg_iters, seg_index))
+        def segment(c: Carry, xs):
+            n_it, j = xs
+            state = (c.params, c.est_state, c.opt_state, c.samples)
+            if not points:
+                n = jnp.where(c.diverged, 0, n_it).astype(jnp.int64)
+                new = lax.fori_loop(c.iteration, c.iteration + n,
+                                    lambda i, s: update(i, s, hpv), state)
+                return close(j, c, *new, c.iteration + n, hpv)
+            start = c.iteration[0]
+            stop = c.diverged
+
+            def body(i, s):
+                new = jax.vmap(lambda st, h: update(i, st, h))(s, hpv)
+                return jax.tree_util.tree_map(
+                    lambda a, b: jnp.where(stop.reshape(stop.shape + (1,) * (a.ndim - 1)),
+                                           a, b), s, new)
+
+            new = lax.fori_loop(start, start + n_it.astype(jnp.int64), body, state)
+            it = c.iteration + n_it.astype(jnp.int64)
+            return jax.vmap(close, in_axes=(None, 0, 0, 0, 0, 0, 0, 0))(j, c, *new, it, hpv)
+
+        carry, outs = lax.scan(segment, carry, (seg_iters, seg_index))
+        if points:  # (segments, points) -> (points, segments), as the seed axis will be
+            outs = jax.tree_util.tree_map(lambda a: jnp.moveaxis(a, 0, -1), outs)
+        return carry, outs
 
     # many seeds, driven in chunks ---------------------------------------------------------
     def schedule(self, grid: np.ndarray, per_update: int) -> np.ndarray:
@@ -172,8 +201,8 @@ class Runner:
 
         ``checkpoint(next_chunk, carry, outputs)`` is called after each chunk;
         ``resume`` is such a triple, from which the run continues exactly.  With
-        ``points`` (a runner made with ``build``) every output has a leading axis of
-        grid points before the seed axis.
+        ``points`` (a runner made with ``build``) every output has an axis of grid
+        points after the seed axis: (seeds, points, ...).
         """
         if (points is None) != (self.build is None):
             raise ValueError("points are given exactly when the runner was made with build")

@@ -177,6 +177,14 @@ def structure(hp) -> tuple:
 # Workers (run in any process: payloads and results are plain data)
 
 
+def _point_arrays(points: list[dict], dtype) -> dict[str, np.ndarray]:
+    """One array per traced field: integers as int32, reals in the problem's dtype (a
+    float64 step size would promote a float32 model's arithmetic)."""
+    return {k: np.array([pt[k] for pt in points],
+                        np.int32 if isinstance(points[0][k], int) else dtype)
+            for k in points[0]}
+
+
 def _bandit_job(p: dict) -> dict:
     """Every point of one structural group x every tuning seed, one compiled program."""
     import jax
@@ -191,7 +199,6 @@ def _bandit_job(p: dict) -> dict:
         problem = make_problem(cfg)
         spec = get_method(method)
         base = dataclasses.replace(cfg.methods[method], **p["structure"])
-        names = list(p["points"][0])
         hp0 = with_values(base, p["points"][0])
         est0, _ = spec.build(problem, hp0, cfg.protocol)
         insts = [problem.make_instance(_instance_key(cfg, s)) for s in cfg.seeds]
@@ -202,15 +209,15 @@ def _bandit_job(p: dict) -> dict:
                         build=lambda hpv: spec.build(problem, with_values(base, hpv),
                                                      cfg.protocol))
         keys = np.stack([np.asarray(jax.random.key_data(seed_key(s))) for s in cfg.seeds])
-        dtype = np.dtype(problem.dtype)
-        points = {k: np.array([pt[k] for pt in p["points"]], dtype) for k in names}
+        points = _point_arrays(p["points"], np.dtype(problem.dtype))
         grid = np.array([0, p["threshold"]], np.int64)
         metric, samples, carry = runner.run(stack_instances(insts), keys, grid, per,
                                             points=points)
-    return {"initial": np.asarray(metric[..., 0]).tolist(),
-            "value": np.asarray(metric[..., -1]).tolist(),
-            "samples": np.asarray(samples[..., -1]).tolist(),
-            "diverged": np.asarray(carry.diverged).tolist(),
+    # outputs are (seeds, points, ...): store them point-major
+    return {"initial": np.asarray(metric[..., 0]).T.tolist(),
+            "value": np.asarray(metric[..., -1]).T.tolist(),
+            "samples": np.asarray(samples[..., -1]).T.tolist(),
+            "diverged": np.asarray(carry.diverged).T.tolist(),
             "samples_per_update": int(per), "wall_s": time.time() - t0}
 
 
@@ -225,7 +232,6 @@ def _lqr_job(p: dict) -> dict:
     t0 = time.time()
     with rng.use(cfg.rng):
         base = dataclasses.replace(cfg.methods[method], **p["structure"])
-        names = list(p["points"][0])
         learner0 = build_learner(method, with_values(base, p["points"][0]), cfg.protocol)
         per = int(learner0.samples_per_update(h))
         kds = seed_keys(cfg.seeds)
@@ -233,7 +239,7 @@ def _lqr_job(p: dict) -> dict:
         loop = make_loop(None, cfg.protocol, cfg.budget // per + 1, cfg.divergence_factor,
                          build=lambda hpv: build_learner(method, with_values(base, hpv),
                                                          cfg.protocol))
-        points = {k: np.array([pt[k] for pt in p["points"]], np.float64) for k in names}
+        points = _point_arrays(p["points"], np.dtype(np.float64))
         e, used, reached, bad, _, _ = jax.block_until_ready(
             loop(systems, j_star_all[:, h - 1], kds, h, cfg.budget, points=points))
     reached, bad, used = np.asarray(reached), np.asarray(bad), np.asarray(used)

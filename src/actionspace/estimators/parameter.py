@@ -21,6 +21,8 @@ def top_b_step(r_plus, r_minus, directions, b: int, top: bool = True, key=None,
     the top b are ranked by r+ alone and sigma_R is the std of the kept r+.  With a
     ``key``, ties in the ranking are broken in a random order, else lower index first.
     """
+    if top and not isinstance(b, int):
+        return _top_b_masked(r_plus, r_minus, directions, b, key, one_point)
     if top:
         score = r_plus if one_point else jnp.maximum(r_plus, r_minus)
         if key is None:
@@ -34,6 +36,31 @@ def top_b_step(r_plus, r_minus, directions, b: int, top: bool = True, key=None,
     sigma = jnp.std(r_plus) if one_point else jnp.std(jnp.stack([r_plus, r_minus]))
     sigma = jnp.where(sigma == 0, 1.0, sigma)
     return jnp.tensordot(r_plus - r_minus, directions, axes=1) / (b * sigma)
+
+
+def _top_b_masked(r_plus, r_minus, directions, b, key, one_point):
+    """:func:`top_b_step` for a traced ``b`` (a tuning grid's b values share one
+    program): the same ranking and ties, the top b kept by a mask, not a slice."""
+    n = r_plus.shape[0]
+    score = r_plus if one_point else jnp.maximum(r_plus, r_minus)
+    if key is None:
+        order = jnp.argsort(-score, stable=True)
+    else:
+        perm = jax.random.permutation(key, n)
+        order = perm[jnp.argsort(-score[perm], stable=True)]
+    rank = jnp.zeros(n, jnp.int32).at[order].set(jnp.arange(n, dtype=jnp.int32))
+    keep = (rank < b).astype(r_plus.dtype)
+    r_minus = jnp.broadcast_to(r_minus, r_plus.shape)
+    bf = jnp.asarray(b, r_plus.dtype)
+    if one_point:
+        mean = jnp.sum(keep * r_plus) / bf
+        var = jnp.sum(keep * (r_plus - mean) ** 2) / bf
+    else:
+        mean = jnp.sum(keep * (r_plus + r_minus)) / (2 * bf)
+        var = jnp.sum(keep * ((r_plus - mean) ** 2 + (r_minus - mean) ** 2)) / (2 * bf)
+    sigma = jnp.sqrt(var)
+    sigma = jnp.where(sigma == 0, 1.0, sigma)
+    return jnp.tensordot(keep * (r_plus - r_minus), directions, axes=1) / (bf * sigma)
 
 
 class RunningStat(NamedTuple):

@@ -547,6 +547,13 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"actionspace: error: {err}", file=sys.stderr)
         return 2
+    except Exception as err:
+        from .sweep import SweepError
+
+        if not isinstance(err, SweepError):
+            raise
+        print(f"actionspace: error: {err}", file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         print("\nactionspace: interrupted; finished runs are saved, rerun the same command to "
               "resume", file=sys.stderr)

@@ -33,6 +33,10 @@ from .config import ConfigError
 EXECUTORS = ("inline", "processes", "ray")
 
 
+class SweepError(RuntimeError):
+    """A worker died; the jobs that finished before it are stored."""
+
+
 @dataclass(frozen=True)
 class Job:
     key: str  # unique within the sweep; names the job's result in the store
@@ -148,7 +152,7 @@ def _processes(jobs, on_result, workers, bar) -> None:
                 try:
                     result = fut.result()
                 except BrokenProcessPool:
-                    raise RuntimeError(
+                    raise SweepError(
                         "a worker process died (killed, or out of memory); the finished "
                         "jobs are stored: run the same command again to resume") from None
                 on_result(job, result)

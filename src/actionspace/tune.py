@@ -159,7 +159,10 @@ def expand(method: str, base, fields: dict[str, list]) -> tuple[list[Any], int]:
             elif hp.num_top_directions > hp.num_directions:
                 skipped += 1
                 continue
-        hp.validate(method)
+        try:
+            hp.validate(method)
+        except ConfigError as err:  # name the grid as the source of the bad value
+            raise ConfigError(f"grid {err.setting}", err.value, err.allowed) from None
         key = tuple(sorted(dataclasses.asdict(hp).items()))
         if key in seen:
             continue
@@ -175,6 +178,16 @@ def structure(hp) -> tuple:
 
 # --------------------------------------------------------------------------------------
 # Workers (run in any process: payloads and results are plain data)
+
+
+_WORKER_CACHE: dict[str, Any] = {}
+
+
+def _remember(key: str, value: Any, keep: int = 4) -> None:
+    """Keep the last few groups' compiled programs in this (worker) process."""
+    while len(_WORKER_CACHE) >= keep:
+        _WORKER_CACHE.pop(next(iter(_WORKER_CACHE)))
+    _WORKER_CACHE[key] = value
 
 
 def _point_arrays(points: list[dict], dtype) -> dict[str, np.ndarray]:
@@ -196,23 +209,26 @@ def _bandit_job(p: dict) -> dict:
     cfg, method = p["cfg"], p["method"]
     t0 = time.time()
     with rng.use(cfg.rng):
-        problem = make_problem(cfg)
-        spec = get_method(method)
-        base = dataclasses.replace(cfg.methods[method], **p["structure"])
-        hp0 = with_values(base, p["points"][0])
-        est0, _ = spec.build(problem, hp0, cfg.protocol)
-        insts = [problem.make_instance(_instance_key(cfg, s)) for s in cfg.seeds]
-        inst0 = problem.bind(problem.shared_data(), insts[0])
-        per = samples_per_update(problem, est0, insts[0],
-                                 problem.init_params(jax.random.key(0), inst0))
-        runner = Runner(problem, None, None, cfg.divergence_factor,
-                        build=lambda hpv: spec.build(problem, with_values(base, hpv),
-                                                     cfg.protocol))
-        keys = np.stack([np.asarray(jax.random.key_data(seed_key(s))) for s in cfg.seeds])
+        key = config_hash([cfg.method_config(method), list(cfg.seeds), p["structure"]])
+        if key not in _WORKER_CACHE:  # jobs of one group in one worker share the program
+            problem = make_problem(cfg)
+            spec = get_method(method)
+            base = dataclasses.replace(cfg.methods[method], **p["structure"])
+            hp0 = with_values(base, p["points"][0])
+            est0, _ = spec.build(problem, hp0, cfg.protocol)
+            insts = [problem.make_instance(_instance_key(cfg, s)) for s in cfg.seeds]
+            inst0 = problem.bind(problem.shared_data(), insts[0])
+            per = samples_per_update(problem, est0, insts[0],
+                                     problem.init_params(jax.random.key(0), inst0))
+            runner = Runner(problem, None, None, cfg.divergence_factor,
+                            build=lambda hpv: spec.build(problem, with_values(base, hpv),
+                                                         cfg.protocol))
+            keys = np.stack([np.asarray(jax.random.key_data(seed_key(s))) for s in cfg.seeds])
+            _remember(key, (problem, runner, stack_instances(insts), keys, per))
+        problem, runner, insts, keys, per = _WORKER_CACHE[key]
         points = _point_arrays(p["points"], np.dtype(problem.dtype))
         grid = np.array([0, p["threshold"]], np.int64)
-        metric, samples, carry = runner.run(stack_instances(insts), keys, grid, per,
-                                            points=points)
+        metric, samples, carry = runner.run(insts, keys, grid, per, points=points)
     # outputs are (seeds, points, ...): store them point-major
     return {"initial": np.asarray(metric[..., 0]).T.tolist(),
             "value": np.asarray(metric[..., -1]).T.tolist(),
@@ -231,14 +247,19 @@ def _lqr_job(p: dict) -> dict:
     cfg, method, h = p["cfg"], p["method"], p["horizon"]
     t0 = time.time()
     with rng.use(cfg.rng):
-        base = dataclasses.replace(cfg.methods[method], **p["structure"])
-        learner0 = build_learner(method, with_values(base, p["points"][0]), cfg.protocol)
-        per = int(learner0.samples_per_update(h))
-        kds = seed_keys(cfg.seeds)
-        systems, j_star_all, _, _ = build_systems(kds, cfg.dim, cfg.action_dim, cfg.protocol, h)
-        loop = make_loop(None, cfg.protocol, cfg.budget // per + 1, cfg.divergence_factor,
-                         build=lambda hpv: build_learner(method, with_values(base, hpv),
-                                                         cfg.protocol))
+        key = config_hash([cfg.method_config(method, h), list(cfg.seeds), p["structure"]])
+        if key not in _WORKER_CACHE:
+            base = dataclasses.replace(cfg.methods[method], **p["structure"])
+            learner0 = build_learner(method, with_values(base, p["points"][0]), cfg.protocol)
+            per = int(learner0.samples_per_update(h))
+            kds = seed_keys(cfg.seeds)
+            systems, j_star_all, _, _ = build_systems(kds, cfg.dim, cfg.action_dim,
+                                                      cfg.protocol, h)
+            loop = make_loop(None, cfg.protocol, cfg.budget // per + 1, cfg.divergence_factor,
+                             build=lambda hpv: build_learner(method, with_values(base, hpv),
+                                                             cfg.protocol))
+            _remember(key, (per, kds, systems, j_star_all, loop))
+        per, kds, systems, j_star_all, loop = _WORKER_CACHE[key]
         points = _point_arrays(p["points"], np.dtype(np.float64))
         e, used, reached, bad, _, _ = jax.block_until_ready(
             loop(systems, j_star_all[:, h - 1], kds, h, cfg.budget, points=points))

@@ -1,5 +1,6 @@
 """`reproduce` builds its report from a tiny run: every figure exists and is referenced."""
 
+import json
 import re
 
 import pandas as pd
@@ -12,7 +13,9 @@ def test_reproduce_builds_the_report(tmp_path):
                      mnist_points=5, lqr=(2, (3, 6)), lqr_dim=5, lqr_budget=3000,
                      theory={"regret": dict(dims=(3, 6), rounds=(1000, 2000), seeds=2),
                              "norms": dict(dims=(4, 8), horizons=(4, 8), seeds=(0,), draws=20),
-                             "dims": dict(dims=(6, 12), seeds=2, budget=3000)})
+                             "dims": dict(dims=(6, 12), seeds=2, budget=3000)},
+                     effects={"linreg": (6, 2, 3000)},
+                     effect_fields={"linreg": ["loss", "test_set"]}, command="test")
     text = path.read_text()
     figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
     assert figures == ["linreg-d6-faithful.png", "mnist-faithful.png", "lqr-faithful.png",
@@ -20,18 +23,45 @@ def test_reproduce_builds_the_report(tmp_path):
                        "rounds_vs_d.png", "estimator_norms.png", "linreg_dims.png"]
     for f in figures:
         assert (tmp_path / f).stat().st_size > 1000
+    # the HTML is self-contained: every figure embedded, none referenced by file name
+    html = (tmp_path / "report.html").read_text()
+    assert html.count('src="data:image/png;base64,') == len(figures)
+    assert not any(f'src="{f}"' in html for f in figures)
     summary = pd.read_csv(tmp_path / "summary.csv")
     lin = summary[summary.experiment == "linreg"]
     assert set(lin.method) == {"sgd", "newton", "reinforce", "natural_reinforce", "ars_v2t"}
     assert set(summary[summary.experiment == "mnist"].method) == {"sgd", "reinforce", "ars_v2t"}
     assert (summary.seeds == 2).all()
-    assert "Versions:" in text and "## Final metrics" in text
+    assert {"mean_ci_lo", "mean_ci_hi", "final_iqm", "iqm_ci_lo"} <= set(summary.columns)
+    assert "Versions:" in text and "## Final metrics" in text and "Command: `test`" in text
     assert "ARS V2-t < REINFORCE < SGD" in text
     assert "| SGD (published) | 0.8 |" in text  # PROTOCOL 7: 0.80 at 5,000 samples
     assert "REINFORCE needs fewer samples than ARS V1-t for every H <= 40" in text
     assert "K = 0 is already within" in text
     lqr = pd.read_csv(tmp_path / "lqr" / "summary.csv")
     assert len(lqr) == 3 * 2 * 2 and set(lqr.horizon) == {3, 6}
+    # claims: one row each, computed here; the protocol effects of the two fields flipped
+    claims = pd.read_csv(tmp_path / "claims.csv")
+    assert {"SGD > REINFORCE > ARS V2-t in test accuracy",
+            "H = 3: REINFORCE needs fewer samples than ARS V1-t"} <= set(claims.claim)
+    assert set(claims.verdict) <= {"holds", "fails", "undetermined"}
+    assert "## Claims of the paper, checked on this run" in text
+    eff = pd.read_csv(tmp_path / "protocol_effects.csv")
+    assert list(eff.field) == ["test_set", "loss"]
+    loss = eff[eff.field == "loss"].iloc[0]  # the half of Q11 cancels in the ratio
+    assert abs(loss.effect - 1) < 1e-6 and not loss.matters.startswith("yes")
+    prov = json.loads((tmp_path / "provenance.json").read_text())
+    assert prov["command"] == "test" and prov["seeds"]["lqr"][0] == 77402712
+    # rerun (theory and effects left out): every run is reused, the claims are the same
+    runs = sorted(p.stat().st_mtime_ns for p in (tmp_path / "linreg").rglob("seed*.json"))
+    reproduce(tmp_path, protocol="faithful", sizes={6: (2, 3000)}, mnist=(2, 5000),
+              mnist_points=5, lqr=(2, (3, 6)), lqr_dim=5, lqr_budget=3000, theory={},
+              effects={}, command="test")
+    again = pd.read_csv(tmp_path / "claims.csv")
+    keep = claims.experiment != "theory"
+    pd.testing.assert_frame_equal(again, claims[keep].reset_index(drop=True))
+    assert sorted(p.stat().st_mtime_ns for p in (tmp_path / "linreg").rglob("seed*.json")) \
+        == runs
 
 
 def test_lqr_checks_on_hand_made_tables():

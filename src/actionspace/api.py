@@ -295,25 +295,49 @@ def run_method(cfg: RunConfig, method: str, seeds: Sequence[int], store: Store |
 
 def _run_config(cfg: RunConfig, out, progress, log, executor, workers,
                 ray_address) -> pd.DataFrame:
-    from .sweep import Job, execute
+    run_configs([(cfg, out)], progress, log, executor, workers, ray_address, validated=True)
+    return Store(out).curves()
 
-    store = Store(out)
-    exp_id = experiment_id(cfg)
+
+def run_configs(items: Sequence[tuple[RunConfig, str | Path]],
+                progress: Callable | None = None, log: Callable[[str], None] | None = None,
+                executor: str = "inline", workers: int | None = None,
+                ray_address: str | None = None, validated: bool = False) -> None:
+    """Several (config, output directory) pairs as one sweep: every (config, method) with
+    unfinished seeds is a job, all jobs share one pool (the most work first), and each
+    result goes to its config's store."""
+    from .sweep import Job, check_executor, execute
+
+    if not validated:
+        for cfg, _ in items:
+            cfg.validate()
+        check_executor(executor, workers, ray_address)
     say = log or (lambda s: None)
-    jobs = []
-    for method in cfg.methods:
-        chash = config_hash(cfg.method_config(method))
-        todo = [s for s in cfg.seeds
-                if not store.has_run(exp_id, cfg.protocol_name, method, s, chash)]
-        if not todo:
-            say(f"{method}: all {len(cfg.seeds)} seeds already finished, skipped")
-            continue
-        batch_id = f"{exp_id}-{cfg.protocol_name}-{method}-{chash}-{config_hash(list(todo))}"
-        jobs.append(Job(batch_id, "actionspace.api:_method_job",
-                        {"cfg": cfg, "method": method, "seeds": todo}, runs=len(todo),
-                        samples=len(todo) * cfg.budget))
+    jobs, cfg_of, store_of = [], {}, {}
+    for cfg, out in items:
+        store = Store(out)
+        exp_id = experiment_id(cfg)
+        for method in cfg.methods:
+            chash = config_hash(cfg.method_config(method))
+            todo = [s for s in cfg.seeds
+                    if not store.has_run(exp_id, cfg.protocol_name, method, s, chash)]
+            if not todo:
+                say(f"{exp_id} {cfg.protocol_name} {method}: all {len(cfg.seeds)} seeds "
+                    "already finished, skipped")
+                continue
+            batch_id = (f"{exp_id}-{cfg.protocol_name}-{method}-{chash}-"
+                        f"{config_hash(list(todo))}")
+            jobs.append(Job(batch_id, "actionspace.api:_method_job",
+                            {"cfg": cfg, "method": method, "seeds": todo}, runs=len(todo),
+                            samples=len(todo) * cfg.budget))
+            cfg_of[batch_id], store_of[batch_id] = cfg, store
+    # the most work first, so the pool's last job is a short one
+    jobs.sort(key=lambda j: -j.samples * (21_840 if cfg_of[j.key].experiment == "mnist"
+                                          else cfg_of[j.key].dim))
 
     def write(job, res):
+        cfg, store = cfg_of[job.key], store_of[job.key]
+        exp_id = experiment_id(cfg)
         method, todo = job.payload["method"], job.payload["seeds"]
         mcfg = cfg.method_config(method)
         chash = config_hash(mcfg)
@@ -334,21 +358,23 @@ def _run_config(cfg: RunConfig, out, progress, log, executor, workers,
             })
         store.drop_partial(job.key)
         n_div = int(np.sum(res["diverged"]))
-        say(f"{method}: done in {res['wall']:.1f}s"
+        say(f"{exp_id} {cfg.protocol_name} {method}: done in {res['wall']:.1f}s"
             + (f"; {n_div} seed(s) diverged" if n_div else ""))
 
     if executor == "inline" or len(jobs) <= 1:
         # in this process: chunk checkpoints (resume mid-run) and a per-method display
         for job in jobs:
+            cfg = cfg_of[job.key]
             method, todo = job.payload["method"], job.payload["seeds"]
             on_chunk = progress(method, len(todo), cfg.budget) if progress else None
-            write(job, run_method(cfg, method, todo, store, job.key, on_chunk, say))
+            write(job, run_method(cfg, method, todo, store_of[job.key], job.key, on_chunk,
+                                  say))
     else:
-        for job in jobs:
-            say(f"{job.payload['method']}: {len(job.payload['seeds'])} seed(s) -> {executor}")
+        say(f"{len(jobs)} job(s) -> {executor}")
         execute(jobs, write, executor, workers, ray_address, progress=progress is not None,
-                title=exp_id)
-    return store.write_tables()
+                title="runs")
+    for root in {str(out) for _, out in items}:
+        Store(root).write_tables()
 
 
 def _resume_tree(part, treedef):

@@ -130,7 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--preset", default=None, metavar="FILE.toml",
                    help="hyperparameters from this preset file, e.g. the tuned.toml that "
                         "`actionspace tune` writes (default: the shipped preset)")
-    _executor_flags(r)
+    _executor_flags(r, default="inline")
     r.add_argument("--quiet", action="store_true", help="no progress display or log lines")
 
     t = sub.add_parser("tune", help="grid-search hyperparameters on tuning seeds (the paper's "
@@ -184,8 +184,11 @@ def build_parser() -> argparse.ArgumentParser:
     size.add_argument("--paper", action="store_true",
                       help="the paper's budgets and 10 seeds")
     rp.add_argument("--protocol", choices=["faithful", "corrected", "both"], default="both")
+    rp.add_argument("--tune", action="store_true",
+                    help="rerun the tuning grids first (Table I at d = 100, Table V at H = 50) "
+                         "and use the chosen settings")
     rp.add_argument("--out", default="results", help="output directory")
-    _executor_flags(rp)
+    _executor_flags(rp, default="inline")
     rp.add_argument("--quiet", action="store_true", help="no progress display or log lines")
 
     da = sub.add_parser("data", help="describe, check or download a data set",
@@ -463,13 +466,18 @@ def cmd_tune(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
+    import shlex
+
     from .report import reproduce
 
     log = _log(args.quiet)
+    command = "actionspace " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     with progress_display(not args.quiet) as prog:
         path = reproduce(args.out, quick=not args.paper, protocol=args.protocol, progress=prog,
-                         log=log)
+                         log=log, executor=args.executor, workers=args.workers,
+                         ray_address=args.ray_address, command=command, tune_first=args.tune)
     print(path)
+    print(path.with_suffix(".html"))
     return 0
 
 

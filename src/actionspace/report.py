@@ -6,6 +6,7 @@ Every number in the report is computed from this run's store; the published numb
 
 from __future__ import annotations
 
+import json
 import math
 import shlex
 import sys
@@ -15,17 +16,26 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .api import linreg_config, mnist_config, run_config, versions
+from . import claims
+from .api import linreg_config, mnist_config, versions
 from .config import load_preset
 from .plots import LABELS, band_stats, plot_curves
+from .stats import diff_ci
+from .stats import summary as stat_summary
 from .store import Store, atomic_write_text
 
 # (seeds, budget) per d.  Quick: minutes on 2 cores.  Paper: PROTOCOL 0.1 budgets.
-QUICK = {10: (3, 150_000), 100: (3, 100_000), 1000: (3, 100_000)}
+QUICK = {10: (3, 100_000), 100: (3, 100_000), 1000: (3, 100_000)}
+# what --quick runs under `faithful` only (the costly parts: d = 1000 draws a context in
+# d^2 flops, MNIST compiles a LeNet per method); --paper runs them under both protocols
+QUICK_FAITHFUL_ONLY = {"linreg_dims": (1000,), "mnist": True}
 PAPER = {10: (10, 300_000), 100: (10, 300_000), 1000: (10, 300_000)}
 # MNIST (seeds, budget) on the built-in data: quick shows the ordering, paper is 1e6
 QUICK_MNIST = (2, 20_000)
-PAPER_MNIST = (10, 1_000_000)
+# 10 seeds x 1e6 samples x 3 methods is ~107 min per protocol on 2 cores (BENCHMARKS.md,
+# 10-seed rates 4,100-5,048 samples/s): over the 90-minute --paper budget, so 2 seeds
+PAPER_MNIST = (2, 1_000_000)
+PAPER_MNIST_EFFECTS = (2, 200_000, 100)  # the MNIST quirks flipped at a fifth of the budget
 QUICK_MNIST_POINTS = 50  # the issue's minimum: evaluation is most of a quick run's cost
 # LQG (seeds, horizons): quick keeps five horizons; paper is the figure's nine and 10 seeds
 QUICK_LQR = (5, (10, 20, 40, 80, 160))
@@ -34,9 +44,8 @@ PAPER_LQR = (10, (10, 20, 40, 60, 80, 100, 120, 140, 160))
 QUICK_THEORY = {"regret": dict(dims=(10, 30, 100), rounds=(1_000, 3_000, 10_000, 30_000,
                                                           100_000), seeds=5),
                 "norms": dict(dims=(5, 10, 20, 50, 100), horizons=(5, 10, 20, 50, 100),
-                              seeds=(0,), draws=100),
-                "dims": dict(dims=(10, 30, 100), seeds=3, budget=50_000)}
-PAPER_THEORY = {"regret": dict(dims=(10, 30, 100, 300, 1000),
+                              seeds=(0,), draws=100)}  # linreg-dims: --paper only
+PAPER_THEORY = {"regret": dict(dims=(10, 30, 100, 300),  # d = 1000 alone: 20 min
                                rounds=(1_000, 3_000, 10_000, 30_000, 100_000, 300_000,
                                        1_000_000), seeds=10),
                 "norms": dict(dims=(5, 10, 20, 50, 100, 200, 500),
@@ -106,11 +115,15 @@ def final_table(df: pd.DataFrame) -> pd.DataFrame:
         finite = np.all(np.isfinite(vals), axis=1)
         last = vals[finite, -1]
         st = band_stats(vals[finite]) if finite.any() else None
+        ss = stat_summary(last)
         rows.append({"protocol": proto, "dim": int(dim), "method": method,
                      "seeds": vals.shape[0], "diverged": int((~finite).sum()),
                      "budget": int(wide.columns.max()),
                      "final_mean": float(last.mean()) if len(last) else math.nan,
                      "final_std": float(st["std"][-1]) if st else math.nan,
+                     "mean_ci_lo": ss["ci_lo"], "mean_ci_hi": ss["ci_hi"],
+                     "final_iqm": ss["iqm"], "iqm_ci_lo": ss["iqm_lo"],
+                     "iqm_ci_hi": ss["iqm_hi"],
                      "final_min": float(last.min()) if len(last) else math.nan,
                      "final_max": float(last.max()) if len(last) else math.nan})
     return pd.DataFrame(rows)
@@ -121,33 +134,61 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
               mnist: tuple[int, int] | None = None, mnist_points: int | None = None,
               lqr: tuple[int, tuple[int, ...]] | None = None,
               lqr_dim: int | None = None, lqr_budget: int | None = None,
-              theory: dict | None = None) -> Path:
-    """Run every experiment; write figures, ``summary.csv`` and ``report.md`` into ``out``.
+              theory: dict | None = None, effects: dict | None = None,
+              effect_fields: dict | None = None, executor: str = "inline",
+              workers: int | None = None, ray_address: str | None = None,
+              command: str | None = None, tune_first: bool = False,
+              faithful_only: dict | None = None) -> Path:
+    """Run every experiment; write figures, tables, ``report.md`` and ``report.html``.
 
     ``sizes`` maps linreg d -> (seeds, budget); ``mnist`` is (seeds, budget), or (0, 0)
     to leave MNIST out; ``mnist_points`` its number of evaluation points (preset: 100);
     ``lqr`` is (seeds, horizons), or (0, ()) to leave LQG out; ``lqr_dim`` its state
     dimension and ``lqr_budget`` its censoring budget (preset: 100, 100,000);
     ``theory`` the sizes of the regret / estimator-norms / linreg-dims experiments
-    (QUICK_THEORY's keys; ``{}`` leaves them out)."""
+    (QUICK_THEORY's keys; ``{}`` leaves them out); ``effects`` which experiments get
+    the protocol-effect table (default: those run, MNIST in --paper only; ``{}`` none).
+    ``faithful_only`` ({"linreg_dims": (d, ...), "mnist": bool}) names the parts run
+    under ``faithful`` alone (default: QUICK_FAITHFUL_ONLY when quick, none otherwise).
+    ``tune_first`` reruns the tuning grids first (linreg ARS V2-t at d = 100, Table I;
+    LQG ARS V1-t at H = 50, Table V) and uses the chosen settings.
+    Finished runs in ``out`` are reused, so an interrupted reproduce resumes."""
+    from .sweep import check_executor
+
+    check_executor(executor, workers, ray_address)
+    _check_protocol_choice(protocol)
+    ex = {"executor": executor, "workers": workers, "ray_address": ray_address}
     out = Path(out)
     t0 = time.time()
+    started = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
     sizes = sizes or (QUICK if quick else PAPER)
     mnist = mnist or (QUICK_MNIST if quick else PAPER_MNIST)
     if mnist_points is None and quick:
         mnist_points = QUICK_MNIST_POINTS
     protocols = ["faithful", "corrected"] if protocol == "both" else [protocol]
+    presets = {"linreg": "linreg", "lqr": "lqr", "tuning": None}
+    if tune_first:
+        presets = _tune_first(out, log, ex)
     store_dir = out / "linreg"
-    for proto in protocols:
-        for dim, (seeds, budget) in sizes.items():
-            cfg = linreg_config(dim, None, seeds, budget, proto)
-            if log:
-                log(f"== linreg d = {dim}, {proto}: {seeds} seeds, budget {budget:,}")
-            run_config(cfg, store_dir, progress=progress, log=log)
+    mnist_dir = out / "mnist"
+    only_f = QUICK_FAITHFUL_ONLY if (quick and faithful_only is None) else (
+        faithful_only or {})
+    lin_cfgs = [linreg_config(dim, None, seeds, budget, proto, preset=presets["linreg"])
+                for proto in protocols for dim, (seeds, budget) in sizes.items()
+                if proto == "faithful" or dim not in only_f.get("linreg_dims", ())]
+    mn_cfgs = [mnist_config(None, mnist[0], mnist[1], proto, grid_points=mnist_points)
+               for proto in protocols if proto == "faithful" or not only_f.get("mnist")] \
+        if mnist[0] > 0 else []
+    if log:
+        for c in lin_cfgs + mn_cfgs:
+            log(f"== {c.experiment} " + (f"d = {c.dim} " if c.experiment == "linreg" else
+                                         "(built-in data) ")
+                + f"{c.protocol_name}: {len(c.seeds)} seeds, budget {c.budget:,}")
+    _sweep_bandits(lin_cfgs, store_dir, mn_cfgs, mnist_dir, progress, log, ex)
     df = Store(store_dir).curves()
     figures = []
     for (dim, proto), g in df.groupby(["dim", "protocol"]):
-        cfg = linreg_config(int(dim), None, 1, None, proto)
+        cfg = linreg_config(int(dim), None, 1, None, proto, preset=presets["linreg"])
         path = out / f"linreg-d{int(dim)}-{proto}.png"
         plot_curves(g, path, xscale=cfg.xscale,
                     title=f"linear regression, d = {int(dim)} ({proto}, "
@@ -155,14 +196,8 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
         figures.append((int(dim), proto, path))
     summary = final_table(df)
     summary.insert(0, "experiment", "linreg")
-    mnist_dir = out / "mnist"
     mnist_df, mnist_figs = pd.DataFrame(), []
-    if mnist[0] > 0:
-        for proto in protocols:
-            cfg = mnist_config(None, mnist[0], mnist[1], proto, grid_points=mnist_points)
-            if log:
-                log(f"== mnist (built-in data), {proto}: {mnist[0]} seeds, budget {mnist[1]:,}")
-            run_config(cfg, mnist_dir, progress=progress, log=log)
+    if mn_cfgs:
         mnist_df = Store(mnist_dir).curves()
         for proto, g in mnist_df.groupby("protocol"):
             path = out / f"mnist-{proto}.png"
@@ -176,21 +211,165 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
     lqr = lqr or (QUICK_LQR if quick else PAPER_LQR)
     lqr_parts = None
     if lqr[0] > 0:
-        lqr_parts = _run_lqr_section(out, protocols, lqr, lqr_dim, lqr_budget, log)
+        lqr_parts = _run_lqr_section(out, protocols, lqr, lqr_dim, lqr_budget, log, ex,
+                                     presets["lqr"])
     theory = (QUICK_THEORY if quick else PAPER_THEORY) if theory is None else theory
-    theory_md = _run_theory(out, theory, log) if theory else ""
+    theory_md, theory_tables = _run_theory(out, theory, log) if theory else ("", {})
+    if effects is None:
+        effects = {}
+        if 100 in sizes:
+            effects["linreg"] = (100,) + tuple(sizes[100])
+        if lqr_parts is not None:
+            cfg0 = next(iter(lqr_parts[0].values()))[0]
+            effects["lqr"] = (cfg0.curve_horizon, lqr[0], cfg0.dim, cfg0.budget)
+        if mnist[0] > 0 and not quick:
+            effects["mnist"] = PAPER_MNIST_EFFECTS
+    eff_df, unused = (run_effects(out, effects, log, effect_fields, **ex) if effects
+                      else (pd.DataFrame(), []))
+    rows = []
+    for proto in protocols:
+        rows += linreg_claims(df, proto)
+        rows += mnist_claims(mnist_df, proto) if not mnist_df.empty else []
+        if lqr_parts is not None:
+            rows += lqr_claims(pd.read_csv(out / "lqr" / "summary.csv"), proto)
+    rows += theory_claims(theory_tables.get("regret"), theory_tables.get("norms"),
+                          theory_tables.get("dims"))
+    claims_df = pd.DataFrame(rows)
+    atomic_write_text(out / "claims.csv", claims_df.to_csv(index=False))
     wall = time.time() - t0
-    report = _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir)
+    prov = provenance(command, wall, started, executor, quick, protocols, sizes, mnist, lqr,
+                      theory, presets["tuning"])
+    atomic_write_text(out / "provenance.json", json.dumps(prov, indent=1, default=str))
+    report = _head_md(prov, claims_df, eff_df, unused)
+    report += _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir)
     report += _mnist_md(mnist_df, mnist_figs, protocols)
     if lqr_parts is not None:
         report += _lqr_md(*lqr_parts)
     report += theory_md
     path = out / "report.md"
     atomic_write_text(path, report)
+    from .html import to_html
+
+    atomic_write_text(out / "report.html", to_html(report, out))
     return path
 
 
-def _run_lqr_section(out: Path, protocols, lqr, dim, budget, log):
+def _sweep_bandits(lin_cfgs, lin_dir, mn_cfgs, mn_dir, progress, log, ex) -> None:
+    """Linear regression and MNIST as one sweep (one pool for all their jobs)."""
+    from .api import run_configs
+
+    run_configs([(c, lin_dir) for c in lin_cfgs] + [(c, mn_dir) for c in mn_cfgs], progress,
+                log, **ex)
+
+
+def _tune_first(out: Path, log, ex) -> dict:
+    """Table I at d = 100 and Table V at H = 50 on the tuning seeds; their presets."""
+    from .tune import tune
+
+    parts = []
+    for exp, kw in (("linreg", {"dim": 100}), ("lqr", {"horizon": 50})):
+        if log:
+            log(f"== tune {exp} (the paper's grid, tuning seeds)")
+        d = out / "tune" / exp
+        tune(exp, d, progress=False, log=log, command=f"reproduce --tune: {exp}", **kw, **ex)
+        summary = json.loads((d / "tuning.json").read_text())
+        chosen = "; ".join(f"{m} {'/'.join(f'{v:g}' for v in e['chosen'].values())}"
+                           for m, e in summary["methods"].items())
+        parts.append(f"{exp}: {summary['tuning_samples']:,} samples, chose {chosen} "
+                     f"(tune/{exp}/tuning.md)")
+    return {"linreg": str(out / "tune" / "linreg" / "tuned.toml"),
+            "lqr": str(out / "tune" / "lqr" / "tuned.toml"),
+            "tuning": "rerun first (--tune): " + "; ".join(parts)}
+
+
+def _check_protocol_choice(protocol: str) -> None:
+    from .config import ConfigError
+
+    if protocol not in ("faithful", "corrected", "both"):
+        raise ConfigError("protocol", protocol, "allowed: faithful, corrected, both")
+
+
+def _cpu() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    import platform
+
+    return platform.processor() or platform.machine()
+
+
+def provenance(command, wall, started, executor, quick, protocols, sizes, mnist, lqr,
+               theory, tuning: str | None = None) -> dict:
+    """What a reader needs to rerun this report: command, versions, machine, seeds."""
+    import os
+    import platform
+
+    from .config import evaluation_seeds, lqr_seeds
+    from .sweep import default_workers
+
+    v = versions()
+    for mod in ("scipy", "gymnasium", "ray"):
+        try:
+            v[mod] = __import__(mod).__version__
+        except ImportError:
+            v[mod] = "not installed"
+    seeds = {f"linreg d = {d}": list(evaluation_seeds(n)) for d, (n, _) in sizes.items()}
+    if mnist[0] > 0:
+        seeds["mnist"] = list(evaluation_seeds(mnist[0]))
+    if lqr[0] > 0:
+        seeds["lqr"] = list(lqr_seeds(lqr[0]))
+    return {"command": command or " ".join(shlex.quote(a) for a in sys.argv),
+            "mode": "quick" if quick else "paper", "protocols": protocols,
+            "started": started, "wall_s": wall, "executor": executor,
+            "cpu": _cpu(), "cores": default_workers(), "platform": platform.platform(),
+            "jax_backend": __import__("jax").default_backend(), "versions": v,
+            "seeds": seeds, "sizes": {"linreg": {str(d): list(x) for d, x in sizes.items()},
+                                      "mnist": list(mnist), "lqr": [lqr[0], list(lqr[1])],
+                                      "theory": theory},
+            "tuning": tuning or "none run: the presets hold the paper's tuned settings "
+                                "(Tables II-V); `--tune` or `actionspace tune` reruns the "
+                                "grids",
+            "cwd": os.getcwd()}
+
+
+def _head_md(prov: dict, claims_df: pd.DataFrame, eff_df: pd.DataFrame, unused) -> str:
+    from . import effects as eff
+
+    v = prov["versions"]
+    lines = ["# actionspace reproduction report", "",
+             f"Command: `{prov['command']}`  ",
+             f"Mode: {prov['mode']}; protocols: {', '.join(prov['protocols'])}; started "
+             f"{prov['started']}; wall time {prov['wall_s']:.0f} s; executor "
+             f"{prov['executor']}.  ",
+             f"Machine: {prov['cpu']}, {prov['cores']} cores, {prov['platform']}, JAX backend "
+             f"{prov['jax_backend']}.  ",
+             "Versions: " + ", ".join(f"{k} {val}" for k, val in v.items()) + ".  ",
+             "Seeds: " + "; ".join(f"{k}: {', '.join(map(str, s))}"
+                                   for k, s in prov["seeds"].items()) + ".  ",
+             f"Tuning: {prov['tuning']}.", "",
+             "## Claims of the paper, checked on this run", "",
+             "Each row is computed from this run's tables (`claims.csv`): a difference of "
+             "means with a 95% stratified bootstrap interval over seeds (or a fitted "
+             "exponent with its interval).  A run censored at the budget or diverged counts "
+             "at the budget and makes its group's mean a lower bound, so it can block a "
+             "verdict but never decides one.  Quick runs have few seeds and small budgets: "
+             "an `undetermined` there is what those seeds can say, not a refutation.", "",
+             claims.markdown(claims_df), ""]
+    if not eff_df.empty or unused:
+        lines += ["## Which of the authors' choices matter: each quirk flipped alone", "",
+                  "Every field where the code (`faithful`) and the paper (`corrected`) differ "
+                  "is set to its corrected value alone, everything else faithful, same seeds "
+                  "and budget (`protocol_effects.csv`).  Effect: the headline flipped / "
+                  "faithful (x, a ratio) or flipped - faithful (+), with a 95% paired "
+                  "bootstrap interval over seeds; `matters` = the interval excludes no "
+                  "change.", "", eff.markdown(eff_df, unused), ""]
+    return "\n".join(lines) + "\n"
+
+
+def _run_lqr_section(out: Path, protocols, lqr, dim, budget, log, ex=None, preset="lqr"):
     from .lqr import aggregate, lqr_config, run_lqr
     from .plots import plot_lqr_costs, plot_lqr_samples
 
@@ -198,11 +377,12 @@ def _run_lqr_section(out: Path, protocols, lqr, dim, budget, log):
     store_dir = out / "lqr"
     results = {}
     for proto in protocols:
-        cfg = lqr_config(list(horizons), dim, seeds=seeds, budget=budget, protocol=proto)
+        cfg = lqr_config(list(horizons), dim, seeds=seeds, budget=budget, protocol=proto,
+                         preset=preset)
         if log:
             log(f"== lqr d = {cfg.dim}, {proto}: {seeds} seeds, H = "
                 f"{', '.join(map(str, cfg.horizons))}, budget {cfg.budget:,}")
-        summary = run_lqr(cfg, store_dir, log=log)
+        summary = run_lqr(cfg, store_dir, log=log, **(ex or {}))
         agg = aggregate(summary)
         systems = pd.read_csv(store_dir / "systems.csv")
         curves = Store(store_dir).curves()
@@ -314,8 +494,8 @@ def _lqr_md(results: dict, store_dir: Path) -> str:
     return "\n".join(lines)
 
 
-def _run_theory(out: Path, sizes: dict, log) -> str:
-    """The appendix's experiments at ``sizes``; their report section."""
+def _run_theory(out: Path, sizes: dict, log) -> tuple[str, dict]:
+    """The appendix's experiments at ``sizes``: their report section and summary tables."""
     import dataclasses
     import shutil
 
@@ -324,6 +504,7 @@ def _run_theory(out: Path, sizes: dict, log) -> str:
     from .theory.norms import NormsConfig, run_norms
     from .theory.regret import RegretConfig, run_regret
 
+    tables: dict[str, pd.DataFrame] = {}
     lines = ["", "## The appendix's theory, measured", "",
              "None of this is in the authors' code (PROTOCOL 3): the online learners of the "
              "appendix with the theorems' step sizes, the estimator norms of appendix B, and "
@@ -336,6 +517,7 @@ def _run_theory(out: Path, sizes: dict, log) -> str:
             log(f"== regret: d = {', '.join(map(str, cfg.dims))}, T up to "
                 f"{max(cfg.rounds):,}, {len(cfg.seeds)} seeds")
         summ = run_regret(cfg, out / "regret", log=log)
+        tables["regret"] = summ
         for f in ("regret_vs_T.png", "regret_vs_d.png", "rounds_vs_d.png"):
             shutil.copy(out / "regret" / f, out / f)
         p = cfg.stream.constants()
@@ -365,6 +547,7 @@ def _run_theory(out: Path, sizes: dict, log) -> str:
         if log:
             log(f"== estimator-norms: d, H in {cfg.dims}")
         summ = run_norms(cfg, out / "estimator-norms", log=log)
+        tables["norms"] = summ
         shutil.copy(out / "estimator-norms" / "estimator_norms.png", out / "estimator_norms.png")
         lines += ["### Estimator norms: parameter space against action space (appendix B)", "",
                   "![estimator norms](estimator_norms.png)", "",
@@ -383,8 +566,8 @@ def _run_theory(out: Path, sizes: dict, log) -> str:
         kw = sizes["dims"]
         if log:
             log(f"== linreg-dims: d = {kw['dims']}")
-        summ = run_dims(out / "linreg-dims", kw["dims"], seeds=kw["seeds"], budget=kw["budget"],
-                        log=log)
+        tables["dims"] = summ = run_dims(out / "linreg-dims", kw["dims"], seeds=kw["seeds"],
+                                         budget=kw["budget"], log=log)
         shutil.copy(out / "linreg-dims" / "linreg_dims.png", out / "linreg_dims.png")
         lines += ["### Samples against d on linear regression (the paper's thesis)", "",
                   "![linreg dims](linreg_dims.png)", "",
@@ -401,7 +584,7 @@ def _run_theory(out: Path, sizes: dict, log) -> str:
                          + ("–" if not math.isfinite(lb) else f"{lb:.2f}") + " |")
         lines += ["", "Tables: `linreg-dims/summary.csv`, `linreg-dims/samples_to_fraction.csv`.",
                   ""]
-    return "\n".join(lines)
+    return "\n".join(lines), tables
 
 
 def _mnist_md(df: pd.DataFrame, figures, protocols) -> str:
@@ -434,12 +617,7 @@ def _mnist_md(df: pd.DataFrame, figures, protocols) -> str:
 
 def _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir) -> str:
     pub = load_preset("published")["linreg"]
-    v = versions()
-    lines = ["# actionspace reproduction report", "",
-             f"Command: `{' '.join(shlex.quote(a) for a in sys.argv)}`  ",
-             f"Mode: {'quick' if quick else 'paper'}; protocols: {', '.join(protocols)}; "
-             f"wall time {wall:.0f} s.  ",
-             "Versions: " + ", ".join(f"{k} {val}" for k, val in v.items()) + ".", "",
+    lines = ["## Linear regression as a contextual bandit", "",
              "Losses are the test metric of each protocol: `faithful` reports the code's half "
              "squared loss on a fresh test batch of the training batch size (so they can be "
              "laid on the published PNGs); `corrected` reports the exact expected full squared "
@@ -491,6 +669,325 @@ def _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir) -
               "and curve)."]
     return "\n".join(lines) + "\n"
 
+
+
+# ---------------------------------------------------------------------------------------
+# The claims table: every row computed from this run's tables
+
+
+def values_at(df: pd.DataFrame, method: str, x: float):
+    """Per-seed values of ``method``'s curve at ``x`` samples (linear interpolation):
+    (finite values, runs without a finite value there), or None if not run that far."""
+    g = df[df.method == method]
+    if g.empty:
+        return None
+    wide = g.pivot_table(index="seed", columns="samples", values="value", dropna=False)
+    xs = wide.columns.to_numpy(dtype=float)
+    if x > xs.max():
+        return None
+    vals = np.array([np.interp(x, xs, row) for row in wide.to_numpy(dtype=float)])
+    ok = np.isfinite(vals)
+    return vals[ok], int((~ok).sum())
+
+
+def _published_at(pub: dict, methods, x: float) -> str:
+    xs = np.asarray(pub["samples"], dtype=float)
+    parts = []
+    for m in methods:
+        if m not in pub:
+            continue
+        ys = np.asarray(pub[m], dtype=float)
+        ok = np.isfinite(ys)
+        if not ok.any() or x < xs[ok].min() or x > xs[ok].max():
+            parts.append(f"{LABELS.get(m, m)} –")
+            continue
+        v = float(np.interp(x, xs[ok], ys[ok]))
+        parts.append(f"{LABELS.get(m, m)} {'' if x in xs[ok] else '≈'}{v:.3g}")
+    return ", ".join(parts) + f" (at {x:,.0f}; {pub['source']})"
+
+
+def _order_claim(df, methods, x, higher: bool):
+    """methods listed best first; the claim: each beats the next at ``x`` samples."""
+    groups = []
+    for m in (methods[::-1] if higher else methods):  # smallest value first
+        got = values_at(df, m, x)
+        if got is None:
+            return None
+        groups.append((LABELS.get(m, m), got[0], got[1]))
+    # a diverged run's loss is high, its accuracy low: what its absence can hide
+    return claims.order(groups, incomplete_is="low" if higher else "high")
+
+
+def linreg_claims(df: pd.DataFrame, protocol: str) -> list[dict]:
+    pub = load_preset("published")["linreg"]
+    rows = []
+    g = df[(df.protocol == protocol) & (df.dim == 100)]
+    if not g.empty:
+        x = min(30_000.0, float(g.samples.max()))
+        v = _order_claim(g, ["sgd", "reinforce", "ars_v2t"], x, higher=False)
+        if v is not None:
+            rows.append(claims.row("d = 100: SGD < REINFORCE < ARS V2-t in test loss",
+                                   "linreg", protocol,
+                                   _published_at(pub["d100"], ["ars_v2t", "reinforce", "sgd"], x),
+                                   f"loss difference of the closest pair at {x:,.0f}", v))
+    g = df[(df.protocol == protocol) & (df.dim == 1000)]
+    if not g.empty:
+        x = min(100_000.0, float(g.samples.max()))
+        rf, ars = values_at(g, "reinforce", x), values_at(g, "ars_v2t", x)
+        if rf is not None and ars is not None:
+            v = claims.less(rf[0], ars[0], rf[1], ars[1], what=("REINFORCE", "ARS V2-t"))
+            rows.append(claims.row("d = 1000: REINFORCE < ARS V2-t in test loss", "linreg",
+                                   protocol,
+                                   _published_at(pub["d1000"], ["ars_v2t", "reinforce"], x),
+                                   f"ARS - REINFORCE loss at {x:,.0f}", v))
+    dims = sorted(int(d) for d in df[df.protocol == protocol].dim.unique())
+    if len(dims) >= 2:
+        lo_d, hi_d = dims[0], dims[-1]
+        x = min(100_000.0, *(float(df[(df.protocol == protocol) & (df.dim == d)].samples.max())
+                             for d in (lo_d, hi_d)))
+        ratios = {}
+        for d in (lo_d, hi_d):
+            g = df[(df.protocol == protocol) & (df.dim == d)]
+            end, start = values_at(g, "ars_v2t", x), values_at(g, "ars_v2t", 0)
+            if end is None or start is None or len(end[0]) != len(start[0]):
+                break
+            ratios[d] = (end[0] / start[0], end[1])
+        if len(ratios) == 2:
+            v = claims.less(ratios[lo_d][0], ratios[hi_d][0], ratios[lo_d][1],
+                            ratios[hi_d][1], what=(f"d = {lo_d}", f"d = {hi_d}"))
+            pl, ph = pub.get(f"d{lo_d}"), pub.get(f"d{hi_d}")
+            paper = "ARS loses most of its progress as d grows"
+            if pl and ph:
+                paper += (f" (loss at 1e5 / at the first point: d = {lo_d} "
+                          f"{pl['ars_v2t'][-2] / pl['ars_v2t'][0]:.2g}, d = {hi_d} "
+                          f"{ph['ars_v2t'][3] / ph['ars_v2t'][0]:.2g}; read off the PNGs)")
+            rows.append(claims.row(f"ARS V2-t's final / initial loss grows from d = {lo_d} to "
+                                   f"d = {hi_d}", "linreg", protocol, paper,
+                                   f"difference of the ratio at {x:,.0f}", v))
+    return rows
+
+
+def mnist_claims(df: pd.DataFrame, protocol: str) -> list[dict]:
+    g = df[df.protocol == protocol]
+    if g.empty:
+        return []
+    pub = load_preset("published")["mnist"]
+    x = float(g.samples.max())
+    v = _order_claim(g, ["sgd", "reinforce", "ars_v2t"], x, higher=True)
+    if v is None:
+        return []
+    return [claims.row("SGD > REINFORCE > ARS V2-t in test accuracy", "mnist", protocol,
+                       _published_at(pub, ["sgd", "reinforce", "ars_v2t"], x),
+                       f"accuracy difference of the closest pair at {x:,.0f}", v)]
+
+
+def lqr_claims(summary: pd.DataFrame, protocol: str) -> list[dict]:
+    s = summary[summary.protocol == protocol]
+    if s.empty or not {"ars_v1t", "reinforce"} <= set(s.method):
+        return []
+
+    def group(m, h):
+        g = s[(s.method == m) & (s.horizon == h)]
+        vals = np.where(g.status == "reached", g.samples_to_threshold, g.budget).astype(float)
+        return vals, int((g.status != "reached").sum())
+
+    rows = []
+    hs = sorted(s.horizon.unique())
+    for h in [h for h in hs if h <= 40]:
+        (r, rc), (a, ac) = group("reinforce", h), group("ars_v1t", h)
+        rows.append(claims.row(f"H = {h}: REINFORCE needs fewer samples than ARS V1-t", "lqr",
+                               protocol, "REINFORCE consistently better for H <= 40 (no "
+                               "numbers published)", "ARS - REINFORCE mean samples to 5%",
+                               claims.less(r, a, rc, ac, what=("REINFORCE", "ARS V1-t"))))
+    hi = hs[-1]
+    if hi > 40:
+        (r, rc), (a, ac) = group("reinforce", hi), group("ars_v1t", hi)
+        rows.append(claims.row(f"H = {hi}: ARS V1-t needs fewer samples than REINFORCE", "lqr",
+                               protocol, "REINFORCE needs more samples than ARS only at H = "
+                               "160", "REINFORCE - ARS mean samples to 5%",
+                               claims.less(a, r, ac, rc, what=("ARS V1-t", "REINFORCE"))))
+    if len(hs) >= 2:
+        (r0, _), (r1, rc1) = group("reinforce", hs[0]), group("reinforce", hs[-1])
+        est, lo, up = diff_ci(r0, r1, stat=np.std)
+        verdict = "holds" if lo > 0 else ("fails" if up < 0 else "undetermined")
+        note = "" if verdict != "undetermined" else "the 95% interval includes 0"
+        if rc1:
+            note = (note + "; " if note else "") + (f"{rc1} run(s) at H = {hs[-1]} censored at "
+                                                    "the budget (caps the spread)")
+        rows.append(claims.row(f"REINFORCE's spread across seeds grows from H = {hs[0]} to "
+                               f"H = {hs[-1]}", "lqr", protocol, "REINFORCE's variance grows "
+                               "with H; ARS is stable", "std of samples to 5%, difference",
+                               claims.Verdict(est, lo, up, verdict, note)))
+    return rows
+
+
+def theory_claims(regret: pd.DataFrame | None, norms: pd.DataFrame | None,
+                  dims: pd.DataFrame | None) -> list[dict]:
+    rows = []
+    names = {"ogd": "OGD", "bgd": "BGD (parameter space)",
+             "rsas": "random search in action space"}
+    if regret is not None and not regret.empty:
+        r = regret[regret.metric == "regret_played"]
+        vs_t = r[r.fit == "regret vs T"]
+        if not vs_t.empty:
+            dmax = vs_t.dim.astype(int).max()
+            for m in ("bgd", "rsas"):
+                g = vs_t[(vs_t.dim.astype(int) == dmax) & (vs_t.method == m)]
+                if g.empty:
+                    continue
+                x = g.iloc[0]
+                rows.append(claims.row(f"{names[m]}: regret grows at most as T^{x.theory:g} "
+                                       f"(d = {dmax})", "theory", "–",
+                                       f"O(T^{x.theory:g}) (appendix)",
+                                       "exponent of regret in T",
+                                       claims.at_most(x.measured, x.lo, x.hi, x.theory, 0.05)))
+        at_t = r[r.fit == "regret at T_max vs d"].set_index("method")
+        if "rsas" in at_t.index:
+            x = at_t.loc["rsas"]
+            rows.append(claims.row(f"{names['rsas']}: regret at T = {int(x['at'][4:]):,} does "
+                                   "not grow with d", "theory", "–", "O(T^3/4), free of d",
+                                   "exponent of regret in d",
+                                   claims.near(x.measured, x.lo, x.hi, 0.0, 0.05)))
+        if "bgd" in at_t.index:
+            x = at_t.loc["bgd"]
+            v = claims.Verdict(x.measured, x.lo, x.hi, "holds" if x.lo > 0 else (
+                "fails" if x.hi < 0 else "undetermined"))
+            rows.append(claims.row(f"{names['bgd']}: regret at T = {int(x['at'][4:]):,} grows "
+                                   "with d",
+                                   "theory", "–", "O(d^1/2 T^3/4)",
+                                   "exponent of regret in d", v))
+        rounds = r[r.fit == "rounds to average regret vs d"].set_index("method")
+        for m, target in (("bgd", None), ("rsas", 0.0)):
+            if m not in rounds.index:
+                continue
+            x = rounds.loc[m]
+            v = claims.at_most(x.measured, x.lo, x.hi, x.theory, 0.05) if target is None \
+                else claims.near(x.measured, x.lo, x.hi, target, 0.05)
+            rows.append(claims.row(f"{names[m]}: rounds to the regret target grow as "
+                                   + (f"at most d^{x.theory:g}" if target is None else
+                                      "d^0"), "theory", "–",
+                                   "O(d^2 / eps^4)" if m == "bgd" else "O(1 / eps^4)",
+                                   "exponent of rounds in d", v))
+        for m, g in regret.groupby("method"):
+            worst = float(g.max_regret_over_bound.max())
+            v = claims.Verdict(worst, math.nan, math.nan,
+                               "holds" if worst <= 1 else "fails")
+            rows.append(claims.row(f"{names.get(m, m)}: regret below the theorem's bound at "
+                                   "every T and d", "theory", "–", "the bound, constants "
+                                   "included", "max regret / bound", v))
+    if norms is not None and not norms.empty:
+        for x in norms[(norms.dim.astype(str) == "all") & (norms.rho == 1.0)].itertuples():
+            rows.append(claims.row("The estimators' errors cross at H m = d (rho = 1)",
+                                   "theory", "–", "crossover H* = d / m (appendix B)",
+                                   "slope of log H* on log d",
+                                   claims.near(x.slope_log_Hstar_vs_log_d, math.nan, math.nan,
+                                               1.0, 0.15)))
+    if dims is not None and {"reinforce", "ars_v2t"} <= set(dims.method):
+        rf = dims[dims.method == "reinforce"].iloc[0]
+        ars = dims[dims.method == "ars_v2t"].iloc[0]
+        lb = ars.slope_lower_bound_past_censoring
+        if math.isfinite(lb) and lb > rf.hi:
+            v = claims.Verdict(lb - rf.slope_vs_d, math.nan, math.nan, "holds",
+                               f"ARS censored past d = {ars.dims_fitted.split(',')[-1]}: its "
+                               f"growth there is at least d^{lb:.2f}; REINFORCE d^"
+                               f"{rf.slope_vs_d:.2f} [{rf.lo:.2f}, {rf.hi:.2f}]")
+        elif rf.hi < ars.lo:
+            v = claims.Verdict(ars.slope_vs_d - rf.slope_vs_d, math.nan, math.nan, "holds")
+        elif rf.lo > ars.hi:
+            v = claims.Verdict(ars.slope_vs_d - rf.slope_vs_d, math.nan, math.nan, "fails",
+                               f"ARS d^{ars.slope_vs_d:.2f} [{ars.lo:.2f}, {ars.hi:.2f}], "
+                               f"REINFORCE d^{rf.slope_vs_d:.2f} [{rf.lo:.2f}, {rf.hi:.2f}]")
+        else:
+            v = claims.Verdict(ars.slope_vs_d - rf.slope_vs_d, math.nan, math.nan,
+                               "undetermined", "the slopes' 95% intervals overlap")
+        rows.append(claims.row("Samples to 10% grow faster with d for ARS V2-t than for "
+                               "REINFORCE", "theory", "corrected", "the paper's thesis "
+                               "(section III-B)", "ARS - REINFORCE slope of log samples on "
+                               "log d", v))
+    return rows
+
+
+# ---------------------------------------------------------------------------------------
+# The protocol-effect table
+
+
+def _finals(df: pd.DataFrame, method: str, chash: str) -> dict[int, float]:
+    """{seed: the last value of its curve (NaN if it diverged)} for one config."""
+    g = df[(df.method == method) & (df.config == chash)]
+    last = g.sort_values("samples").groupby("seed").value.last()
+    return {int(s): float(v) for s, v in last.items()}
+
+
+def _lqr_finals(summary: pd.DataFrame, method: str, chash: str) -> dict[int, float]:
+    g = summary[(summary.method == method) & (summary.config == chash)]
+    vals = np.where(g.status == "reached", g.samples_to_threshold, g.budget).astype(float)
+    return {int(s): float(v) for s, v in zip(g.seed, vals)}
+
+
+def run_effects(out: Path, spec: dict, log=None, only: dict | None = None,
+                **ex) -> tuple[pd.DataFrame, list]:
+    """Flip each quirk alone (``effects`` module); ``spec`` maps experiment -> sizes:
+    linreg (dim, seeds, budget), lqr (horizon, seeds, dim, budget), mnist (seeds, budget,
+    points); ``only`` (experiment -> fields) restricts the fields flipped."""
+    from . import effects
+    from .api import run_configs
+    from .config import config_hash
+    from .lqr import lqr_config, run_lqr
+    from .lqr.experiment import summary_table
+
+    rows, unused = [], []
+    for exp in ("linreg", "mnist", "lqr"):
+        if exp not in spec:
+            continue
+        fields = effects.quirks(exp)
+        skip = effects.UNUSED[exp]
+        unused += [(exp, f, skip[f]) for f, _, _ in fields if f in skip]
+        todo = [(f, a, b) for f, a, b in fields if f not in skip
+                and (only is None or f in only.get(exp, ()))]
+        store = out / "effects" / exp
+        if log:
+            log(f"== protocol effects, {exp}: {len(todo)} fields flipped alone")
+
+        sets_of = {None: []} | {f: [f"protocol.{f}={_toml(b)}"] for f, _, b in todo}
+        if exp in ("linreg", "mnist"):
+            cfgs = {}
+            for f, sets in sets_of.items():
+                if exp == "linreg":
+                    dim, seeds, budget = spec[exp]
+                    cfgs[f] = linreg_config(dim, ["reinforce", "ars_v2t"], seeds, budget,
+                                            "faithful", sets)
+                else:
+                    seeds, budget, points = spec[exp]
+                    cfgs[f] = mnist_config(["reinforce", "ars_v2t"], seeds, budget,
+                                           "faithful", sets, grid_points=points)
+            run_configs([(c, store) for c in cfgs.values()], None, log, **ex)  # one sweep
+            df = Store(store).curves()
+            vals = {f: {m: _finals(df, m, config_hash(c.method_config(m))) for m in c.methods}
+                    for f, c in cfgs.items()}
+        else:
+            h, seeds, dim, budget = spec[exp]
+            vals = {}
+            for f, sets in sets_of.items():
+                cfg = lqr_config([h], dim, None, ["ars_v1t", "reinforce"], seeds, budget,
+                                 "faithful", sets)
+                run_lqr(cfg, store, log=log, executor="inline")  # small: no pool start-up
+                summ = summary_table(Store(store))
+                vals[f] = {m: _lqr_finals(summ, m, config_hash(cfg.method_config(m, h)))
+                           for m in cfg.methods}
+        base = effects.headline(exp, vals[None])
+        for f, a, b in todo:
+            rows.append(effects.effect_row(exp, f, a, b, base, effects.headline(exp, vals[f])))
+    df = pd.DataFrame(rows)
+    atomic_write_text(out / "protocol_effects.csv", df.to_csv(index=False))
+    return df, unused
+
+
+def _toml(v) -> str:
+    if isinstance(v, str):
+        return v
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return repr(v)
 
 def markdown_table(df: pd.DataFrame) -> str:
     def cell(v):

@@ -1,0 +1,107 @@
+"""The protocol-effect table: flip one quirk of the authors' code alone, measure the change.
+
+For every protocol field whose ``faithful`` (the code) and ``corrected`` values differ,
+the experiment is rerun under ``faithful`` with that one field set to its ``corrected``
+value, on the same seeds and budget, and the headline metric is compared with the
+all-``faithful`` run:
+
+- linear regression: the geometric mean over seeds of ARS V2-t's final test loss over
+  REINFORCE's (how far REINFORCE is ahead; a ratio, so the half/full loss factor of
+  Q11 cancels), effect = its ratio flipped / faithful;
+- MNIST: REINFORCE's mean final accuracy minus ARS V2-t's, effect = the difference;
+- LQG: the geometric mean over seeds of ARS V1-t's samples to 5% over REINFORCE's at
+  one horizon (runs that do not get there count at the budget), effect = the ratio.
+
+Each effect has a 95% paired bootstrap interval over the seeds (the flipped and the
+faithful runs use the same seeds).  A field that no headline method reads is listed
+as such, not run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import pandas as pd
+
+from .config import load_preset
+from .stats import bootstrap_ci, diff_ci
+
+# which protocol fields the headline methods read (the others touch other methods only)
+UNUSED = {"linreg": {"natural_step": "natural REINFORCE", "natural_fisher": "natural REINFORCE"},
+          "lqr": {"exact_replay": "ExAct", "exact_noise": "ExAct"},
+          "mnist": {}}
+
+
+def quirks(experiment: str) -> list[tuple[str, object, object]]:
+    """(field, faithful value, corrected value) for every field the two protocols differ in."""
+    p = load_preset(experiment)["protocol"]
+    f, c = p["faithful"], p["corrected"]
+    return [(k, f[k], c[k]) for k in f if k in c and f[k] != c[k]]
+
+
+def _log_ratio(num: dict, den: dict) -> np.ndarray:
+    seeds = sorted(set(num) & set(den))
+    return np.array([math.log(num[s] / den[s]) if num[s] > 0 and den[s] > 0 else math.nan
+                     for s in seeds])
+
+
+def headline(experiment: str, values: dict[str, dict[int, float]]) -> np.ndarray:
+    """Per-seed headline terms from {method: {seed: final value}} (log ratio, or
+    accuracy difference for MNIST)."""
+    if experiment == "linreg":
+        return _log_ratio(values["ars_v2t"], values["reinforce"])
+    if experiment == "lqr":
+        return _log_ratio(values["ars_v1t"], values["reinforce"])
+    seeds = sorted(set(values["reinforce"]) & set(values["ars_v2t"]))
+    return np.array([values["reinforce"][s] - values["ars_v2t"][s] for s in seeds])
+
+
+def effect_row(experiment: str, field: str, faithful, corrected, base: np.ndarray,
+               flipped: np.ndarray) -> dict:
+    ratio = experiment != "mnist"
+    ok = np.isfinite(base) & np.isfinite(flipped)
+    b, f = base[ok], flipped[ok]
+    hb = bootstrap_ci(b)
+    hf = bootstrap_ci(f)
+    d = diff_ci(b, f, paired=True)
+    tr: Callable[[float], float] = (lambda v: math.exp(v)) if ratio else (lambda v: v)
+    # a change smaller than 1% (0.005 in accuracy) is reported as negligible even when the
+    # interval excludes none: a ratio whose factors cancel (Q11's 1/2) moves by rounding
+    small = 0.01 if ratio else 0.005
+    if d[1] > 0 or d[2] < 0:
+        matters = "yes" if abs(d[0]) >= small else "negligible (< 1%)" if ratio else \
+            "negligible (< 0.005)"
+    else:
+        matters = "no (interval includes no change)"
+    return {"experiment": experiment, "field": field, "faithful": faithful,
+            "corrected": corrected, "seeds": int(ok.sum()),
+            "headline_faithful": tr(hb[0]), "headline_flipped": tr(hf[0]),
+            "effect": tr(d[0]), "effect_lo": tr(d[1]), "effect_hi": tr(d[2]),
+            "effect_kind": "ratio" if ratio else "difference", "matters": matters}
+
+
+HEADLINE_TEXT = {
+    "linreg": "ARS V2-t / REINFORCE final test loss (geometric mean over seeds)",
+    "mnist": "REINFORCE - ARS V2-t final accuracy",
+    "lqr": "ARS V1-t / REINFORCE samples to 5% of J* (geometric mean over seeds)",
+}
+
+
+def markdown(df: pd.DataFrame, unused: list[tuple[str, str, str]]) -> str:
+    lines = ["| experiment | field | faithful -> corrected | headline, faithful | headline, "
+             "this field flipped | effect (95% interval) | matters |",
+             "|---|---|---|---|---|---|---|"]
+    for r in df.itertuples():
+        e = f"{r.effect:.3g} [{r.effect_lo:.3g}, {r.effect_hi:.3g}]"
+        e = ("x " if r.effect_kind == "ratio" else "+ ") + e
+        lines.append(f"| {r.experiment} | `{r.field}` | {r.faithful} -> {r.corrected} | "
+                     f"{r.headline_faithful:.3g} | {r.headline_flipped:.3g} | {e} | "
+                     f"{r.matters} |")
+    for exp, field, who in unused:
+        lines.append(f"| {exp} | `{field}` | | | | not read by the headline methods (only "
+                     f"{who}) | – |")
+    lines += ["", "Headline metrics: " + "; ".join(f"{k}: {v}" for k, v in HEADLINE_TEXT.items()
+                                                    if k in set(df.experiment)) + "."]
+    return "\n".join(lines)

@@ -1,0 +1,158 @@
+"""The claims table's logic, the bootstrap intervals and the IQM, on hand-made data."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from actionspace import claims, effects
+from actionspace.report import lqr_claims, mnist_claims, values_at
+from actionspace.stats import bootstrap_ci, diff_ci, iqm, summary
+
+
+def test_bootstrap_interval_of_a_mean_matches_the_normal_theory():
+    x = np.random.default_rng(1).normal(3.0, 2.0, size=400)
+    m, lo, hi = bootstrap_ci(x)
+    se = x.std() / math.sqrt(x.size)
+    assert m == pytest.approx(x.mean())
+    assert lo == pytest.approx(m - 1.96 * se, abs=0.15 * se)
+    assert hi == pytest.approx(m + 1.96 * se, abs=0.15 * se)
+    # coverage on repeated samples of a known mean: about 95%
+    r = np.random.default_rng(2)
+    hits = sum(lo <= 0.0 <= hi for lo, hi in
+               (bootstrap_ci(r.normal(0, 1, 30), n_boot=1000, seed=k)[1:] for k in range(200)))
+    assert 180 <= hits <= 199
+    # constant data: a degenerate interval at the constant
+    assert bootstrap_ci([2.5] * 7) == (2.5, 2.5, 2.5)
+
+
+def test_stratified_and_paired_differences():
+    a, b = np.zeros(10), np.ones(6) * 2.0
+    assert diff_ci(a, b) == (2.0, 2.0, 2.0)  # each group resampled within itself
+    r = np.random.default_rng(0)
+    base = r.normal(0, 5, 20)
+    shifted = base + 1.0 + r.normal(0, 0.01, 20)
+    est, lo, hi = diff_ci(base, shifted, paired=True)
+    assert lo > 0.9 and hi < 1.1  # pairing removes the between-seed spread
+    est, lo, hi = diff_ci(base, shifted)
+    assert lo < 0 < hi  # unpaired, the same shift is lost in the spread
+    with pytest.raises(ValueError):
+        diff_ci([1.0, 2.0], [1.0], paired=True)
+
+
+def test_iqm_is_the_mean_of_the_middle_half():
+    assert iqm([1, 2, 3, 4, 5, 6, 7, 8]) == 4.5
+    assert iqm([1, 1, 1, 1, 1, 1, 100, -100]) == 1.0  # outliers trimmed
+    s = summary([1.0, 2.0, 3.0, 4.0])
+    assert s["n"] == 4 and s["mean"] == 2.5 and s["ci_lo"] <= 2.5 <= s["ci_hi"]
+
+
+def test_a_claim_that_holds_one_that_fails_and_censored_ones():
+    fast, slow = [100.0, 110, 90, 105], [500.0, 520, 480, 510]
+    assert claims.less(fast, slow).verdict == "holds"
+    assert claims.less(slow, fast).verdict == "fails"
+    # overlapping groups: the interval includes 0
+    v = claims.less([1.0, 5, 3, 4], [2.0, 4, 3, 5])
+    assert v.verdict == "undetermined" and "includes 0" in v.note
+    # the group claimed smaller has runs censored at the budget: a lower bound, no verdict
+    v = claims.less([100.0, 110, 1e5], [5e5, 5e5, 5e5], incomplete_smaller=1)
+    assert v.verdict != "holds"
+    v = claims.less(fast, slow, incomplete_smaller=1)
+    assert v.verdict == "undetermined" and "lower bound" in v.note
+    # censored runs on the larger side only make the margin larger: still holds
+    v = claims.less(fast, slow, incomplete_larger=2)
+    assert v.verdict == "holds" and "lower bound" in v.note
+    # and cannot refute: the larger side's true mean may be higher still
+    assert claims.less(slow, fast, incomplete_larger=1).verdict == "undetermined"
+    # a score (accuracy): a diverged run of the worse group only widens the gap
+    assert claims.less([0.1, 0.12, 0.11], [0.9, 0.91, 0.92], incomplete_smaller=1,
+                       incomplete_is="low").verdict == "holds"
+    assert claims.less([0.1, 0.12, 0.11], [0.9, 0.91, 0.92], incomplete_larger=1,
+                       incomplete_is="low").verdict == "undetermined"
+    assert claims.less([1.0], [2.0, 3.0]).verdict == "undetermined"
+    # an ordering holds only if every adjacent pair does
+    v = claims.order([("a", fast, 0), ("b", slow, 0), ("c", [900.0, 950, 920, 910], 0)])
+    assert v.verdict == "holds" and "a < b" in v.note
+    v = claims.order([("a", fast, 0), ("c", [900.0, 950, 920, 910], 0), ("b", slow, 0)])
+    assert v.verdict == "fails"
+
+
+def test_exponent_claims():
+    assert claims.at_most(0.68, 0.67, 0.69, 0.75).verdict == "holds"
+    assert claims.at_most(0.93, 0.92, 0.94, 0.75, tol=0.05).verdict == "fails"
+    assert claims.at_most(0.78, 0.70, 0.86, 0.75, tol=0.05).verdict == "undetermined"
+    assert claims.near(0.999, math.nan, math.nan, 1.0, 0.15).verdict == "holds"
+    assert claims.near(0.64, math.nan, math.nan, 1.0, 0.15).verdict == "fails"
+    assert claims.at_most(math.nan, math.nan, math.nan, 0.5).verdict == "undetermined"
+
+
+def _curves(method_values: dict, samples=(0, 500, 1000)):
+    rows = []
+    for m, per_seed in method_values.items():
+        for seed, vals in per_seed.items():
+            for x, v in zip(samples, vals):
+                rows.append({"protocol": "faithful", "method": m, "seed": seed, "samples": x,
+                             "value": v, "dim": 784})
+    return pd.DataFrame(rows)
+
+
+def test_claims_from_hand_made_result_tables():
+    df = _curves({"sgd": {1: [0.1, 0.9, 0.95], 2: [0.1, 0.92, 0.96], 3: [0.1, 0.9, 0.97]},
+                  "reinforce": {1: [0.1, 0.5, 0.7], 2: [0.1, 0.5, 0.72], 3: [0.1, 0.4, 0.71]},
+                  "ars_v2t": {1: [0.1, 0.2, 0.3], 2: [0.1, 0.2, float("nan")],
+                              3: [0.1, 0.25, 0.31]}})
+    vals, missing = values_at(df, "ars_v2t", 1000)
+    assert len(vals) == 2 and missing == 1  # the diverged seed is counted, not averaged
+    assert values_at(df, "sgd", 5000) is None
+    (row,) = mnist_claims(df, "faithful")
+    assert row["verdict"] == "holds" and "REINFORCE < SGD" in row["note"]
+    bad = df.copy()
+    bad.loc[bad.method == "sgd", "value"] = 0.05
+    assert mnist_claims(bad, "faithful")[0]["verdict"] == "fails"
+    # LQG: censored runs count at the budget and block a verdict they could change
+    s = pd.DataFrame([{"protocol": "faithful", "method": m, "horizon": h, "seed": k,
+                       "status": st, "samples_to_threshold": v, "budget": 1000}
+                      for m, h, k, st, v in [
+                          ("reinforce", 10, 0, "reached", 100), ("reinforce", 10, 1, "reached",
+                                                                   120),
+                          ("reinforce", 10, 2, "reached", 110), ("ars_v1t", 10, 0, "reached",
+                                                                 400),
+                          ("ars_v1t", 10, 1, "reached", 420), ("ars_v1t", 10, 2, "censored",
+                                                               None),
+                          ("reinforce", 160, 0, "censored", None),
+                          ("reinforce", 160, 1, "reached", 300),
+                          ("reinforce", 160, 2, "reached", 900),
+                          ("ars_v1t", 160, 0, "reached", 200), ("ars_v1t", 160, 1, "reached",
+                                                                210),
+                          ("ars_v1t", 160, 2, "reached", 220)]])
+    rows = {r["claim"]: r for r in lqr_claims(s, "faithful")}
+    assert rows["H = 10: REINFORCE needs fewer samples than ARS V1-t"]["verdict"] == "holds"
+    h160 = rows["H = 160: ARS V1-t needs fewer samples than REINFORCE"]
+    assert h160["verdict"] == "holds"  # ARS has no censored run; REINFORCE's is a bound
+    s2 = s.copy()
+    s2.loc[(s2.method == "ars_v1t") & (s2.horizon == 160), "status"] = "censored"
+    s2.loc[(s2.method == "reinforce") & (s2.horizon == 160), "samples_to_threshold"] = 50
+    s2.loc[(s2.method == "reinforce") & (s2.horizon == 160), "status"] = "reached"
+    h160 = {r["claim"]: r for r in lqr_claims(s2, "faithful")}[
+        "H = 160: ARS V1-t needs fewer samples than REINFORCE"]
+    # ARS censored everywhere: at least the budget, 1,000, against REINFORCE's 50: refuted
+    assert h160["verdict"] == "fails"
+    table = claims.markdown(pd.DataFrame(list(rows.values())))
+    assert "**holds**" in table and "Verdicts:" in table
+
+
+def test_protocol_effect_rows():
+    fields = dict((f, (a, b)) for f, a, b in effects.quirks("linreg"))
+    assert fields["loss"] == ("half", "full") and "noise_std" not in fields
+    base = np.log(np.array([2.0, 2.0, 2.0]))
+    row = effects.effect_row("linreg", "loss", "half", "full", base, base + np.log(2))
+    assert row["effect"] == pytest.approx(2.0) and row["matters"] == "yes"
+    row = effects.effect_row("linreg", "loss", "half", "full", base, base + 1e-15)
+    assert row["matters"].startswith("negligible")
+    noisy = np.log(np.array([1.0, 2.0, 4.0]))
+    row = effects.effect_row("linreg", "loss", "half", "full", noisy, noisy[::-1])
+    assert row["matters"].startswith("no")
+    terms = effects.headline("mnist", {"reinforce": {1: 0.9, 2: 0.8}, "ars_v2t": {1: 0.5,
+                                                                                  2: 0.4}})
+    assert list(terms) == pytest.approx([0.4, 0.4])

@@ -49,6 +49,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_linreg.py --out benchmarks/latest.csv
 	$(BIN)/python benchmarks/bench_mnist.py --out benchmarks/mnist_latest.csv
 	$(BIN)/python benchmarks/bench_lqr.py --out benchmarks/lqr_latest.csv
+	$(BIN)/python benchmarks/bench_tune.py --out benchmarks/tune_latest.csv
 
 clean:
 	rm -rf results .pytest_cache .ruff_cache .cache

@@ -456,7 +456,7 @@ def cmd_tune(args) -> int:
         raise ConfigError("--horizon", args.horizon, "only for lqr")
     out = args.out or f"results/tune-{args.experiment}"
     tune(args.experiment, out, dim=args.dim, horizon=args.horizon, methods=args.methods,
-         grid=args.grid, tuning_seeds_=args.tuning_seeds, threshold=args.threshold,
+         grid=args.grid, tuning_seeds=args.tuning_seeds, threshold=args.threshold,
          protocol=args.protocol, sets=args.sets, preset=args.preset, executor=args.executor,
          workers=args.workers, ray_address=args.ray_address,
          points_per_job=args.points_per_job, progress=not args.quiet, log=_log(args.quiet),

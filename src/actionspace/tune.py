@@ -96,6 +96,9 @@ def tuning_seeds(experiment: str, seeds: int | Sequence[int] | None) -> tuple[in
     return chosen
 
 
+_resolve_seeds = tuning_seeds  # tune()'s argument of the same name shadows it
+
+
 def _evaluation_pool(lqr: bool) -> tuple[int, ...]:
     from .config import evaluation_seeds, lqr_seeds
 
@@ -417,7 +420,7 @@ def _points_per_job(plan: _Plan, hp, n_seeds: int) -> int:
 
 def tune(experiment: str, out: str | Path, *, dim: int | None = None, horizon: int = 50,
          methods: Sequence[str] | str | None = None, grid: str = "paper",
-         tuning_seeds_: int | Sequence[int] | None = None, threshold: int | None = None,
+         tuning_seeds: int | Sequence[int] | None = None, threshold: int | None = None,
          protocol: str = "faithful", sets: Sequence[str] = (), preset: str | None = None,
          executor: str = "processes", workers: int | None = None,
          ray_address: str | None = None, points_per_job: int | None = None,
@@ -443,7 +446,7 @@ def tune(experiment: str, out: str | Path, *, dim: int | None = None, horizon: i
             raise ConfigError("horizon", horizon, "must be a positive integer")
     elif experiment == "linreg":
         dim = 100 if dim is None else dim
-    seeds = tuning_seeds(experiment, tuning_seeds_)
+    seeds = _resolve_seeds(experiment, tuning_seeds)
     plans = _plans(experiment, dim, horizon, methods, grid, seeds, threshold, protocol, sets,
                    preset)
     out = Path(out)

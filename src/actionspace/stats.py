@@ -19,11 +19,22 @@ N_BOOT = 5_000
 LEVEL = 0.95
 
 
-def iqm(x) -> float:
+def iqm(x, axis=None):
     """Interquartile mean: the mean of the middle 50% of the values (25% trimmed at each
-    end, scipy's ``trim_mean``; rliable's IQM)."""
+    end, scipy's ``trim_mean``; rliable's IQM); along ``axis`` if given."""
     x = np.asarray(x, dtype=float)
+    if axis is not None:
+        return _st.trim_mean(x, 0.25, axis=axis)
     return float(_st.trim_mean(x, 0.25)) if x.size else float("nan")
+
+
+def _along_rows(stat: Callable, v: np.ndarray) -> np.ndarray:
+    """``stat`` of every row of ``v`` at once when it takes ``axis`` (mean, median, std,
+    iqm), else row by row."""
+    try:
+        return np.asarray(stat(v, axis=1))
+    except TypeError:
+        return np.apply_along_axis(stat, 1, v)
 
 
 def _interval(samples: np.ndarray, level: float) -> tuple[float, float]:
@@ -40,9 +51,7 @@ def bootstrap_ci(x, stat: Callable = np.mean, n_boot: int = N_BOOT, level: float
         return float("nan"), float("nan"), float("nan")
     r = np.random.default_rng(seed)
     idx = r.integers(0, x.size, size=(n_boot, x.size))
-    boot = np.apply_along_axis(stat, 1, x[idx]) if stat not in (np.mean, np.median) \
-        else stat(x[idx], axis=1)
-    return (float(stat(x)),) + _interval(boot, level)
+    return (float(stat(x)),) + _interval(_along_rows(stat, x[idx]), level)
 
 
 def diff_ci(a, b, stat: Callable = np.mean, paired: bool = False, n_boot: int = N_BOOT,
@@ -62,11 +71,7 @@ def diff_ci(a, b, stat: Callable = np.mean, paired: bool = False, n_boot: int = 
         ia = r.integers(0, a.size, size=(n_boot, a.size))
         ib = r.integers(0, b.size, size=(n_boot, b.size))
 
-    def s(v):
-        return stat(v, axis=1) if stat in (np.mean, np.median) else np.apply_along_axis(
-            stat, 1, v)
-
-    boot = s(b[ib]) - s(a[ia])
+    boot = _along_rows(stat, b[ib]) - _along_rows(stat, a[ia])
     return (float(stat(b) - stat(a)),) + _interval(boot, level)
 
 

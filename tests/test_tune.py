@@ -324,3 +324,6 @@ def test_cli_tune_rejects_bad_input_before_work(tmp_path, capsys):
     assert main(["tune", "mnist", "--executor", "inline", "--ray-address", "auto",
                  "--out", str(tmp_path)]) == 2
     assert not (tmp_path / "jobs").exists()
+    capsys.readouterr()
+    assert main(["run", "regret", "--executor", "processes", "--out", str(tmp_path)]) == 2
+    assert "only inline" in capsys.readouterr().err

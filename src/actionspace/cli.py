@@ -264,6 +264,12 @@ def cmd_run(args) -> int:
         v = getattr(args, flag[2:].replace("-", "_"))
         if v is not None and args.experiment not in exps:
             raise ConfigError(flag, v, "only for " + ", ".join(exps))
+    if args.experiment in ("regret", "estimator-norms", "linreg-dims") and (
+            args.executor != "inline" or args.workers is not None
+            or args.ray_address is not None):
+        raise ConfigError("--executor", args.executor,
+                          f"{args.experiment} runs in this process (one vmapped pass): only "
+                          "inline, without --workers or --ray-address")
     if args.experiment == "lqr":
         return _run_lqr_cmd(args)
     if args.experiment == "regret":

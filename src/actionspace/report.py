@@ -35,7 +35,7 @@ QUICK_MNIST = (2, 20_000)
 # 10 seeds x 1e6 samples x 3 methods is ~107 min per protocol on 2 cores (BENCHMARKS.md,
 # 10-seed rates 4,100-5,048 samples/s): over the 90-minute --paper budget, so 2 seeds
 PAPER_MNIST = (2, 1_000_000)
-PAPER_MNIST_EFFECTS = (2, 200_000, 100)  # the MNIST quirks flipped at a fifth of the budget
+PAPER_MNIST_EFFECTS = (2, 100_000, 50)  # the MNIST quirks flipped at a tenth of the budget
 QUICK_MNIST_POINTS = 50  # the minimum: evaluation is most of a quick run's cost
 # LQG (seeds, horizons): quick keeps five horizons; paper is the figure's nine and 10 seeds
 QUICK_LQR = (5, (10, 20, 40, 80, 160))

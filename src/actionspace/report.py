@@ -598,6 +598,11 @@ def _mnist_md(df: pd.DataFrame, figures, protocols) -> str:
              "`corrected`: standardised pixels and the whole fixed test set.  The built-in "
              "data have 4,000 training and 1,000 test images (the paper: 60,000 / 10,000); "
              "use `actionspace run mnist --mnist-dir DIR` for the full set.", ""]
+    n_seeds = int(df.seed.nunique())
+    if n_seeds < 10:
+        lines += [f"{n_seeds} seeds, not the paper's 10: MNIST is the costliest experiment "
+                  "on a CPU, and the reproduce sizes keep it within their time budget; "
+                  "`actionspace run mnist --seeds 10` runs the paper's count.", ""]
     for proto in protocols:
         g = df[df.protocol == proto]
         if g.empty:

@@ -53,13 +53,21 @@ PAPER_THEORY = {"regret": dict(dims=(10, 30, 100, 300),  # d = 1000 alone: 20 mi
                 "dims": dict(dims=(10, 30, 100, 300, 1000), seeds=10, budget=300_000)}
 
 
-def mean_at(df: pd.DataFrame, samples: float) -> tuple[float, float, int]:
-    """Mean and std over seeds of the curve value at ``samples`` (linear interpolation)."""
+def _per_seed_at(df: pd.DataFrame, samples: float):
+    """Each seed's curve value at ``samples`` (linear interpolation; NaN where the curve
+    is not finite there), or None if the curves stop before ``samples``."""
     wide = df.pivot_table(index="seed", columns="samples", values="value", dropna=False)
     x = wide.columns.to_numpy(dtype=float)
     if samples > x.max():
+        return None
+    return np.array([np.interp(samples, x, row) for row in wide.to_numpy(dtype=float)])
+
+
+def mean_at(df: pd.DataFrame, samples: float) -> tuple[float, float, int]:
+    """Mean and std over seeds of the curve value at ``samples`` (linear interpolation)."""
+    vals = _per_seed_at(df, samples)
+    if vals is None:
         return math.nan, math.nan, 0
-    vals = np.array([np.interp(samples, x, row) for row in wide.to_numpy(dtype=float)])
     if not np.all(np.isfinite(vals)):
         return math.nan, math.nan, int(np.sum(np.isfinite(vals)))
     return float(vals.mean()), float(vals.std()), len(vals)
@@ -684,13 +692,9 @@ def values_at(df: pd.DataFrame, method: str, x: float):
     """Per-seed values of ``method``'s curve at ``x`` samples (linear interpolation):
     (finite values, runs without a finite value there), or None if not run that far."""
     g = df[df.method == method]
-    if g.empty:
+    vals = None if g.empty else _per_seed_at(g, x)
+    if vals is None:
         return None
-    wide = g.pivot_table(index="seed", columns="samples", values="value", dropna=False)
-    xs = wide.columns.to_numpy(dtype=float)
-    if x > xs.max():
-        return None
-    vals = np.array([np.interp(x, xs, row) for row in wide.to_numpy(dtype=float)])
     ok = np.isfinite(vals)
     return vals[ok], int((~ok).sum())
 
@@ -793,8 +797,7 @@ def lqr_claims(summary: pd.DataFrame, protocol: str) -> list[dict]:
 
     def group(m, h):
         g = s[(s.method == m) & (s.horizon == h)]
-        vals = np.where(g.status == "reached", g.samples_to_threshold, g.budget).astype(float)
-        return vals, int((g.status != "reached").sum())
+        return samples_or_budget(g), int((g.status != "reached").sum())
 
     rows = []
     hs = sorted(s.horizon.unique())
@@ -923,10 +926,15 @@ def _finals(df: pd.DataFrame, method: str, chash: str) -> dict[int, float]:
     return {int(s): float(v) for s, v in last.items()}
 
 
+def samples_or_budget(g: pd.DataFrame) -> np.ndarray:
+    """LQG samples to the threshold per run, a run that did not reach it at the budget
+    (a lower bound on its true count)."""
+    return np.where(g.status == "reached", g.samples_to_threshold, g.budget).astype(float)
+
+
 def _lqr_finals(summary: pd.DataFrame, method: str, chash: str) -> dict[int, float]:
     g = summary[(summary.method == method) & (summary.config == chash)]
-    vals = np.where(g.status == "reached", g.samples_to_threshold, g.budget).astype(float)
-    return {int(s): float(v) for s, v in zip(g.seed, vals)}
+    return {int(s): float(v) for s, v in zip(g.seed, samples_or_budget(g))}
 
 
 def run_effects(out: Path, spec: dict, log=None, only: dict | None = None,

@@ -341,9 +341,7 @@ def _plans(experiment, dim, horizon, methods, grid, seeds, threshold, protocol, 
     from .methods import METHODS
 
     if experiment == "lqr":
-        methods = methods or DEFAULT_METHODS["lqr"]
-        if isinstance(methods, str):
-            methods = [m.strip() for m in methods.split(",") if m.strip()]
+        methods = methods or DEFAULT_METHODS["lqr"]  # lqr_config splits a comma string
         cfg = lqr_config([horizon], dim, None, methods, seeds, threshold, protocol, sets,
                          preset=preset or "lqr")
 
@@ -411,9 +409,12 @@ def _job_identity(plan: _Plan, payload: dict) -> dict:
 
 def _points_per_job(plan: _Plan, hp, n_seeds: int) -> int:
     width = getattr(hp, "num_directions", None) or getattr(hp, "batch_size", 1)
-    n_params = 21_840 if plan.experiment == "mnist" else (plan.cfg.dim + 1)
     if plan.experiment == "lqr":
         n_params = plan.cfg.dim * plan.cfg.action_dim * 4
+    else:
+        from .api import n_params as model_params
+
+        n_params = model_params(plan.cfg)
     per_run = max(1, width * n_params * 16)
     return max(1, int(JOB_MEMORY // (per_run * n_seeds)))
 

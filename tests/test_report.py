@@ -11,6 +11,7 @@ from actionspace.report import lqr_checks, mean_at, ordering_check, reproduce
 def test_reproduce_builds_the_report(tmp_path):
     path = reproduce(tmp_path, protocol="faithful", sizes={6: (2, 3000)}, mnist=(2, 5000),
                      mnist_points=5, lqr=(2, (3, 6)), lqr_dim=5, lqr_budget=3000,
+                     lqr_methods=("ars_v1t", "reinforce", "exact"),
                      theory={"regret": dict(dims=(3, 6), rounds=(1000, 2000), seeds=2),
                              "norms": dict(dims=(4, 8), horizons=(4, 8), seeds=(0,), draws=20),
                              "dims": dict(dims=(6, 12), seeds=2, budget=3000)},
@@ -55,7 +56,8 @@ def test_reproduce_builds_the_report(tmp_path):
     # rerun (theory and effects left out): every run is reused, the claims are the same
     runs = sorted(p.stat().st_mtime_ns for p in (tmp_path / "linreg").rglob("seed*.json"))
     reproduce(tmp_path, protocol="faithful", sizes={6: (2, 3000)}, mnist=(2, 5000),
-              mnist_points=5, lqr=(2, (3, 6)), lqr_dim=5, lqr_budget=3000, theory={},
+              mnist_points=5, lqr=(2, (3, 6)), lqr_dim=5, lqr_budget=3000,
+              lqr_methods=("ars_v1t", "reinforce", "exact"), theory={},
               effects={}, command="test")
     again = pd.read_csv(tmp_path / "claims.csv")
     keep = claims.experiment != "theory"

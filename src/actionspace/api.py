@@ -10,6 +10,7 @@ Data flows one way: preset -> validated config -> runs (vmapped over seeds) -> s
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import platform
 import sys
@@ -226,6 +227,21 @@ def _instance_key(cfg: RunConfig, seed: int):
     return jax.random.fold_in(seed_key(s), KEY_INSTANCE)
 
 
+_INSTANCES: dict = {}  # (problem, protocol, seed) -> instance: the methods of a config share
+
+
+def _instance(cfg: RunConfig, problem, seed: int):
+    """The seed's problem instance (at d = 1000 an eigendecomposition of a 1001 x 1001
+    matrix), made once per process for every method that needs it."""
+    key = (cfg.experiment, json.dumps(problem.coords(), sort_keys=True, default=str),
+           repr(cfg.protocol), str(getattr(problem, "dtype", "")), cfg.rng, int(seed))
+    if key not in _INSTANCES:
+        if len(_INSTANCES) >= 16:
+            _INSTANCES.pop(next(iter(_INSTANCES)))
+        _INSTANCES[key] = problem.make_instance(_instance_key(cfg, seed))
+    return _INSTANCES[key]
+
+
 def n_params(cfg: RunConfig) -> int:
     """The learned parameters of the experiment's model (a rough cost per sample)."""
     if cfg.experiment == "mnist":
@@ -274,7 +290,7 @@ def run_method(cfg: RunConfig, method: str, seeds: Sequence[int], store: Store |
     problem = make_problem(cfg)
     spec = get_method(method)
     est, opt = spec.build(problem, cfg.methods[method], cfg.protocol)
-    instances = [problem.make_instance(_instance_key(cfg, s)) for s in seeds]
+    instances = [_instance(cfg, problem, s) for s in seeds]
     insts = stack_instances(instances)
     keys = np.stack([np.asarray(jax.random.key_data(seed_key(s))) for s in seeds])
     inst0 = problem.bind(problem.shared_data(), instances[0])

@@ -551,9 +551,35 @@ def cmd_methods(args) -> int:
     return 0
 
 
+def compilation_cache() -> str | None:
+    """Turn on JAX's persistent compilation cache, so a second run skips XLA compiles.
+
+    ``JAX_COMPILATION_CACHE_DIR`` wins when set; otherwise ``$XDG_CACHE_HOME/actionspace/
+    jax`` (``~/.cache/...``); ``ACTIONSPACE_NO_COMPILATION_CACHE=1`` turns it off.  The
+    environment carries it to worker processes.  Cached programs give the same numbers."""
+    import os
+
+    if os.environ.get("ACTIONSPACE_NO_COMPILATION_CACHE"):
+        return None
+    path = os.environ.get("JAX_COMPILATION_CACHE_DIR")
+    if not path:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"),
+                                                                 ".cache")
+        path = os.path.join(base, "actionspace", "jax")
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = path
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                      float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    compilation_cache()
     handlers = {"run": cmd_run, "tune": cmd_tune, "plot": cmd_plot, "reproduce": cmd_reproduce,
                 "data": cmd_data, "methods": cmd_methods}
     try:

@@ -26,24 +26,31 @@ from .store import Store, atomic_write_text
 
 # (seeds, budget) per d.  Quick: minutes on 2 cores.  Paper: PROTOCOL 0.1 budgets.
 QUICK = {10: (3, 100_000), 100: (3, 100_000), 1000: (3, 100_000)}
-# what --quick runs under `faithful` only (the costly parts: d = 1000 draws a context in
-# d^2 flops, MNIST compiles a LeNet per method); --paper runs them under both protocols
-QUICK_FAITHFUL_ONLY = {"linreg_dims": (1000,), "mnist": True}
+# what --quick runs under `faithful` only: on a fresh clone half of a quick run is XLA
+# compiling (one program per protocol x method x d, 2-10 s each), so `corrected` gets
+# the headline run (linreg d = 100) and the protocol-effect table; --paper runs both
+# protocols everywhere.  QUICK_EFFECTS: the experiments whose quirks quick flips alone.
+QUICK_FAITHFUL_ONLY = {"linreg_dims": (10, 1000), "mnist": True, "lqr": True}
+QUICK_EFFECTS = ("linreg",)
 PAPER = {10: (10, 300_000), 100: (10, 300_000), 1000: (10, 300_000)}
 # MNIST (seeds, budget) on the built-in data: quick shows the ordering, paper is 1e6
-QUICK_MNIST = (2, 20_000)
+QUICK_MNIST = (2, 10_000)
 # 10 seeds x 1e6 samples x 3 methods is ~107 min per protocol on 2 cores (BENCHMARKS.md,
 # 10-seed rates 4,100-5,048 samples/s): over the 90-minute --paper budget, so 2 seeds
 PAPER_MNIST = (2, 1_000_000)
 PAPER_MNIST_EFFECTS = (2, 100_000, 50)  # the MNIST quirks flipped at a tenth of the budget
-QUICK_MNIST_POINTS = 50  # the issue's minimum: evaluation is most of a quick run's cost
+# evaluation points of the quick MNIST runs (`run mnist` and --paper: the preset's 100):
+# each is a pass over the test images, half of a quick MNIST run's time at 50 points
+QUICK_MNIST_POINTS = 25
 # LQG (seeds, horizons): quick keeps five horizons; paper is the figure's nine and 10 seeds
 QUICK_LQR = (5, (10, 20, 40, 80, 160))
+# quick runs the paper's LQG figure (ARS V1-t, REINFORCE); --paper adds ExAct (preset)
+QUICK_LQR_METHODS = ("ars_v1t", "reinforce")
 PAPER_LQR = (10, (10, 20, 40, 60, 80, 100, 120, 140, 160))
 # the appendix's theory, measured (not in the paper's code): quick sizes and full sizes
 QUICK_THEORY = {"regret": dict(dims=(10, 30, 100), rounds=(1_000, 3_000, 10_000, 30_000,
                                                           100_000), seeds=5),
-                "norms": dict(dims=(5, 10, 20, 50, 100), horizons=(5, 10, 20, 50, 100),
+                "norms": dict(dims=(5, 20, 100), horizons=(5, 20, 100),
                               seeds=(0,), draws=100)}  # linreg-dims: --paper only
 PAPER_THEORY = {"regret": dict(dims=(10, 30, 100, 300),  # d = 1000 alone: 20 min
                                rounds=(1_000, 3_000, 10_000, 30_000, 100_000, 300_000,
@@ -146,17 +153,20 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
               effect_fields: dict | None = None, executor: str = "inline",
               workers: int | None = None, ray_address: str | None = None,
               command: str | None = None, tune_first: bool = False,
-              faithful_only: dict | None = None) -> Path:
+              faithful_only: dict | None = None,
+              lqr_methods: tuple[str, ...] | None = None) -> Path:
     """Run every experiment; write figures, tables, ``report.md`` and ``report.html``.
 
     ``sizes`` maps linreg d -> (seeds, budget); ``mnist`` is (seeds, budget), or (0, 0)
     to leave MNIST out; ``mnist_points`` its number of evaluation points (preset: 100);
-    ``lqr`` is (seeds, horizons), or (0, ()) to leave LQG out; ``lqr_dim`` its state
+    ``lqr`` is (seeds, horizons), or (0, ()) to leave LQG out, ``lqr_methods`` its methods
+    (default: QUICK_LQR_METHODS when quick, the preset's otherwise); ``lqr_dim`` its state
     dimension and ``lqr_budget`` its censoring budget (preset: 100, 100,000);
     ``theory`` the sizes of the regret / estimator-norms / linreg-dims experiments
     (QUICK_THEORY's keys; ``{}`` leaves them out); ``effects`` which experiments get
     the protocol-effect table (default: those run, MNIST in --paper only; ``{}`` none).
-    ``faithful_only`` ({"linreg_dims": (d, ...), "mnist": bool}) names the parts run
+    ``faithful_only`` ({"linreg_dims": (d, ...), "mnist": bool, "lqr": bool}) names the
+    parts run
     under ``faithful`` alone (default: QUICK_FAITHFUL_ONLY when quick, none otherwise).
     ``tune_first`` reruns the tuning grids first (linreg ARS V2-t at d = 100, Table I;
     LQG ARS V1-t at H = 50, Table V) and uses the chosen settings.
@@ -219,8 +229,11 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
     lqr = lqr or (QUICK_LQR if quick else PAPER_LQR)
     lqr_parts = None
     if lqr[0] > 0:
-        lqr_parts = _run_lqr_section(out, protocols, lqr, lqr_dim, lqr_budget, log, ex,
-                                     presets["lqr"])
+        if lqr_methods is None and quick:
+            lqr_methods = QUICK_LQR_METHODS
+        lqr_protocols = ["faithful"] if only_f.get("lqr") else protocols
+        lqr_parts = _run_lqr_section(out, lqr_protocols, lqr, lqr_dim, lqr_budget, log, ex,
+                                     presets["lqr"], lqr_methods)
     theory = (QUICK_THEORY if quick else PAPER_THEORY) if theory is None else theory
     theory_md, theory_tables = _run_theory(out, theory, log) if theory else ("", {})
     if effects is None:
@@ -230,8 +243,10 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
         if lqr_parts is not None:
             cfg0 = next(iter(lqr_parts[0].values()))[0]
             effects["lqr"] = (cfg0.curve_horizon, lqr[0], cfg0.dim, cfg0.budget)
-        if mnist[0] > 0 and not quick:
+        if mnist[0] > 0:
             effects["mnist"] = PAPER_MNIST_EFFECTS
+        if quick:
+            effects = {k: v for k, v in effects.items() if k in QUICK_EFFECTS}
     eff_df, unused = (run_effects(out, effects, log, effect_fields, **ex) if effects
                       else (pd.DataFrame(), []))
     rows = []
@@ -377,7 +392,8 @@ def _head_md(prov: dict, claims_df: pd.DataFrame, eff_df: pd.DataFrame, unused) 
     return "\n".join(lines) + "\n"
 
 
-def _run_lqr_section(out: Path, protocols, lqr, dim, budget, log, ex=None, preset="lqr"):
+def _run_lqr_section(out: Path, protocols, lqr, dim, budget, log, ex=None, preset="lqr",
+                     methods=None):
     from .lqr import aggregate, lqr_config, run_lqr
     from .plots import plot_lqr_costs, plot_lqr_samples
 
@@ -385,8 +401,8 @@ def _run_lqr_section(out: Path, protocols, lqr, dim, budget, log, ex=None, prese
     store_dir = out / "lqr"
     results = {}
     for proto in protocols:
-        cfg = lqr_config(list(horizons), dim, seeds=seeds, budget=budget, protocol=proto,
-                         preset=preset)
+        cfg = lqr_config(list(horizons), dim, methods=list(methods) if methods else None,
+                         seeds=seeds, budget=budget, protocol=proto, preset=preset)
         if log:
             log(f"== lqr d = {cfg.dim}, {proto}: {seeds} seeds, H = "
                 f"{', '.join(map(str, cfg.horizons))}, budget {cfg.budget:,}")
@@ -937,6 +953,14 @@ def _lqr_finals(summary: pd.DataFrame, method: str, chash: str) -> dict[int, flo
     return {int(s): float(v) for s, v in zip(g.seed, samples_or_budget(g))}
 
 
+def _complete(vals: dict, seeds) -> dict | None:
+    """``vals`` ({method: {seed: value}}) if it holds every seed of every method, else None:
+    runs with the same config hash and seed are the same runs (the hash covers the
+    package version, method, its settings, the protocol and the sizes)."""
+    want = set(int(s) for s in seeds)
+    return vals if all(set(v) >= want for v in vals.values()) else None
+
+
 def run_effects(out: Path, spec: dict, log=None, only: dict | None = None,
                 **ex) -> tuple[pd.DataFrame, list]:
     """Flip each quirk alone (``effects`` module); ``spec`` maps experiment -> sizes:
@@ -973,20 +997,35 @@ def run_effects(out: Path, spec: dict, log=None, only: dict | None = None,
                     seeds, budget, points = spec[exp]
                     cfgs[f] = mnist_config(["reinforce", "ars_v2t"], seeds, budget,
                                            "faithful", sets, grid_points=points)
-            run_configs([(c, store) for c in cfgs.values()], None, log, **ex)  # one sweep
+            def finals(df, c):
+                return {m: _finals(df, m, config_hash(c.method_config(m))) for m in c.methods}
+
+            vals = {}
+            if (out / exp).is_dir():  # the all-faithful baseline may be in the main store
+                vals[None] = _complete(finals(Store(out / exp).curves(), cfgs[None]),
+                                       cfgs[None].seeds)
+                if vals[None] is None:
+                    del vals[None]
+            run_configs([(c, store) for f, c in cfgs.items() if f not in vals], None, log,
+                        **ex)  # one sweep
             df = Store(store).curves()
-            vals = {f: {m: _finals(df, m, config_hash(c.method_config(m))) for m in c.methods}
-                    for f, c in cfgs.items()}
+            vals.update({f: finals(df, c) for f, c in cfgs.items() if f not in vals})
         else:
             h, seeds, dim, budget = spec[exp]
             vals = {}
             for f, sets in sets_of.items():
                 cfg = lqr_config([h], dim, None, ["ars_v1t", "reinforce"], seeds, budget,
                                  "faithful", sets)
-                run_lqr(cfg, store, log=log, executor="inline")  # small: no pool start-up
-                summ = summary_table(Store(store))
-                vals[f] = {m: _lqr_finals(summ, m, config_hash(cfg.method_config(m, h)))
-                           for m in cfg.methods}
+
+                def finals(summ, cfg=cfg, h=h):
+                    return {m: _lqr_finals(summ, m, config_hash(cfg.method_config(m, h)))
+                            for m in cfg.methods}
+
+                if f is None and (out / "lqr").is_dir():  # the baseline: maybe in the main store
+                    vals[f] = _complete(finals(summary_table(Store(out / "lqr"))), cfg.seeds)
+                if vals.get(f) is None:
+                    run_lqr(cfg, store, log=log, executor="inline")  # small: no pool start-up
+                    vals[f] = finals(summary_table(Store(store)))
         base = effects.headline(exp, vals[None])
         for f, a, b in todo:
             rows.append(effects.effect_row(exp, f, a, b, base, effects.headline(exp, vals[f])))

@@ -47,17 +47,26 @@ def current() -> str:
     return _current[0]
 
 
+def _philox_round(_, state):
+    c0, c1, c2, c3, k0, k1 = state
+    p0 = c0.astype(jnp.uint64) * _M0
+    p1 = c2.astype(jnp.uint64) * _M1
+    hi0, lo0 = (p0 >> 32).astype(jnp.uint32), p0.astype(jnp.uint32)
+    hi1, lo1 = (p1 >> 32).astype(jnp.uint32), p1.astype(jnp.uint32)
+    return hi1 ^ c1 ^ k0, lo1, hi0 ^ c3 ^ k1, lo0, k0 + _W0, k1 + _W1
+
+
 def philox4x32(counter, key, rounds: int = 10):
-    """Philox4x32-R on uint32 arrays: ``counter`` is 4 words, ``key`` 2 words."""
-    c0, c1, c2, c3 = counter
-    k0, k1 = key
-    for _ in range(rounds):
-        p0 = c0.astype(jnp.uint64) * _M0
-        p1 = c2.astype(jnp.uint64) * _M1
-        hi0, lo0 = (p0 >> 32).astype(jnp.uint32), p0.astype(jnp.uint32)
-        hi1, lo1 = (p1 >> 32).astype(jnp.uint32), p1.astype(jnp.uint32)
-        c0, c1, c2, c3 = hi1 ^ c1 ^ k0, lo1, hi0 ^ c3 ^ k1, lo0
-        k0, k1 = k0 + _W0, k1 + _W1
+    """Philox4x32-R on uint32 arrays: ``counter`` is 4 words, ``key`` 2 words.
+
+    The rounds are a ``fori_loop``, not unrolled: the same integers, half the XLA
+    compile time per call site (every draw in a compiled update is one), and no slower
+    (``benchmarks/bench_linreg.py``'s rng rows)."""
+    c0, c1, c2, c3 = (jnp.asarray(c, jnp.uint32) for c in counter)
+    shape = jnp.broadcast_shapes(*(c.shape for c in (c0, c1, c2, c3)))
+    c0, c1, c2, c3 = (jnp.broadcast_to(c, shape) for c in (c0, c1, c2, c3))
+    k0, k1 = (jnp.asarray(k, jnp.uint32) for k in key)
+    c0, c1, c2, c3, _, _ = lax.fori_loop(0, rounds, _philox_round, (c0, c1, c2, c3, k0, k1))
     return c0, c1, c2, c3
 
 

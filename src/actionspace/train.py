@@ -88,10 +88,16 @@ class Runner:
         self.divergence_factor = divergence_factor
         self.chunk = chunk
         self.shared = problem.shared_data()
+        # the initial parameters are their own program: it does not depend on the method,
+        # so every method of a problem compiles the same one (a compilation-cache hit);
+        # a map over seeds, not a vmap: the same numbers, half the compile time (LeNet's
+        # ten batched threefry draws: 8.8 s vmapped, 4.0 s mapped)
+        self._params_jit = jax.jit(lambda shared, insts, kds: lax.map(
+            lambda a: self._params_one(shared, *a), (insts, kds)))
         init = self._init_one
         if build is not None:  # grid points: a leading axis of each seed's carry
-            init = jax.vmap(init, in_axes=(None, None, None, 0))
-        init = jax.vmap(init, in_axes=(None, 0, 0, None))
+            init = jax.vmap(init, in_axes=(None, 0))
+        init = jax.vmap(init, in_axes=(0, None))
         chunk_ = jax.vmap(self._chunk_one, in_axes=(None, 0, 0, 0, None, None, None))
         self._init_jit, self._chunk_jit = jax.jit(init), jax.jit(chunk_)
         self._hpv: dict = {}
@@ -100,18 +106,21 @@ class Runner:
         return (self.est, self.opt) if self.build is None else self.build(hpv)
 
     def _init(self, instances, key_data):
-        return self._init_jit(self.shared, instances, key_data, self._hpv)
+        params = self._params_jit(self.shared, instances, key_data)
+        return self._init_jit(params, self._hpv)
 
     def _chunk(self, instances, key_data, carry, seg_iters, seg_index):
         return self._chunk_jit(self.shared, instances, key_data, carry, seg_iters, seg_index,
                                self._hpv)
 
     # one seed ------------------------------------------------------------------------
-    def _init_one(self, shared, inst, key_data, hpv):
-        est, opt = self._method(hpv)
+    def _params_one(self, shared, inst, key_data):
         inst = self.problem.bind(shared, inst)
         key = jax.random.wrap_key_data(key_data)
-        params = self.problem.init_params(jax.random.fold_in(key, KEY_INIT), inst)
+        return self.problem.init_params(jax.random.fold_in(key, KEY_INIT), inst)
+
+    def _init_one(self, params, hpv):
+        est, opt = self._method(hpv)
         zero = jnp.zeros((), jnp.int64)
         return Carry(params, est.init(params), opt.init(params), zero, zero,
                      jnp.zeros((), bool), zero - 1, jnp.full((), jnp.nan, self.problem.dtype))

@@ -16,6 +16,21 @@ def slope(x, y) -> float:
     return float(np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)[0])
 
 
+def _slopes(x, ys) -> np.ndarray:
+    """``slope(x, y)`` for every row y of ``ys``, in closed form where a row is all
+    positive and finite (the usual case), by ``slope`` otherwise."""
+    x, ys = np.asarray(x, float), np.asarray(ys, float)
+    if not np.all(x > 0) or len(x) < 2:
+        return np.array([slope(x, y) for y in ys])
+    lx = np.log(x) - np.log(x).mean()
+    clean = np.all((ys > 0) & np.isfinite(ys), axis=1)
+    out = np.empty(len(ys))
+    ly = np.log(np.where(clean[:, None], ys, 1.0))
+    out[clean] = ((ly - ly.mean(axis=1, keepdims=True)) @ lx / (lx @ lx))[clean]
+    out[~clean] = [slope(x, y) for y in ys[~clean]]
+    return out
+
+
 def bootstrap_slope(x, values, n_boot: int = 1000, seed: int = 0, stat=None):
     """Slope of log(mean over seeds) on log x, with a 95% percentile interval from
     resampling the seeds (rows of ``values``, shape (seeds, len(x))) with replacement.
@@ -26,7 +41,9 @@ def bootstrap_slope(x, values, n_boot: int = 1000, seed: int = 0, stat=None):
     point = f(x, values.mean(axis=0))
     r = np.random.default_rng(seed)
     n = values.shape[0]
-    boots = np.array([f(x, values[r.integers(0, n, n)].mean(axis=0)) for _ in range(n_boot)])
+    # one (n_boot, n) draw is the same stream as n_boot draws of n
+    means = values[r.integers(0, n, (n_boot, n))].mean(axis=1)
+    boots = _slopes(x, means) if stat is None else np.array([f(x, m) for m in means])
     boots = boots[np.isfinite(boots)]
     if len(boots) == 0 or n < 2:
         return point, math.nan, math.nan

@@ -156,6 +156,21 @@ def test_exponent_fit_recovers_a_known_slope():
     assert slope([1, 10], [3, 30]) == pytest.approx(1.0)
 
 
+def test_vectorised_bootstrap_equals_the_loop():
+    """bootstrap_slope's one (n_boot, n) draw and closed-form slopes give the interval
+    the resample-by-resample loop with np.polyfit gives, rows with a zero included."""
+    T = np.array([1e3, 3e3, 1e4, 3e4])
+    r = np.random.default_rng(3)
+    vals = T**0.7 * np.exp(0.3 * r.normal(size=(4, 4)))
+    vals[1:, 2] = 0.0  # a resample without row 0 has a zero mean there: the fallback path
+    g = np.random.default_rng(7)
+    loop = [slope(T, vals[g.integers(0, 4, 4)].mean(axis=0)) for _ in range(200)]
+    loop = np.array(loop)[np.isfinite(loop)]
+    est, lo, hi = bootstrap_slope(T, vals, n_boot=200, seed=7)
+    assert est == pytest.approx(slope(T, vals.mean(axis=0)), rel=1e-12)
+    assert (lo, hi) == pytest.approx(tuple(np.percentile(loop, [2.5, 97.5])), rel=1e-9)
+
+
 def test_first_crossing():
     assert first_crossing([10, 100, 1000], [1.0, 0.1, 0.01], 0.1) == pytest.approx(100)
     assert first_crossing([10, 100], [1.0, 0.01], 0.1) == pytest.approx(10**1.5)

@@ -50,7 +50,7 @@ PAPER_LQR = (10, (10, 20, 40, 60, 80, 100, 120, 140, 160))
 # the appendix's theory, measured (not in the paper's code): quick sizes and full sizes
 QUICK_THEORY = {"regret": dict(dims=(10, 30, 100), rounds=(1_000, 3_000, 10_000, 30_000,
                                                           100_000), seeds=5),
-                "norms": dict(dims=(5, 20, 100), horizons=(5, 20, 100),
+                "norms": dict(dims=(5, 10, 20, 50, 100), horizons=(5, 10, 20, 50, 100),
                               seeds=(0,), draws=100)}  # linreg-dims: --paper only
 PAPER_THEORY = {"regret": dict(dims=(10, 30, 100, 300),  # d = 1000 alone: 20 min
                                rounds=(1_000, 3_000, 10_000, 30_000, 100_000, 300_000,

@@ -180,9 +180,12 @@ def build_parser() -> argparse.ArgumentParser:
                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     size = rp.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_true", default=True,
-                      help="reduced seeds and budgets (minutes on a laptop)")
+                      help="reduced seeds and budgets, under 5 minutes on 2 cores; with "
+                           "--protocol both, `corrected` runs at linreg d = 100 and in the "
+                           "protocol-effect table (linreg), everything else under `faithful`")
     size.add_argument("--paper", action="store_true",
-                      help="the paper's budgets and 10 seeds")
+                      help="the paper's budgets and 10 seeds (MNIST 2), every protocol, "
+                           "method and effect table")
     rp.add_argument("--protocol", choices=["faithful", "corrected", "both"], default="both")
     rp.add_argument("--tune", action="store_true",
                     help="rerun the tuning grids first (Table I at d = 100, Table V at H = 50) "

@@ -189,8 +189,10 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
         presets = _tune_first(out, log, ex)
     store_dir = out / "linreg"
     mnist_dir = out / "mnist"
-    only_f = QUICK_FAITHFUL_ONLY if (quick and faithful_only is None) else (
-        faithful_only or {})
+    # under --protocol both, quick runs the costly parts under faithful alone; a single
+    # protocol asked for is run everywhere
+    only_f = QUICK_FAITHFUL_ONLY if (quick and faithful_only is None and
+                                     len(protocols) == 2) else (faithful_only or {})
     lin_cfgs = [linreg_config(dim, None, seeds, budget, proto, preset=presets["linreg"])
                 for proto in protocols for dim, (seeds, budget) in sizes.items()
                 if proto == "faithful" or dim not in only_f.get("linreg_dims", ())]
@@ -231,7 +233,8 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
     if lqr[0] > 0:
         if lqr_methods is None and quick:
             lqr_methods = QUICK_LQR_METHODS
-        lqr_protocols = ["faithful"] if only_f.get("lqr") else protocols
+        lqr_protocols = ["faithful"] if only_f.get("lqr") and "faithful" in protocols \
+            else protocols
         lqr_parts = _run_lqr_section(out, lqr_protocols, lqr, lqr_dim, lqr_budget, log, ex,
                                      presets["lqr"], lqr_methods)
     theory = (QUICK_THEORY if quick else PAPER_THEORY) if theory is None else theory

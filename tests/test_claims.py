@@ -156,3 +156,29 @@ def test_protocol_effect_rows():
     terms = effects.headline("mnist", {"reinforce": {1: 0.9, 2: 0.8}, "ars_v2t": {1: 0.5,
                                                                                   2: 0.4}})
     assert list(terms) == pytest.approx([0.4, 0.4])
+
+
+def test_published_check_near_far_and_reasons():
+    """Ours beside each published number: near within the reading error plus the
+    standard errors; a far point gives its known reason or says unexplained."""
+    from actionspace.report import _published_md, published_rows
+
+    def curves(method, values_by_seed):
+        return pd.DataFrame([{"method": method, "seed": s, "samples": x, "value": v}
+                             for s, vals in enumerate(values_by_seed)
+                             for x, v in zip((0, 1000, 2000), vals)])
+
+    pub = {"samples": [1000, 2000, 5000], "ars_v2t": [5.0, 2.0, 1.0],
+           "sgd": [1.0, float("nan"), 0.5]}
+    df = pd.concat([curves("ars_v2t", [[9, 5.1, 4.0], [9, 5.3, 4.2], [9, 4.9, 3.8]]),
+                    curves("sgd", [[3, 1.1, 0.2]] * 3)])
+    rows = {(r["method"], r["samples"]): r for r in published_rows(df, pub, "linreg", 1000)}
+    assert set(rows) == {("ars_v2t", 1000), ("ars_v2t", 2000), ("sgd", 1000)}  # <= budget
+    assert rows[("ars_v2t", 1000)]["near"] == "yes"  # 5.1 vs 5.0
+    assert rows[("ars_v2t", 2000)]["near"] == "no: unexplained"  # 4.0 vs 2.0
+    assert rows[("sgd", 1000)]["near"] == "yes"
+    far = curves("sgd", [[3, 4.0, 0.2]] * 3)
+    (row,) = [r for r in published_rows(far, pub, "linreg", 1000) if r["samples"] == 1000]
+    assert row["near"].startswith("no: the code's SGD learning rate")  # a known gap
+    text = _published_md(list(rows.values()))
+    assert "2 of 3 published points" in text and "linreg d = 1000, ARS V2-t" in text

@@ -47,6 +47,9 @@ def test_reproduce_builds_the_report(tmp_path):
             "H = 3: REINFORCE needs fewer samples than ARS V1-t"} <= set(claims.claim)
     assert set(claims.verdict) <= {"holds", "fails", "undetermined"}
     assert "## Claims of the paper, checked on this run" in text
+    assert "## Published numbers: near or not" in text  # MNIST's 5,000-sample point
+    assert set(pd.read_csv(tmp_path / "published_check.csv").method) <= {
+        "sgd", "reinforce", "ars_v2t"}
     # the all-faithful baseline is the main d = 6 run (same config hash): not rerun
     assert len(list((tmp_path / "effects" / "linreg").rglob("seed*.json"))) == 2 * 2 * 2
     eff = pd.read_csv(tmp_path / "protocol_effects.csv")

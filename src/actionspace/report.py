@@ -266,7 +266,19 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
     prov = provenance(command, wall, started, executor, quick, protocols, sizes, mnist, lqr,
                       theory, presets["tuning"])
     atomic_write_text(out / "provenance.json", json.dumps(prov, indent=1, default=str))
+    pub_rows = []
+    lin_pub = load_preset("published")["linreg"]
+    for dim in sorted(df.dim.unique()) if not df.empty else []:
+        if f"d{int(dim)}" in lin_pub:
+            g = df[(df.dim == dim) & (df.protocol == "faithful")]
+            if not g.empty:
+                pub_rows += published_rows(g, lin_pub[f"d{int(dim)}"], "linreg", int(dim))
+    if not mnist_df.empty and (mnist_df.protocol == "faithful").any():
+        pub_rows += published_rows(mnist_df[mnist_df.protocol == "faithful"],
+                                   load_preset("published")["mnist"], "mnist", None)
+    atomic_write_text(out / "published_check.csv", pd.DataFrame(pub_rows).to_csv(index=False))
     report = _head_md(prov, claims_df, eff_df, unused)
+    report += _published_md(pub_rows)
     report += _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir)
     report += _mnist_md(mnist_df, mnist_figs, protocols)
     if lqr_parts is not None:
@@ -645,6 +657,75 @@ def _mnist_md(df: pd.DataFrame, figures, protocols) -> str:
                   comparison_table(g, pub, list(dict.fromkeys(g.method))), ""]
     lines += ["MNIST tables: `mnist/curves.csv`, `mnist/runs.csv`, `mnist/runs/**.json`.", ""]
     return "\n".join(lines)
+
+
+# reading error of the numbers in presets/published.toml (PROTOCOL section 7)
+READ_TOLERANCE = {"linreg": 0.3, "mnist": 0.01}
+# known reasons a published curve is not what a faithful run gives (PROTOCOL sections 2,
+# 7 and 9); a row off the published number without one is flagged "unexplained"
+KNOWN_GAPS = {
+    ("linreg", 1000, "sgd"): "the code's SGD learning rate (0.1) diverges at d = 1000; "
+                             "the published curve matches 0.01 (PROTOCOL 2.9)",
+    ("linreg", None, "reinforce"): "the PNGs predate the final REINFORCE learning rates "
+                                   "(then 0.01; PROTOCOL D16)",
+    ("linreg", None, "natural_reinforce"): "the PNGs predate natural REINFORCE's decaying "
+                                           "step (then a constant KL radius 0.01; D16)",
+    ("mnist", None, None): "the built-in data are 4,000 training / 1,000 test images, "
+                           "not 60,000 / 10,000, and this run has fewer seeds",
+}
+
+
+def published_rows(df: pd.DataFrame, pub: dict, experiment: str, dim: int | None) -> list:
+    """Ours (mean over seeds, its standard error) beside each published number at the
+    same sample count; near = within the reading error plus 2 x sqrt(2) standard errors
+    (ours and, with as many seeds, the authors' own)."""
+    tol = READ_TOLERANCE[experiment]
+    budget = float(df["samples"].max())
+    rows = []
+    for m in [k for k in pub if isinstance(pub[k], list) and k != "samples"]:
+        g = df[df.method == m]
+        if g.empty:
+            continue
+        for x, v in zip(pub["samples"], pub[m]):
+            if x > budget or not math.isfinite(v):
+                continue
+            vals = _per_seed_at(g, x)
+            ok = vals[np.isfinite(vals)] if vals is not None else np.array([])
+            if len(ok) == 0:
+                mean, se = math.nan, math.nan
+            else:
+                mean = float(ok.mean())
+                se = float(ok.std(ddof=1) / math.sqrt(len(ok))) if len(ok) > 1 else math.nan
+            slack = tol + 2 * math.sqrt(2) * (se if math.isfinite(se) else 0.0)
+            near = math.isfinite(mean) and abs(mean - v) <= slack
+            reason = next((KNOWN_GAPS[k] for k in ((experiment, dim, m), (experiment, None, m),
+                                                   (experiment, None, None))
+                           if k in KNOWN_GAPS), "")
+            rows.append({"experiment": experiment, "dim": dim, "method": m, "samples": x,
+                         "published": v, "ours": mean, "se": se, "n": len(ok),
+                         "diverged": 0 if vals is None else int(np.sum(~np.isfinite(vals))),
+                         "near": "yes" if near else ("no: " + (reason or "unexplained"))})
+    return rows
+
+
+def _published_md(rows: list) -> str:
+    if not rows:
+        return ""
+    t = pd.DataFrame(rows)
+    n_near = int((t.near == "yes").sum())
+    lines = ["## Published numbers: near or not", "",
+             f"{n_near} of {len(t)} published points (`faithful` runs; the published curves "
+             "are the authors' code) are near ours: within the reading error of the PNGs "
+             "(±0.3 loss, ±0.01 accuracy) plus 2 x sqrt(2) standard errors of our mean.  "
+             "The others give the known reason, or say `unexplained`.  Table: "
+             "`published_check.csv`.", ""]
+    off = t[t.near != "yes"]
+    for (exp, dim, m), g in off.groupby(["experiment", "dim", "method"], dropna=False):
+        where = f"{exp}" + (f" d = {int(dim)}" if pd.notna(dim) else "")
+        pts = ", ".join(f"{int(r.samples):,}: {r.ours:.3g} vs {r.published:g}"
+                        for r in g.itertuples())
+        lines.append(f"- {where}, {LABELS.get(m, m)} ({pts}): {g.near.iloc[0][4:]}")
+    return "\n".join(lines) + "\n\n"
 
 
 def _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir) -> str:

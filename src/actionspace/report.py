@@ -52,12 +52,14 @@ QUICK_THEORY = {"regret": dict(dims=(10, 30, 100), rounds=(1_000, 3_000, 10_000,
                                                           100_000), seeds=5),
                 "norms": dict(dims=(5, 10, 20, 50, 100), horizons=(5, 10, 20, 50, 100),
                               seeds=(0,), draws=100)}  # linreg-dims: --paper only
+# --paper's theory sizes are ours (the paper ran none of it): T to 3e5 and linreg-dims at
+# 5 seeds keep --paper near its time budget (T = 1e6 and 10 seeds: `run regret` defaults)
 PAPER_THEORY = {"regret": dict(dims=(10, 30, 100, 300),  # d = 1000 alone: 20 min
-                               rounds=(1_000, 3_000, 10_000, 30_000, 100_000, 300_000,
-                                       1_000_000), seeds=10),
+                               rounds=(1_000, 3_000, 10_000, 30_000, 100_000, 300_000),
+                               seeds=10),
                 "norms": dict(dims=(5, 10, 20, 50, 100, 200, 500),
                               horizons=(5, 10, 20, 50, 100, 200, 500), seeds=(0, 1), draws=200),
-                "dims": dict(dims=(10, 30, 100, 300, 1000), seeds=10, budget=300_000)}
+                "dims": dict(dims=(10, 30, 100, 300, 1000), seeds=5, budget=300_000)}
 
 
 def _per_seed_at(df: pd.DataFrame, samples: float):

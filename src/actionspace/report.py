@@ -268,8 +268,8 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
     prov = provenance(command, wall, started, executor, quick, protocols, sizes, mnist, lqr,
                       theory, presets["tuning"])
     atomic_write_text(out / "provenance.json", json.dumps(prov, indent=1, default=str))
-    pub_rows = []
-    lin_pub = load_preset("published")["linreg"]
+    pub_rows, published = [], load_preset("published")
+    lin_pub = published["linreg"]
     for dim in sorted(df.dim.unique()) if not df.empty else []:
         if f"d{int(dim)}" in lin_pub:
             g = df[(df.dim == dim) & (df.protocol == "faithful")]
@@ -277,7 +277,7 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
                 pub_rows += published_rows(g, lin_pub[f"d{int(dim)}"], "linreg", int(dim))
     if not mnist_df.empty and (mnist_df.protocol == "faithful").any():
         pub_rows += published_rows(mnist_df[mnist_df.protocol == "faithful"],
-                                   load_preset("published")["mnist"], "mnist", None)
+                                   published["mnist"], "mnist", None)
     atomic_write_text(out / "published_check.csv", pd.DataFrame(pub_rows).to_csv(index=False))
     report = _head_md(prov, claims_df, eff_df, unused)
     report += _published_md(pub_rows)

@@ -16,7 +16,8 @@ def test_reproduce_builds_the_report(tmp_path):
                              "norms": dict(dims=(4, 8), horizons=(4, 8), seeds=(0,), draws=20),
                              "dims": dict(dims=(6, 12), seeds=2, budget=3000)},
                      effects={"linreg": (6, 2, 3000)},
-                     effect_fields={"linreg": ["loss", "test_set"]}, command="test")
+                     effect_fields={"linreg": ["loss", "test_set", "reinforce_score"]},
+                     command="test")
     text = path.read_text()
     figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
     assert figures == ["linreg-d6-faithful.png", "mnist-faithful.png", "lqr-faithful.png",
@@ -50,10 +51,11 @@ def test_reproduce_builds_the_report(tmp_path):
     assert "## Published numbers: near or not" in text  # MNIST's 5,000-sample point
     assert set(pd.read_csv(tmp_path / "published_check.csv").method) <= {
         "sgd", "reinforce", "ars_v2t"}
-    # the all-faithful baseline is the main d = 6 run (same config hash): not rerun
-    assert len(list((tmp_path / "effects" / "linreg").rglob("seed*.json"))) == 2 * 2 * 2
+    # the all-faithful baseline is the main d = 6 run (same config hash): not rerun; ARS
+    # never reads reinforce_score, so only REINFORCE is rerun for that flip
+    assert len(list((tmp_path / "effects" / "linreg").rglob("seed*.json"))) == 2 * 2 * 2 + 2
     eff = pd.read_csv(tmp_path / "protocol_effects.csv")
-    assert list(eff.field) == ["test_set", "loss"]
+    assert list(eff.field) == ["test_set", "loss", "reinforce_score"]
     loss = eff[eff.field == "loss"].iloc[0]  # the half of Q11 cancels in the ratio
     assert abs(loss.effect - 1) < 1e-6 and not loss.matters.startswith("yes")
     prov = json.loads((tmp_path / "provenance.json").read_text())

@@ -14,7 +14,8 @@ all-``faithful`` run:
 
 Each effect has a 95% paired bootstrap interval over the seeds (the flipped and the
 faithful runs use the same seeds).  A field that no headline method reads is listed
-as such, not run.
+as such, not run; a field that only one of them reads reruns that one alone (the
+other's faithful run stands for it, bit for bit).
 """
 
 from __future__ import annotations
@@ -32,6 +33,19 @@ from .stats import bootstrap_ci, diff_ci
 UNUSED = {"linreg": {"natural_step": "natural REINFORCE", "natural_fisher": "natural REINFORCE"},
           "lqr": {"exact_replay": "ExAct", "exact_noise": "ExAct"},
           "mnist": {}}
+# fields only one headline method reads: the other method's flipped run is the faithful
+# run bit for bit (it never looks at the field), so it is reused, not rerun
+READ_ONLY_BY = {"linreg": {"reinforce_score": "reinforce"},
+                "mnist": {"ars_dropout": "ars_v2t", "ars_ties": "ars_v2t"},
+                "lqr": {"reinforce_score": "reinforce", "reinforce_average": "reinforce"}}
+HEADLINE_METHODS = {"linreg": ("reinforce", "ars_v2t"), "mnist": ("reinforce", "ars_v2t"),
+                    "lqr": ("ars_v1t", "reinforce")}
+
+
+def flipped_methods(experiment: str, field: str | None) -> list[str]:
+    """The headline methods rerun when ``field`` is flipped (None: the baseline, all)."""
+    only = READ_ONLY_BY[experiment].get(field)
+    return [only] if only else list(HEADLINE_METHODS[experiment])
 
 
 def quirks(experiment: str) -> list[tuple[str, object, object]]:

@@ -1075,14 +1075,14 @@ def run_effects(out: Path, spec: dict, log=None, only: dict | None = None,
         if exp in ("linreg", "mnist"):
             cfgs = {}
             for f, sets in sets_of.items():
+                methods = effects.flipped_methods(exp, f)
                 if exp == "linreg":
                     dim, seeds, budget = spec[exp]
-                    cfgs[f] = linreg_config(dim, ["reinforce", "ars_v2t"], seeds, budget,
-                                            "faithful", sets)
+                    cfgs[f] = linreg_config(dim, methods, seeds, budget, "faithful", sets)
                 else:
                     seeds, budget, points = spec[exp]
-                    cfgs[f] = mnist_config(["reinforce", "ars_v2t"], seeds, budget,
-                                           "faithful", sets, grid_points=points)
+                    cfgs[f] = mnist_config(methods, seeds, budget, "faithful", sets,
+                                           grid_points=points)
             def finals(df, c):
                 return {m: _finals(df, m, config_hash(c.method_config(m))) for m in c.methods}
 
@@ -1100,8 +1100,8 @@ def run_effects(out: Path, spec: dict, log=None, only: dict | None = None,
             h, seeds, dim, budget = spec[exp]
             vals = {}
             for f, sets in sets_of.items():
-                cfg = lqr_config([h], dim, None, ["ars_v1t", "reinforce"], seeds, budget,
-                                 "faithful", sets)
+                cfg = lqr_config([h], dim, None, effects.flipped_methods(exp, f), seeds,
+                                 budget, "faithful", sets)
 
                 def finals(summ, cfg=cfg, h=h):
                     return {m: _lqr_finals(summ, m, config_hash(cfg.method_config(m, h)))
@@ -1112,6 +1112,8 @@ def run_effects(out: Path, spec: dict, log=None, only: dict | None = None,
                 if vals.get(f) is None:
                     run_lqr(cfg, store, log=log, executor="inline")  # small: no pool start-up
                     vals[f] = finals(summary_table(Store(store)))
+        for f in vals:  # a method the flipped field does not touch: its faithful run
+            vals[f] = vals[None] | vals[f]
         base = effects.headline(exp, vals[None])
         for f, a, b in todo:
             rows.append(effects.effect_row(exp, f, a, b, base, effects.headline(exp, vals[f])))

@@ -43,3 +43,20 @@ def test_lqr_ars_ignores_the_reinforce_fields(tmp_path):
     a, b = tables
     for col in ("samples_to_threshold", "samples_used", "final_cost", "updates"):
         np.testing.assert_array_equal(a[col].to_numpy(), b[col].to_numpy())
+
+
+def test_hyperparameter_quirks_are_flipped_through_set():
+    from actionspace.api import mnist_config
+
+    q = effects.quirks("mnist")
+    assert ("reinforce.batch_size", 256, 512) in q  # Q7
+    assert effects.flipped_methods("mnist", "reinforce.batch_size") == ["reinforce"]
+    cfg = mnist_config(["reinforce"], 1, 1000, "faithful",
+                       [effects.setting("reinforce.batch_size", 512)])
+    assert cfg.methods["reinforce"].batch_size == 512
+    assert mnist_config(["reinforce"], 1, 1000, "faithful").methods["reinforce"].batch_size \
+        == 256
+    # linear regression's are per dimension: SGD's lr of Q17 at d = 1000 only
+    assert ("sgd.lr", 0.1, 0.01) in effects.quirks("linreg", 1000)
+    assert not any(f.startswith("sgd.") for f, _, _ in effects.quirks("linreg", 100))
+    assert effects.setting("loss", "full") == "protocol.loss=full"

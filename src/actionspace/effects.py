@@ -1,9 +1,10 @@
 """The protocol-effect table: flip one quirk of the authors' code alone, measure the change.
 
-For every protocol field whose ``faithful`` (the code) and ``corrected`` values differ,
-the experiment is rerun under ``faithful`` with that one field set to its ``corrected``
-value, on the same seeds and budget, and the headline metric is compared with the
-all-``faithful`` run:
+For every protocol field whose ``faithful`` (the code) and ``corrected`` values differ
+(and every hyperparameter the preset sets per protocol, such as MNIST's REINFORCE batch
+of Q7, named ``method.key``), the experiment is rerun under ``faithful`` with that one
+field set to its ``corrected`` value, on the same seeds and budget, and the headline
+metric is compared with the all-``faithful`` run:
 
 - linear regression: the geometric mean over seeds of ARS V2-t's final test loss over
   REINFORCE's (how far REINFORCE is ahead; a ratio, so the half/full loss factor of
@@ -44,15 +45,53 @@ HEADLINE_METHODS = {"linreg": ("reinforce", "ars_v2t"), "mnist": ("reinforce", "
 
 def flipped_methods(experiment: str, field: str | None) -> list[str]:
     """The headline methods rerun when ``field`` is flipped (None: the baseline, all)."""
-    only = READ_ONLY_BY[experiment].get(field)
+    only = READ_ONLY_BY[experiment].get(field) or (reader(field) if field else None)
     return [only] if only else list(HEADLINE_METHODS[experiment])
 
 
-def quirks(experiment: str) -> list[tuple[str, object, object]]:
-    """(field, faithful value, corrected value) for every field the two protocols differ in."""
-    p = load_preset(experiment)["protocol"]
-    f, c = p["faithful"], p["corrected"]
-    return [(k, f[k], c[k]) for k in f if k in c and f[k] != c[k]]
+def quirks(experiment: str, dim: int | None = None) -> list[tuple[str, object, object]]:
+    """(field, faithful value, corrected value) for every field the two protocols differ in.
+
+    Besides the ``[protocol.*]`` fields, a hyperparameter the preset sets per protocol
+    (``[protocol_overrides.*]``, e.g. MNIST's REINFORCE batch, Q7) is a quirk named
+    ``method.key``; linear regression's are per dimension, so they need ``dim``."""
+    pre = load_preset(experiment)
+    f, c = pre["protocol"]["faithful"], pre["protocol"]["corrected"]
+    out = [(k, f[k], c[k]) for k in f if k in c and f[k] != c[k]]
+    return out + _override_quirks(pre, experiment, dim)
+
+
+def _override_quirks(pre: dict, experiment: str, dim: int | None) -> list:
+    tables = pre.get("protocol_overrides", {})
+    if experiment == "linreg":  # per preset dimension: [protocol_overrides.P.dD.method]
+        if dim is None:
+            return []
+        from .api import _nearest_preset_dim
+
+        d = f"d{_nearest_preset_dim(pre, dim)}"
+        base = pre.get(d, {})
+        tables = {p: t.get(d, {}) for p, t in tables.items()}
+    else:
+        base = pre.get("methods", {})
+    out = []
+    for method in sorted({m for t in tables.values() for m in t}):
+        keys = sorted({k for t in tables.values() for k in t.get(method, {})})
+        for key in keys:
+            vals = [tables.get(p, {}).get(method, {}).get(key, base.get(method, {}).get(key))
+                    for p in ("faithful", "corrected")]
+            if vals[0] != vals[1]:
+                out.append((f"{method}.{key}", vals[0], vals[1]))
+    return out
+
+
+def setting(field: str, value) -> str:
+    """The ``--set`` item that gives ``field`` its ``value``."""
+    return f"{field}={value}" if "." in field else f"protocol.{field}={value}"
+
+
+def reader(field: str) -> str | None:
+    """The one method a hyperparameter quirk belongs to (None for a protocol field)."""
+    return field.split(".", 1)[0] if "." in field else None
 
 
 def _log_ratio(num: dict, den: dict) -> np.ndarray:

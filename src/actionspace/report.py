@@ -1062,8 +1062,12 @@ def run_effects(out: Path, spec: dict, log=None, only: dict | None = None,
     for exp in ("linreg", "mnist", "lqr"):
         if exp not in spec:
             continue
-        fields = effects.quirks(exp)
-        skip = effects.UNUSED[exp]
+        fields = effects.quirks(exp, spec[exp][0] if exp == "linreg" else None)
+        skip = dict(effects.UNUSED[exp])
+        for f, _, _ in fields:  # a hyperparameter of a method outside the headline
+            m = effects.reader(f)
+            if m is not None and m not in effects.HEADLINE_METHODS[exp]:
+                skip[f] = m
         unused += [(exp, f, skip[f]) for f, _, _ in fields if f in skip]
         todo = [(f, a, b) for f, a, b in fields if f not in skip
                 and (only is None or f in only.get(exp, ()))]
@@ -1071,7 +1075,7 @@ def run_effects(out: Path, spec: dict, log=None, only: dict | None = None,
         if log:
             log(f"== protocol effects, {exp}: {len(todo)} fields flipped alone")
 
-        sets_of = {None: []} | {f: [f"protocol.{f}={_toml(b)}"] for f, _, b in todo}
+        sets_of = {None: []} | {f: [effects.setting(f, _toml(b))] for f, _, b in todo}
         if exp in ("linreg", "mnist"):
             cfgs = {}
             for f, sets in sets_of.items():

@@ -60,3 +60,6 @@ def test_hyperparameter_quirks_are_flipped_through_set():
     assert ("sgd.lr", 0.1, 0.01) in effects.quirks("linreg", 1000)
     assert not any(f.startswith("sgd.") for f, _, _ in effects.quirks("linreg", 100))
     assert effects.setting("loss", "full") == "protocol.loss=full"
+    # a hyperparameter of a method outside the headline is listed, not run
+    assert effects.unused("linreg", effects.quirks("linreg", 1000))["sgd.lr"] == "sgd"
+    assert "reinforce.batch_size" not in effects.unused("mnist", effects.quirks("mnist"))

@@ -94,6 +94,17 @@ def reader(field: str) -> str | None:
     return field.split(".", 1)[0] if "." in field else None
 
 
+def unused(experiment: str, fields) -> dict[str, str]:
+    """{field: who reads it} for the ``quirks`` that no headline method reads: the
+    protocol fields of UNUSED and the hyperparameters of methods outside the headline."""
+    out = {f: who for f, who in UNUSED[experiment].items()}
+    for f, _, _ in fields:
+        m = reader(f)
+        if m is not None and m not in HEADLINE_METHODS[experiment]:
+            out[f] = m
+    return out
+
+
 def _log_ratio(num: dict, den: dict) -> np.ndarray:
     seeds = sorted(set(num) & set(den))
     return np.array([math.log(num[s] / den[s]) if num[s] > 0 and den[s] > 0 else math.nan

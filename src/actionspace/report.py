@@ -1063,11 +1063,7 @@ def run_effects(out: Path, spec: dict, log=None, only: dict | None = None,
         if exp not in spec:
             continue
         fields = effects.quirks(exp, spec[exp][0] if exp == "linreg" else None)
-        skip = dict(effects.UNUSED[exp])
-        for f, _, _ in fields:  # a hyperparameter of a method outside the headline
-            m = effects.reader(f)
-            if m is not None and m not in effects.HEADLINE_METHODS[exp]:
-                skip[f] = m
+        skip = effects.unused(exp, fields)
         unused += [(exp, f, skip[f]) for f, _, _ in fields if f in skip]
         todo = [(f, a, b) for f, a, b in fields if f not in skip
                 and (only is None or f in only.get(exp, ()))]

@@ -60,6 +60,11 @@ def test_reproduce_builds_the_report(tmp_path):
     assert abs(loss.effect - 1) < 1e-6 and not loss.matters.startswith("yes")
     prov = json.loads((tmp_path / "provenance.json").read_text())
     assert prov["command"] == "test" and prov["seeds"]["lqr"][0] == 77402712
+    # every stored run's recorded time, however many passes made them (a rerun keeps it)
+    walls = [json.loads(p.read_text())["wall_s"] for p in tmp_path.rglob("seed*.json")
+             if "runs" in p.parts]
+    assert len(walls) > 20 and abs(prov["runs_wall_s"] - sum(walls)) < 1e-6
+    assert "the runs stored in this directory recorded" in text
     # rerun (theory and effects left out): every run is reused, the claims are the same
     runs = sorted(p.stat().st_mtime_ns for p in (tmp_path / "linreg").rglob("seed*.json"))
     reproduce(tmp_path, protocol="faithful", sizes={6: (2, 3000)}, mnist=(2, 5000),

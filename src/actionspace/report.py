@@ -267,6 +267,7 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
     wall = time.time() - t0
     prov = provenance(command, wall, started, executor, quick, protocols, sizes, mnist, lqr,
                       theory, presets["tuning"])
+    prov["runs_wall_s"] = runs_wall(out)
     atomic_write_text(out / "provenance.json", json.dumps(prov, indent=1, default=str))
     pub_rows, published = [], load_preset("published")
     lin_pub = published["linreg"]
@@ -341,6 +342,21 @@ def _cpu() -> str:
     return platform.processor() or platform.machine()
 
 
+def runs_wall(out: Path) -> float:
+    """The wall time recorded by every run stored under ``out`` (each seed's share of its
+    batch, compiles inside a run included; the theory experiments and the figures not):
+    what the report's runs cost, however many passes of a resumed ``reproduce`` made them."""
+    total = 0.0
+    for p in Path(out).rglob("seed*.json"):
+        if "runs" not in p.parts:
+            continue
+        try:
+            total += float(json.loads(p.read_text()).get("wall_s") or 0.0)
+        except (OSError, ValueError):
+            continue
+    return total
+
+
 def provenance(command, wall, started, executor, quick, protocols, sizes, mnist, lqr,
                theory, tuning: str | None = None) -> dict:
     """What a reader needs to rerun this report: command, versions, machine, seeds."""
@@ -382,8 +398,9 @@ def _head_md(prov: dict, claims_df: pd.DataFrame, eff_df: pd.DataFrame, unused) 
     lines = ["# actionspace reproduction report", "",
              f"Command: `{prov['command']}`  ",
              f"Mode: {prov['mode']}; protocols: {', '.join(prov['protocols'])}; started "
-             f"{prov['started']}; wall time {prov['wall_s']:.0f} s; executor "
-             f"{prov['executor']}.  ",
+             f"{prov['started']}; wall time {prov['wall_s']:.0f} s (this pass; the runs "
+             f"stored in this directory recorded {prov.get('runs_wall_s', 0.0):,.0f} s in "
+             f"all, over every pass); executor {prov['executor']}.  ",
              f"Machine: {prov['cpu']}, {prov['cores']} cores, {prov['platform']}, JAX backend "
              f"{prov['jax_backend']}.  ",
              "Versions: " + ", ".join(f"{k} {val}" for k, val in v.items()) + ".  ",

@@ -735,7 +735,8 @@ def _published_md(rows: list) -> str:
     lines = ["## Published numbers: near or not", "",
              f"{n_near} of {len(t)} published points (`faithful` runs; the published curves "
              "are the authors' code) are near ours: within the reading error of the PNGs "
-             "(±0.3 loss, ±0.01 accuracy) plus 2 x sqrt(2) standard errors of our mean.  "
+             f"(±{READ_TOLERANCE['linreg']:g} loss, ±{READ_TOLERANCE['mnist']:g} accuracy) "
+             "plus 2 x sqrt(2) standard errors of our mean.  "
              "The others give the known reason, or say `unexplained`.  Table: "
              "`published_check.csv`.", ""]
     off = t[t.near != "yes"]

@@ -1,10 +1,14 @@
-"""Same seed, same curve; a seed alone equals that seed vmapped among others."""
+"""The reproducibility promise (README, "Running an experiment"): the same command gives
+the same numbers bit for bit (resumed or not); a seed computed in another batch of seeds
+draws the same random numbers and gives the same curve to round-off, not always to the
+last bit (XLA vectorises a batch of 1 and a batch of 3 differently)."""
 
 import numpy as np
 
 from actionspace.api import linreg_config, run_config
 
-METHODS = ["sgd", "natural_reinforce", "ars_v2t"]
+METHODS = ["sgd", "newton", "natural_reinforce", "ars_v2t"]
+ROUND_OFF = 1e-9  # measured: at most 2e-12 relative (Newton), most methods bit-identical
 
 
 def curves(path, seeds, protocol="faithful"):
@@ -26,6 +30,6 @@ def test_alone_equals_vmapped(tmp_path):
     alone = curves(tmp_path / "alone", [12])
     batch = curves(tmp_path / "batch", [11, 12, 13])
     for m in METHODS:
-        np.testing.assert_allclose(alone[(m, 12)], batch[(m, 12)], rtol=1e-6)
+        np.testing.assert_allclose(alone[(m, 12)], batch[(m, 12)], rtol=ROUND_OFF)
     # and different seeds really differ
     assert not np.allclose(batch[("sgd", 11)], batch[("sgd", 12)])

@@ -2,6 +2,7 @@
 
 import dataclasses
 import gzip
+import hashlib
 import http.server
 import threading
 
@@ -85,9 +86,16 @@ def test_idx_loader_names_what_is_wrong(tmp_path):
         data.read_idx(bad_gz)
 
 
-def test_download_from_a_local_server(tmp_path):
+def test_download_from_a_local_server(tmp_path, monkeypatch):
     served = tmp_path / "served"
     arrays = small_mnist(served)
+    # a download must have the official digests: these small files are made "official"
+    # here, so the mechanics (fetch, check, rename) are tested without the real data
+    official = {}
+    for name, spec in data.IDX_FILES.items():
+        raw = gzip.open(served / f"{name}.gz").read()
+        official[name] = spec[:4] + (hashlib.sha256(raw).hexdigest(),)
+    monkeypatch.setattr(data, "IDX_FILES", official)
 
     class Quiet(http.server.SimpleHTTPRequestHandler):
         def __init__(self, *a, **k):

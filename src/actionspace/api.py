@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import platform
 import sys
 import time
@@ -29,15 +30,17 @@ from .config import (
     LinRegProtocol,
     MNISTProtocol,
     RunConfig,
+    coerce_top,
     config_hash,
     evaluation_seeds,
-    load_preset,
+    load_run_preset,
     parse_sets,
     replace_fields,
+    require_protocol,
 )
 from .methods import METHODS, get_method
 from .problems.linreg import LinReg
-from .store import Store
+from .store import Store, check_out_dir
 from .train import KEY_INSTANCE, Runner, sample_grid, samples_per_update, seed_key, stack_instances
 
 EXPERIMENTS = ("linreg", "mnist", "lqr")
@@ -119,6 +122,7 @@ def _resolve(experiment: str, dim: int, table: dict, overrides: dict, fig: dict,
         if k not in allowed_top:
             raise ConfigError(f"--set run.{k}", top[k],
                               "allowed: " + ", ".join(sorted(allowed_top)))
+    top = coerce_top(RunConfig, top)
     top.setdefault("dtype", default_dtype)
     cfg = RunConfig(
         experiment=experiment, dim=dim, protocol_name=protocol, protocol=proto, methods=hps,
@@ -157,11 +161,11 @@ def linreg_config(dim: int, methods: Sequence[str] | None = None, seeds: int | S
     if not isinstance(dim, int) or isinstance(dim, bool) or dim < 1:
         raise ConfigError("dim", dim, "must be a positive integer")
     _check_protocol(protocol)
-    p = load_preset(preset)
+    p = load_run_preset(preset, "linreg", LinRegProtocol)
     pdim = _nearest_preset_dim(p, dim)
     fig = p.get("figure", {}).get(f"d{pdim}", {})
     methods = _method_list(methods, fig.get("methods", ["sgd", "reinforce", "ars_v2t"]))
-    proto = replace_fields(LinRegProtocol(), p["protocol"][protocol], "protocol")
+    proto = replace_fields(LinRegProtocol(), require_protocol(p, protocol, preset), "protocol")
     overrides = p.get("protocol_overrides", {}).get(protocol, {}).get(f"d{pdim}", {})
     return _resolve("linreg", dim, p[f"d{pdim}"], overrides, fig, p.get("experiment", {}), proto,
                     methods, seeds, budget, protocol, sets, grid, grid_points, xscale,
@@ -183,11 +187,11 @@ def mnist_config(methods: Sequence[str] | None = None, seeds: int | Sequence[int
     from .problems.mnist import MNIST
 
     _check_protocol(protocol)
-    p = load_preset(preset)
+    p = load_run_preset(preset, "mnist", MNISTProtocol)
     fig = p.get("figure", {})
     methods = _method_list(methods, fig.get("methods", ["sgd", "reinforce", "ars_v2t"]),
                            MNIST.unsupported, "mnist")
-    proto = replace_fields(MNISTProtocol(), p["protocol"][protocol], "protocol")
+    proto = replace_fields(MNISTProtocol(), require_protocol(p, protocol, preset), "protocol")
     overrides = p.get("protocol_overrides", {}).get(protocol, {})
     data = load(mnist_dir)
     return _resolve("mnist", 784, p["methods"], overrides, fig, p.get("experiment", {}), proto,
@@ -281,6 +285,24 @@ def _method_job(payload: dict) -> dict:
         return run_method(cfg, payload["method"], payload["seeds"])
 
 
+def per_update(cfg: RunConfig, method: str) -> int:
+    """The samples one update of ``method`` draws, as its oracle counts them."""
+    problem = make_problem(cfg)
+    est, _ = get_method(method).build(problem, cfg.methods[method], cfg.protocol)
+    inst = _instance(cfg, problem, cfg.seeds[0])
+    params = problem.init_params(jax.random.key(0), problem.bind(problem.shared_data(), inst))
+    return samples_per_update(problem, est, inst, params)
+
+
+def check_updates(cfg: RunConfig, method: str) -> None:
+    """A method that cannot make one update within the budget is refused, not run."""
+    n = per_update(cfg, method)
+    if n > cfg.budget:
+        raise ConfigError("budget", cfg.budget,
+                          f"{method} draws {n} samples per update, so it would make no update: "
+                          f"raise the budget to at least {n} or make {method}'s batch smaller")
+
+
 def run_method(cfg: RunConfig, method: str, seeds: Sequence[int], store: Store | None = None,
                batch_id: str | None = None, on_chunk: Callable | None = None,
                say: Callable[[str], None] | None = None) -> dict:
@@ -300,8 +322,11 @@ def run_method(cfg: RunConfig, method: str, seeds: Sequence[int], store: Store |
     grid = sample_grid(cfg.budget, cfg.grid_points, cfg.grid)
     resume = checkpoint = None
     if store is not None:
-        treedef = jax.tree_util.tree_structure(jax.eval_shape(runner._init, insts, keys))
-        resume = _resume_tree(store.load_partial(batch_id), treedef)
+        abstract = jax.eval_shape(runner._init, insts, keys)
+        treedef = jax.tree_util.tree_structure(abstract)
+        check = _checkpoint_check(jax.tree_util.tree_leaves(abstract), len(seeds),
+                                  runner.n_chunks(len(grid)), runner.chunk)
+        resume = _resume_tree(store.load_partial(batch_id, check), treedef)
 
         def checkpoint(next_chunk, carry, outputs):
             leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(carry)]
@@ -338,26 +363,56 @@ def run_configs(items: Sequence[tuple[RunConfig, str | Path]],
             cfg.validate()
         check_executor(executor, workers, ray_address)
     say = log or (lambda s: None)
+    for _, out in items:
+        check_out_dir(out)
     jobs, cfg_of, store_of = [], {}, {}
+
+    def unfinished(cfg, store, method):
+        chash = config_hash(cfg.method_config(method))
+        return [s for s in cfg.seeds if not store.has_run(experiment_id(cfg), cfg.protocol_name,
+                                                          method, s, chash)]
+
+    def make_job(cfg, store, method, todo):
+        chash = config_hash(cfg.method_config(method))
+        run_id = f"{experiment_id(cfg)}-{cfg.protocol_name}-{method}-{chash}"
+        batch_id = f"{run_id}-{config_hash(list(todo))}"
+        cfg_of[batch_id], store_of[batch_id] = cfg, store
+        return Job(batch_id, "actionspace.api:_method_job",
+                   {"cfg": cfg, "method": method, "seeds": todo, "run_id": run_id},
+                   runs=len(todo), samples=len(todo) * cfg.budget)
+
     for cfg, out in items:
         store = Store(out)
-        exp_id = experiment_id(cfg)
         for method in cfg.methods:
-            chash = config_hash(cfg.method_config(method))
-            todo = [s for s in cfg.seeds
-                    if not store.has_run(exp_id, cfg.protocol_name, method, s, chash)]
+            todo = unfinished(cfg, store, method)
             if not todo:
-                say(f"{exp_id} {cfg.protocol_name} {method}: all {len(cfg.seeds)} seeds "
-                    "already finished, skipped")
+                say(f"{experiment_id(cfg)} {cfg.protocol_name} {method}: all "
+                    f"{len(cfg.seeds)} seeds already finished, skipped")
                 continue
-            batch_id = (f"{exp_id}-{cfg.protocol_name}-{method}-{chash}-"
-                        f"{config_hash(list(todo))}")
-            jobs.append(Job(batch_id, "actionspace.api:_method_job",
-                            {"cfg": cfg, "method": method, "seeds": todo}, runs=len(todo),
-                            samples=len(todo) * cfg.budget))
-            cfg_of[batch_id], store_of[batch_id] = cfg, store
+            check_updates(cfg, method)
+            jobs.append(make_job(cfg, store, method, todo))
     # the most work first, so the pool's last job is a short one
     jobs.sort(key=lambda j: -j.samples * n_params(cfg_of[j.key]))
+
+    def claim(job, wait: bool):
+        """Lock the job's runs in its store (a second process on the same folder waits,
+        then skips what the first one finished): (lock, the job still to do or None), or
+        None when another process holds the lock and ``wait`` is False."""
+        cfg, store = cfg_of[job.key], store_of[job.key]
+        method = job.payload["method"]
+        fd = store.lock(job.payload["run_id"], wait=False)
+        if fd is None and not wait:
+            return None
+        if fd is None:
+            say(f"{job.payload['run_id']}: another process is computing these runs; waiting "
+                "for it")
+            fd = store.lock(job.payload["run_id"], wait=True)
+        todo = unfinished(cfg, store, method)
+        if not todo:
+            say(f"{experiment_id(cfg)} {cfg.protocol_name} {method}: finished by another "
+                "process, skipped")
+            return fd, None
+        return fd, (job if todo == job.payload["seeds"] else make_job(cfg, store, method, todo))
 
     def write(job, res):
         cfg, store = cfg_of[job.key], store_of[job.key]
@@ -388,17 +443,59 @@ def run_configs(items: Sequence[tuple[RunConfig, str | Path]],
     if executor == "inline" or len(jobs) <= 1:
         # in this process: chunk checkpoints (resume mid-run) and a per-method display
         for job in jobs:
-            cfg = cfg_of[job.key]
-            method, todo = job.payload["method"], job.payload["seeds"]
-            on_chunk = progress(method, len(todo), cfg.budget) if progress else None
-            write(job, run_method(cfg, method, todo, store_of[job.key], job.key, on_chunk,
-                                  say))
+            fd, job = claim(job, wait=True)
+            try:
+                if job is None:
+                    continue
+                cfg = cfg_of[job.key]
+                method, todo = job.payload["method"], job.payload["seeds"]
+                on_chunk = progress(method, len(todo), cfg.budget) if progress else None
+                write(job, run_method(cfg, method, todo, store_of[job.key], job.key, on_chunk,
+                                      say))
+            finally:
+                os.close(fd)
     else:
-        say(f"{len(jobs)} job(s) -> {executor}")
-        execute(jobs, write, executor, workers, ray_address, progress=progress is not None,
-                title="runs")
+        deferred = jobs
+        while deferred:  # first the jobs no other process holds, then wait for the rest
+            first = deferred is jobs
+            held, later = [], []
+            for job in deferred:
+                got = claim(job, wait=not first)
+                (held.append(got) if got is not None else later.append(job))
+            try:
+                todo = [j for _, j in held if j is not None]
+                if todo:
+                    say(f"{len(todo)} job(s) -> {executor}")
+                    execute(todo, write, executor, workers, ray_address,
+                            progress=progress is not None, title="runs")
+            finally:
+                for fd, _ in held:
+                    os.close(fd)
+            deferred = later
     for root in {str(out) for _, out in items}:
         Store(root).write_tables()
+
+
+def _checkpoint_check(abstract_leaves, n_seeds: int, n_chunks: int, chunk: int):
+    """``check`` for :meth:`Store.load_partial`: the checkpoint's carry has the run's
+    leaves (count, shapes, dtypes), 1 <= next_chunk <= the run's chunks, and one output
+    pair of shape (seeds, chunk) per chunk done."""
+    def check(next_chunk, leaves, outputs):
+        if not 1 <= next_chunk <= n_chunks:
+            return f"next_chunk {next_chunk} outside 1..{n_chunks}"
+        if len(leaves) != len(abstract_leaves):
+            return f"{len(leaves)} state arrays, the run has {len(abstract_leaves)}"
+        for i, (a, b) in enumerate(zip(leaves, abstract_leaves)):
+            if a.shape != b.shape or a.dtype != b.dtype:
+                return f"state array {i} is {a.dtype}{list(a.shape)}, the run's " \
+                       f"{b.dtype}{list(b.shape)}"
+        if len(outputs) != next_chunk:
+            return f"{len(outputs)} chunks of output for next_chunk {next_chunk}"
+        for m, s in outputs:
+            if m.shape[:1] != (n_seeds,) or m.shape[-1] != chunk or s.shape != m.shape:
+                return f"an output of shape {list(m.shape)}, the run's [{n_seeds}, ..., {chunk}]"
+        return None
+    return check
 
 
 def _resume_tree(part, treedef):

@@ -14,6 +14,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field, fields
 from importlib import resources
+from pathlib import Path
 from typing import Any, ClassVar
 
 # PROTOCOL 0.2: the authors' ten evaluation seeds are floor(1e4 * u) for the first
@@ -35,20 +36,32 @@ class ConfigError(ValueError):
         super().__init__(f"{setting} = {value!r}: {allowed}")
 
 
+# floor(1e4 u) takes 10,000 values, three of which are the tuning seeds
+MAX_EVALUATION_SEEDS = 10_000 - len(TUNING_SEEDS)
+MAX_SEED = 2**63 - 1  # a seed is an int64 (JAX's keys, the stores' JSON)
+MAX_BUDGET = 10**15  # int64 sample counters, and grid points exact in float64
+
+
 def evaluation_seeds(n: int) -> tuple[int, ...]:
     """The first ``n`` evaluation seeds: the paper's ten, then the same stream onward."""
     if not isinstance(n, int) or isinstance(n, bool) or n < 1:
         raise ConfigError("seeds", n, "must be a positive integer count of seeds")
+    if n > MAX_EVALUATION_SEEDS:
+        raise ConfigError("seeds", n, f"at most {MAX_EVALUATION_SEEDS} evaluation seeds exist "
+                          "(floor(1e4 u) takes 10,000 values, less the 3 tuning seeds); "
+                          "name others as a comma list")
     if n <= len(PAPER_SEEDS):
         return PAPER_SEEDS[:n]
     import numpy as np
 
     out: list[int] = []
+    seen = set(TUNING_SEEDS)
     rng = np.random.RandomState(0)
     while len(out) < n:
         s = int(math.floor(1e4 * rng.rand()))
-        if s not in out and s not in TUNING_SEEDS:
+        if s not in seen:
             out.append(s)
+            seen.add(s)
     return tuple(out)
 
 
@@ -56,18 +69,72 @@ def lqr_seeds(n: int) -> tuple[int, ...]:
     """The first ``n`` LQR evaluation seeds: the authors' ten, then the same stream onward."""
     if not isinstance(n, int) or isinstance(n, bool) or n < 1:
         raise ConfigError("seeds", n, "must be a positive integer count of seeds")
+    if n > MAX_LQR_SEEDS:
+        raise ConfigError("seeds", n, f"at most {MAX_LQR_SEEDS} LQR evaluation seeds; name "
+                          "others as a comma list")
     if n <= len(LQR_SEEDS):
         return LQR_SEEDS[:n]
     import numpy as np
 
     drawn = np.random.RandomState(1000).randint(1, int(1e8), 4 * n)
     out: list[int] = []
+    seen = set(LQR_TUNING_SEEDS)
     for s in drawn:
-        if int(s) not in out and int(s) not in LQR_TUNING_SEEDS:
+        if int(s) not in seen:
             out.append(int(s))
+            seen.add(int(s))
         if len(out) == n:
             break
     return tuple(out)
+
+
+MAX_LQR_SEEDS = 100_000  # 4 n draws from 1e8 values always hold n distinct ones
+
+
+def check_seeds(seeds) -> None:
+    """Every seed an integer in 0 .. 2^63 - 1, and distinct."""
+    for s in seeds:
+        if not isinstance(s, int) or isinstance(s, bool) or not 0 <= s <= MAX_SEED:
+            raise ConfigError("seeds", s, "each seed must be an integer in 0 .. 2^63 - 1")
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError("seeds", list(seeds), "seeds must be distinct")
+
+
+def check_budget(budget) -> None:
+    _positive("budget", budget, integer=True)
+    if budget > MAX_BUDGET:
+        raise ConfigError("budget", budget, f"at most {MAX_BUDGET:.0e} samples (int64 sample "
+                          "counters)")
+
+
+def physical_memory() -> int:
+    """Bytes of memory on this machine."""
+    import os
+
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return 2**40
+
+
+def check_memory(per_seed: float, once: float, n_seeds: int, size_setting: str,
+                 size: Any) -> None:
+    """Refuse, before any work, a run whose arrays cannot fit in this machine's memory.
+
+    ``per_seed`` bytes grow with the seeds (they are vmapped together), ``once`` do not;
+    an estimate of the largest arrays, not a bound."""
+    have = physical_memory()
+    need = per_seed * n_seeds + once
+    if need <= have:
+        return
+    gib = 2**30
+    if per_seed + once > have:
+        raise ConfigError(size_setting, size, f"needs about {need / gib:,.1f} GiB of memory "
+                          f"even for one seed; this machine has {have / gib:,.1f} GiB")
+    fit = int((have - once) // per_seed)
+    raise ConfigError("seeds", n_seeds, f"{n_seeds} seeds need about {need / gib:,.1f} GiB of "
+                      f"memory (they run together); this machine has {have / gib:,.1f} GiB: "
+                      f"at most about {fit} seeds at this size")
 
 
 # --------------------------------------------------------------------------------------
@@ -337,8 +404,7 @@ def validate_run_parts(methods: dict, seeds, protocol) -> None:
     the protocol valid."""
     if not methods:
         raise ConfigError("methods", "", "name at least one method")
-    if len(set(seeds)) != len(seeds):
-        raise ConfigError("seeds", list(seeds), "seeds must be distinct")
+    check_seeds(seeds)
     protocol.validate()
     for name, hp in methods.items():
         hp.validate(name)
@@ -426,7 +492,7 @@ class RunConfig:
 
     def validate(self) -> None:
         _positive("dim", self.dim, integer=True)
-        _positive("budget", self.budget, integer=True)
+        check_budget(self.budget)
         _choice("grid", self.grid, GRID_KINDS)
         _positive("grid_points", self.grid_points, integer=True)
         if self.grid_points < 2:
@@ -436,6 +502,30 @@ class RunConfig:
         _choice("dtype", self.dtype, ("float64", "float32"))
         _choice("rng", self.rng, ("philox", "threefry"))
         validate_run_parts(self.methods, self.seeds, self.protocol)
+        self.check_memory()
+
+    def check_memory(self) -> None:
+        """Refuse sizes whose largest arrays (estimated) cannot fit in memory."""
+        item = 4 if self.dtype == "float32" else 8
+        hps = list(self.methods.values())
+        batch = max([getattr(h, "batch_size", 1) for h in hps] + [1])
+        dirs = max([getattr(h, "num_directions", 0) for h in hps] + [0])
+        if self.experiment == "mnist":
+            from .problems.mnist import N_PARAMS
+
+            test = max(getattr(self.protocol, "test_draws", 0), 10_000)
+            # evaluation activations (conv1: 10 x 24 x 24 per image) and 2N perturbations
+            per_seed = test * 5760 * 4 * 2 + 2 * dirs * N_PARAMS * 4 + batch * 5760 * 4 * 3
+            check_memory(per_seed, 0, len(self.seeds), "seeds", len(self.seeds))
+            return
+        d = self.dim + 1
+        test = getattr(self.protocol, "test_size", 0) \
+            if getattr(self.protocol, "test_set", "") == "heldout" else 0
+        # per seed: the Cholesky factor in float64 and float32, a held-out set, the
+        # contexts of a batch and ARS's perturbed parameters; once: the covariance's
+        # eigendecomposition (about six d x d float64 arrays)
+        per_seed = d * d * 12 + test * d * item + 3 * batch * d * 8 + 2 * dirs * d * item
+        check_memory(per_seed, 6 * d * d * 8, len(self.seeds), "dim", self.dim)
 
     def method_config(self, method: str) -> dict[str, Any]:
         """Everything that determines one method's curves (hashed into run ids).
@@ -470,13 +560,146 @@ def config_hash(cfg: dict[str, Any]) -> str:
 # Presets and overrides
 
 
-def load_preset(name: str) -> dict[str, Any]:
-    """Read a shipped preset (``presets/NAME.toml``) or a TOML file path."""
+def load_preset(name: str, setting: str = "preset") -> dict[str, Any]:
+    """Read a shipped preset (``presets/NAME.toml``) or a TOML file path.
+
+    A file that is missing, a folder, unreadable or not TOML is a one-line ConfigError."""
     if name.endswith(".toml"):
-        with open(name, "rb") as fh:
-            return tomllib.load(fh)
-    text = resources.files("actionspace.presets").joinpath(f"{name}.toml").read_text()
-    return tomllib.loads(text)
+        path = Path(name)
+        if not path.exists():
+            raise ConfigError(setting, name, "no such file")
+        if path.is_dir():
+            raise ConfigError(setting, name, "is a folder; name a .toml file")
+        try:
+            text = path.read_bytes().decode()
+        except OSError as err:
+            raise ConfigError(setting, name, f"cannot read it ({err.strerror})") from None
+        except UnicodeDecodeError:
+            raise ConfigError(setting, name, "not a text file (TOML is UTF-8)") from None
+    else:
+        res = resources.files("actionspace.presets").joinpath(f"{name}.toml")
+        if not res.is_file():
+            shipped = sorted(p.name[:-5] for p in resources.files("actionspace.presets")
+                             .iterdir() if p.name.endswith(".toml"))
+            raise ConfigError(setting, name, "no such shipped preset (allowed: "
+                              + ", ".join(shipped) + ", or a FILE.toml)")
+        text = res.read_text()
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(setting, name, f"not valid TOML ({err})") from None
+
+
+# what a run preset may hold: experiment -> top-level table -> allowed keys (None: any)
+_EXPERIMENT_KEYS = {
+    "linreg": {"budget", "grid", "grid_points", "seeds"},
+    "mnist": {"budget", "grid", "grid_points", "seeds"},
+    "lqr": {"dim", "action_dim", "horizons", "budget", "seeds", "methods", "curve_horizon"},
+}
+_FIGURE_KEYS = {"methods", "xscale", "grid"}
+_TUNING_KEYS = {"seeds", "grid", "criterion", "threshold", "protocol", "tuning_samples",
+                "command", "methods", "dim", "horizon"}
+
+
+def _method_classes(experiment: str) -> dict[str, type]:
+    """Preset table name -> hyperparameter class: every method and every shared table."""
+    if experiment == "lqr":
+        from .lqr.learners import LQR_METHODS
+
+        out = {name: cls for name, (cls, _, _, _) in LQR_METHODS.items()}
+        out.update({key: cls for cls, key, _, _ in LQR_METHODS.values()})
+        return out
+    from .methods import METHODS
+
+    out = {name: spec.params_cls for name, spec in METHODS.items()}
+    out.update({spec.preset_key: spec.params_cls for spec in METHODS.values()})
+    return out
+
+
+def load_run_preset(name: str, experiment: str, protocol_cls: type) -> dict[str, Any]:
+    """A run preset (shipped or a file), checked whole before any work: unknown tables or
+    keys and mistyped values are refused like unknown ``--set`` keys, not ignored."""
+    p = load_preset(name)
+    where = "preset" if not name.endswith(".toml") else f"preset {name}"
+
+    def bad(table: str, value: Any, allowed: str):
+        raise ConfigError(f"{where} [{table}]", value, allowed)
+
+    def table_of(value: Any, table: str) -> dict:
+        if not isinstance(value, dict):
+            bad(table, value, "must be a table")
+        return value
+
+    def methods_table(tables: Any, prefix: str) -> None:
+        classes = _method_classes(experiment)
+        for m, values in table_of(tables, prefix).items():
+            if m not in classes:
+                bad(f"{prefix}.{m}", m, "unknown method table; allowed: "
+                    + ", ".join(sorted(classes)))
+            replace_fields(classes[m](), table_of(values, f"{prefix}.{m}"),
+                           f"{where} [{prefix}.{m}]")
+
+    def keys(table: str, values: Any, allowed: set[str]) -> None:
+        for k in table_of(values, table):
+            if k not in allowed:
+                bad(table, k, "unknown key; allowed: " + ", ".join(sorted(allowed)))
+
+    dims = [k for k in p if k.startswith("d") and k[1:].isdigit()]
+    allowed = {"experiment", "protocol", "protocol_overrides", "tuning", "figure"}
+    allowed |= set(dims) if experiment == "linreg" else {"methods"}
+    for k in p:
+        if k not in allowed:
+            bad(k, k, "unknown table; allowed: " + ", ".join(
+                sorted(allowed - set(dims)) + (["dN (e.g. d100)"] if experiment == "linreg"
+                                               else [])))
+    if "protocol" not in p:
+        bad("protocol", None, "the preset has no [protocol.faithful] / [protocol.corrected] "
+                              "tables")
+    for pname, values in table_of(p["protocol"], "protocol").items():
+        if pname not in ("faithful", "corrected"):
+            bad(f"protocol.{pname}", pname, "unknown protocol; allowed: faithful, corrected")
+        replace_fields(protocol_cls(), table_of(values, f"protocol.{pname}"),
+                       f"{where} [protocol.{pname}]")
+    keys("experiment", p.get("experiment", {}), _EXPERIMENT_KEYS[experiment])
+    keys("tuning", p.get("tuning", {}), _TUNING_KEYS)
+    if experiment == "linreg":
+        if not dims:
+            bad("d100", None, "the preset has no [dN.METHOD] tables (e.g. [d100.sgd])")
+        for d in dims:
+            methods_table(p[d], d)
+        for d, values in table_of(p.get("figure", {}), "figure").items():
+            if d not in dims:
+                bad(f"figure.{d}", d, "a figure for a d with no [dN] tables; have: "
+                    + ", ".join(dims))
+            keys(f"figure.{d}", values, _FIGURE_KEYS)
+    else:
+        if "methods" not in p:
+            bad("methods", None, "the preset has no [methods.METHOD] tables")
+        methods_table(p["methods"], "methods")
+        keys("figure", p.get("figure", {}), _FIGURE_KEYS)
+    for pname, tables in table_of(p.get("protocol_overrides", {}),
+                                  "protocol_overrides").items():
+        if pname not in ("faithful", "corrected"):
+            bad(f"protocol_overrides.{pname}", pname,
+                "unknown protocol; allowed: faithful, corrected")
+        if experiment == "linreg":
+            for d, t in table_of(tables, f"protocol_overrides.{pname}").items():
+                if d not in dims:
+                    bad(f"protocol_overrides.{pname}.{d}", d, "no [dN] tables for this d; "
+                        "have: " + ", ".join(dims))
+                methods_table(t, f"protocol_overrides.{pname}.{d}")
+        else:
+            methods_table(tables, f"protocol_overrides.{pname}")
+    return p
+
+
+def require_protocol(p: dict[str, Any], protocol: str, name: str) -> dict[str, Any]:
+    """The preset's table for ``protocol``, or a one-line error."""
+    tables = p.get("protocol", {})
+    if protocol not in tables:
+        raise ConfigError("protocol", protocol, f"preset {name} has no [protocol.{protocol}] "
+                          "table; it has: " + (", ".join(tables) or "none"))
+    return tables[protocol]
 
 
 def parse_value(text: str) -> Any:
@@ -504,23 +727,56 @@ def parse_sets(items: list[str]) -> list[tuple[str, str, Any]]:
     return out
 
 
-def _coerce(setting: str, cls_field: dataclasses.Field, value: Any) -> Any:
-    """Accept ints for float fields (``lr=1``); reject everything else mismatched later."""
-    ftype = str(cls_field.type)
-    if ftype == "float" and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
-    if ftype == "int" and isinstance(value, float) and value.is_integer():
-        return int(value)
-    return value
+_TYPE_WORDS = {"int": "an integer", "float": "a number", "str": "a string",
+               "bool": "true or false", "None": "none"}
+
+
+def coerce(setting: str, ftype: str, value: Any) -> Any:
+    """``value`` as a field of type ``ftype`` (its annotation: ``int``, ``float``, ``str``,
+    ``bool``, unions with ``None``), or a ConfigError that names the setting.
+
+    The one typed path of every setting (presets, ``--set``, the API): an int is a
+    float (``lr=1``), a float with no fraction an int (``budget=1e5``); nothing else is
+    converted: ``1.5`` is no integer, ``true`` no number, ``abc`` no integer."""
+    kinds = [k.strip() for k in ftype.split("|")]
+    if any(k not in _TYPE_WORDS for k in kinds):
+        return value  # a structured field (dicts, tuples, Any): checked by its validate()
+    if value is None:
+        if "None" in kinds:
+            return None
+    elif isinstance(value, bool):
+        if "bool" in kinds:
+            return value
+    elif isinstance(value, int):
+        if "int" in kinds:
+            return value
+        if "float" in kinds:
+            return float(value)
+    elif isinstance(value, float):
+        if "float" in kinds:
+            return value
+        if "int" in kinds and math.isfinite(value) and value.is_integer():
+            return int(value)
+    elif isinstance(value, str) and "str" in kinds:
+        return value
+    want = " or ".join(_TYPE_WORDS[k] for k in kinds)
+    raise ConfigError(setting, value, f"must be {want}")
 
 
 def replace_fields(obj: Any, updates: dict[str, Any], section: str) -> Any:
-    """``dataclasses.replace`` with unknown keys reported as a ConfigError."""
+    """``dataclasses.replace`` with unknown keys and mistyped values reported as a
+    ConfigError."""
     known = {f.name: f for f in fields(obj)}
     clean = {}
     for key, value in updates.items():
         if key not in known:
             raise ConfigError(f"{section}.{key}", value,
                               "unknown key; allowed: " + ", ".join(sorted(known)))
-        clean[key] = _coerce(f"{section}.{key}", known[key], value)
+        clean[key] = coerce(f"{section}.{key}", str(known[key].type), value)
     return dataclasses.replace(obj, **clean)
+
+
+def coerce_top(cls: type, updates: dict[str, Any], section: str = "run") -> dict[str, Any]:
+    """``run.KEY`` overrides typed by the fields of the config class ``cls``."""
+    known = {f.name: f for f in fields(cls)}
+    return {k: coerce(f"{section}.{k}", str(known[k].type), v) for k, v in updates.items()}

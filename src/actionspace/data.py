@@ -130,8 +130,11 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def read_idx(path: str | Path, name: str | None = None) -> np.ndarray:
-    """Read one IDX file (``.gz`` or raw), checking its header against ``name``'s spec."""
+def read_idx(path: str | Path, name: str | None = None, official: bool = False) -> np.ndarray:
+    """Read one IDX file (``.gz`` or raw), checking its header against ``name``'s spec.
+
+    ``official``: the (decompressed) contents must have the official SHA-256 whatever
+    the header declares (a download, a rebuilt file)."""
     path = Path(path)
     base = name or path.name.removesuffix(".gz")
     spec = IDX_FILES.get(base)
@@ -166,7 +169,15 @@ def read_idx(path: str | Path, name: str | None = None) -> np.ndarray:
         what = "truncated" if got < expected else "has trailing bytes"
         raise DataError(path, f"{what}: header declares {dims} = {expected:,} bytes of data, "
                               f"file holds {got:,}")
-    if spec is not None and dims[0] == spec[2]:
+    if official:
+        digest = hashlib.sha256(raw).hexdigest()
+        if spec is None:
+            raise DataError(path, f"{base} is not one of the official MNIST files")
+        if digest != spec[4]:
+            raise DataError(path, f"SHA-256 of its contents is {digest}, not the official "
+                                  f"{spec[4]} ({dims[0]:,} items, the official file has "
+                                  f"{spec[2]:,}): not the official {base}")
+    elif spec is not None and dims[0] == spec[2]:
         digest = _sha256(path)
         official = spec[3] if compressed else spec[4]
         if digest != official:
@@ -240,8 +251,8 @@ def download(directory: str | Path, base_url: str = MIRROR, timeout: float = 60.
              log=None) -> list[Path]:
     """Fetch the four gzipped IDX files into ``directory`` and check them.
 
-    Files already present and valid are kept.  A download goes to a temporary name
-    and is renamed only after it passed :func:`read_idx`'s checks.
+    Files already present with the official contents are kept.  A download goes to a
+    temporary name and is renamed only after its contents matched the official SHA-256.
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
@@ -250,7 +261,7 @@ def download(directory: str | Path, base_url: str = MIRROR, timeout: float = 60.
         target = directory / f"{name}.gz"
         if target.is_file():
             try:
-                read_idx(target, name)
+                read_idx(target, name, official=True)
                 out.append(target)
                 if log:
                     log(f"{target}: present and valid")
@@ -268,7 +279,7 @@ def download(directory: str | Path, base_url: str = MIRROR, timeout: float = 60.
             part.unlink(missing_ok=True)
             raise ConfigError("download", url, f"failed: {err}") from None
         try:
-            read_idx(part, name)
+            read_idx(part, name, official=True)
         except DataError:
             part.unlink(missing_ok=True)
             raise

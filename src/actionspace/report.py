@@ -22,7 +22,7 @@ from .config import load_preset
 from .plots import LABELS, band_stats, plot_curves
 from .stats import diff_ci
 from .stats import summary as stat_summary
-from .store import Store, atomic_write_text
+from .store import Store, atomic_write_text, check_out_dir
 
 # (seeds, budget) per d.  Quick: minutes on 2 cores.  Paper: PROTOCOL 0.1 budgets.
 QUICK = {10: (3, 100_000), 100: (3, 100_000), 1000: (3, 100_000)}
@@ -178,7 +178,7 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
     check_executor(executor, workers, ray_address)
     _check_protocol_choice(protocol)
     ex = {"executor": executor, "workers": workers, "ray_address": ray_address}
-    out = Path(out)
+    out = check_out_dir(out)
     t0 = time.time()
     started = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
     sizes = sizes or (QUICK if quick else PAPER)

@@ -10,13 +10,22 @@ Layout under the output directory::
 A run file holds the full resolved config, the curve, its status (``finished`` or
 ``diverged`` with the sample count) and provenance.  ``curves.csv`` is rebuilt from
 the run files, so it never disagrees with them.
+
+A run file counts as finished only if it parses and validates (its keys, its lengths,
+and the config hash it is filed under); a checkpoint is used only if it validates
+against its run.  Anything else is named on stderr, moved to ``damaged/`` (same
+relative path) and recomputed: a damaged store never locks its user out and is never
+silently used.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -26,10 +35,20 @@ import pandas as pd
 CURVE_COLUMNS = ["experiment", "protocol", "method", "seed", "samples", "metric", "value"]
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write to a temporary file beside ``path``, then rename: a reader sees the old file or
+    the new one, never a part.  The file gets the mode a plain ``open`` would (0666 less
+    the umask), not mkstemp's 0600."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -45,16 +64,92 @@ def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode())
 
 
+RUN_KEYS = {"experiment": str, "experiment_id": str, "protocol": str, "method": str,
+            "seed": int, "config_hash": str, "config": dict, "status": str, "metric": str,
+            "samples": list, "values": list, "samples_used": (list, int)}
+RUN_STATUSES = ("finished", "diverged", "reached", "censored")
+
+
+def run_problem(record: Any, path: Path | None = None) -> str | None:
+    """Why ``record`` is not a valid finished run (filed at ``path``), or None if it is."""
+    from .config import config_hash
+
+    if not isinstance(record, dict):
+        return "not a JSON object"
+    for key, kind in RUN_KEYS.items():
+        if key not in record:
+            return f"no '{key}'"
+        if not isinstance(record[key], kind) or isinstance(record[key], bool):
+            return f"'{key}' has the wrong type"
+    if record["status"] not in RUN_STATUSES:
+        return f"unknown status {record['status']!r}"
+    n = len(record["samples"])
+    if n == 0 or len(record["values"]) != n:
+        return f"{len(record['values'])} values for {n} evaluation points"
+    used = record["samples_used"]
+    if isinstance(used, list) and len(used) != n:
+        return f"{len(used)} sample counts for {n} evaluation points"
+    if not all(v is None or isinstance(v, (int, float)) for v in record["values"]):
+        return "a value that is not a number"
+    if config_hash(record["config"]) != record["config_hash"]:
+        return "its config does not hash to its config_hash"
+    if path is not None and path.name != f"seed{record['seed']}-{record['config_hash']}.json":
+        return f"filed as {path.name}, but it is seed {record['seed']}, config " \
+               f"{record['config_hash']}"
+    if path is not None and path.parent.name != record["method"]:
+        return f"filed under {path.parent.name}, but it is method {record['method']}"
+    return None
+
+
+def warn(message: str) -> None:
+    print(f"actionspace: warning: {message}", file=sys.stderr, flush=True)
+
+
 class Store:
     def __init__(self, root: str | os.PathLike):
         self.root = Path(root)
+
+    def set_aside(self, path: Path, why: str) -> Path:
+        """Move a damaged file to ``damaged/`` (its path relative to the root kept) and say so
+        on stderr; it will be recomputed."""
+        try:
+            rel = path.relative_to(self.root)
+        except ValueError:
+            rel = Path(path.name)
+        dest = self.root / "damaged" / rel
+        if dest.exists():
+            dest = dest.with_name(f"{dest.name}.{time.time_ns()}")
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        with contextlib.suppress(FileNotFoundError):  # another process moved it first
+            os.replace(path, dest)
+        warn(f"{path}: {why}; moved to {dest} and recomputed")
+        return dest
+
+    def _read_valid(self, path: Path) -> dict[str, Any] | None:
+        """The run in ``path`` if it is valid; else it is set aside and None returned."""
+        try:
+            with open(path, "rb") as fh:
+                record = json.loads(fh.read().decode())
+        except FileNotFoundError:
+            return None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            self.set_aside(path, f"damaged run file ({type(err).__name__}: "
+                                 f"{str(err).splitlines()[0][:80]})")
+            return None
+        why = run_problem(record, path)
+        if why is not None:
+            self.set_aside(path, f"invalid run file ({why})")
+            return None
+        return record
 
     # finished runs -------------------------------------------------------------------------
     def run_path(self, experiment: str, protocol: str, method: str, seed: int, chash: str) -> Path:
         return self.root / "runs" / experiment / protocol / method / f"seed{seed}-{chash}.json"
 
     def has_run(self, *key) -> bool:
-        return self.run_path(*key).exists()
+        """A valid finished run is filed under ``key`` (a damaged one is set aside)."""
+        path = self.run_path(*key)
+        return path.exists() and self._read_valid(path) is not None
 
     def write_run(self, record: dict[str, Any]) -> Path:
         path = self.run_path(record["experiment_id"], record["protocol"], record["method"],
@@ -68,9 +163,26 @@ class Store:
             return []
         out = []
         for p in sorted(base.rglob("seed*.json")):
-            with open(p) as fh:
-                out.append(json.load(fh))
+            record = self._read_valid(p)
+            if record is not None:
+                out.append(record)
         return out
+
+    # locks: one process computes a run, a second one on the same folder waits ---------
+    def lock(self, name: str, wait: bool) -> int | None:
+        """An exclusive lock ``.locks/NAME.lock`` (``fcntl.flock``: released when the holder
+        closes it or dies); None if another process holds it and ``wait`` is False."""
+        import fcntl
+
+        path = self.root / ".locks" / f"{name}.lock"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            os.close(fd)
+            return None
+        return fd
 
     # partial (resumable) state ---------------------------------------------------------
     def partial_path(self, batch_id: str) -> Path:
@@ -88,19 +200,38 @@ class Store:
                  n_outputs=np.int64(len(outputs)), **arrays)
         atomic_write_bytes(self.partial_path(batch_id), buf.getvalue())
 
-    def load_partial(self, batch_id: str):
+    def load_partial(self, batch_id: str, check: Any = None):
+        """The checkpoint ``(next_chunk, leaves, outputs)`` of a batch, or None.
+
+        ``check(next_chunk, leaves, outputs)`` returns why the checkpoint does not fit its
+        run (or None); a checkpoint that does not load or does not fit is set aside."""
         path = self.partial_path(batch_id)
         if not path.exists():
             return None
-        with np.load(path) as z:
-            leaves = [z[f"leaf{i}"] for i in range(int(z["n_leaves"]))]
-            outputs = [(z[f"metric{i}"], z[f"samples{i}"]) for i in range(int(z["n_outputs"]))]
-            return int(z["next_chunk"]), leaves, outputs
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                leaves = [z[f"leaf{i}"] for i in range(int(z["n_leaves"]))]
+                outputs = [(z[f"metric{i}"], z[f"samples{i}"])
+                           for i in range(int(z["n_outputs"]))]
+                part = int(z["next_chunk"]), leaves, outputs
+        except FileNotFoundError:
+            return None
+        except Exception as err:  # zip, npy, key and value errors of a damaged file
+            self.set_aside(path, f"damaged checkpoint ({type(err).__name__}: "
+                                 f"{str(err).splitlines()[0][:80] if str(err) else ''})")
+            return None
+        why = check(*part) if check is not None else None
+        if why is not None:
+            self.set_aside(path, f"checkpoint does not fit its run ({why})")
+            return None
+        return part
 
     def drop_partial(self, batch_id: str) -> None:
         path = self.partial_path(batch_id)
         if path.exists():
             path.unlink()
+        with contextlib.suppress(OSError):  # leave no empty partial/ behind
+            path.parent.rmdir()
 
     # tidy tables -------------------------------------------------------------------------
     def curves(self) -> pd.DataFrame:
@@ -148,3 +279,28 @@ def _json_default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
     raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+def check_out_dir(path: str | os.PathLike, setting: str = "out") -> Path:
+    """``path`` is, or can be made, a folder this process can write: checked before any work
+    (a file, a path under a file or a read-only folder is refused in one line)."""
+    from .config import ConfigError
+
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ConfigError(setting, str(path), "is a file, not a folder: name a folder")
+    probe = p
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise ConfigError(setting, str(path), f"{probe} is a file: the folder cannot be made "
+                                              "under it")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=p, prefix=".write-check.", suffix=".tmp")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as err:
+        raise ConfigError(setting, str(path), f"cannot write there ({err.strerror or err})") \
+            from None
+    return p

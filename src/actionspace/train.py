@@ -3,9 +3,11 @@
 One seed's run is ``lax.scan`` over the segments between evaluation points, each a
 ``lax.fori_loop`` of updates; a run of many seeds is that function under ``jax.vmap``.
 Randomness: every seed has its own key; update ``i`` uses ``fold_in(alg_key, i)`` and
-evaluation ``j`` uses ``fold_in(eval_key, j)``, so no number depends on how runs are
-batched or chunked.  The host drives the scan in chunks of evaluation points, which
-gives a progress display and a checkpoint after each chunk (resume is exact).
+evaluation ``j`` uses ``fold_in(eval_key, j)``, so no random draw depends on how runs are
+batched or chunked.  Chunking never changes a number; the batch of seeds can change the
+last bits (XLA vectorises a batch of 1 and of 10 differently): equal to round-off.
+The host drives the scan in chunks of evaluation points, which gives a progress display
+and a checkpoint after each chunk (resume is exact).
 
 Divergence: after each segment, a non-finite metric or parameter, or a cost above
 ``divergence_factor`` times the initial cost, marks the seed diverged at its sample
@@ -197,6 +199,9 @@ class Runner:
         return carry, outs
 
     # many seeds, driven in chunks ---------------------------------------------------------
+    def n_chunks(self, n_grid: int) -> int:
+        return -(-n_grid // self.chunk)
+
     def schedule(self, grid: np.ndarray, per_update: int) -> np.ndarray:
         """Updates to run before each evaluation point: all that fit in its budget."""
         cumulative = grid // per_update
@@ -218,7 +223,7 @@ class Runner:
         self._hpv = {} if points is None else {k: jnp.asarray(v) for k, v in points.items()}
         seg = self.schedule(grid, per_update)
         n_grid = len(grid)
-        n_chunks = -(-n_grid // self.chunk)
+        n_chunks = self.n_chunks(n_grid)
         pad = n_chunks * self.chunk - n_grid
         seg = np.concatenate([seg, np.zeros(pad, np.int64)])
         index = np.arange(len(seg), dtype=np.int64)
@@ -237,6 +242,8 @@ class Runner:
                 on_chunk(c + 1, n_chunks)
         metric = np.concatenate([m for m, _ in outputs], axis=-1)[..., :n_grid]
         samples = np.concatenate([s for _, s in outputs], axis=-1)[..., :n_grid]
+        if metric.shape[-1] != n_grid:  # never store a run with fewer points than its grid
+            raise RuntimeError(f"{metric.shape[-1]} of {n_grid} evaluation points computed")
         return metric, samples, carry
 
 

@@ -47,10 +47,11 @@ from .config import (
     ConfigError,
     config_hash,
     load_preset,
+    parse_sets,
     replace_fields,
     with_values,
 )
-from .store import atomic_write_text
+from .store import atomic_write_text, check_out_dir
 from .sweep import Job, check_executor, execute
 
 TUNE_EXPERIMENTS = ("linreg", "mnist", "lqr")
@@ -359,6 +360,13 @@ def _plans(experiment, dim, horizon, methods, grid, seeds, threshold, protocol, 
         def pkey(m):
             return METHODS[m].preset_key
     grids = load_grid(grid, experiment, list(cfg.methods), pkey)
+    for section, key, value in parse_sets([s for s in sets if not isinstance(s, tuple)]) + [
+            s for s in sets if isinstance(s, tuple)]:
+        if section in grids and key in grids[section]:
+            raise ConfigError(f"--set {section}.{key}", value,
+                              f"{key} is searched by this grid ({grids[section][key]}): a "
+                              "--set would replace the paper's point, which the table "
+                              "compares against; change the grid instead (--grid FILE.toml)")
     plans = []
     for m, paper in cfg.methods.items():
         points, skipped = expand(m, paper, grids[m])
@@ -450,7 +458,7 @@ def tune(experiment: str, out: str | Path, *, dim: int | None = None, horizon: i
     seeds = _resolve_seeds(experiment, tuning_seeds)
     plans = _plans(experiment, dim, horizon, methods, grid, seeds, threshold, protocol, sets,
                    preset)
-    out = Path(out)
+    out = check_out_dir(out)
     jobs_dir = out / "jobs"
     all_jobs, plan_of = [], {}
     for plan in plans:

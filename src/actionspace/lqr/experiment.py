@@ -38,14 +38,19 @@ from ..config import (
     LQRProtocol,
     _choice,
     _positive,
+    check_budget,
+    check_memory,
+    coerce,
+    coerce_top,
     config_hash,
-    load_preset,
+    load_run_preset,
     lqr_seeds,
     parse_sets,
     replace_fields,
+    require_protocol,
     validate_run_parts,
 )
-from ..store import Store, atomic_write_text
+from ..store import Store, atomic_write_text, check_out_dir
 from .learners import LQR_METHODS, build_learner
 from .system import make_system, optimal_costs, policy_cost, spectral_radius
 
@@ -75,7 +80,7 @@ class LQRConfig:
     def validate(self) -> None:
         _positive("dim", self.dim, integer=True)
         _positive("action_dim", self.action_dim, integer=True)
-        _positive("budget", self.budget, integer=True)
+        check_budget(self.budget)
         if not self.horizons:
             raise ConfigError("horizons", "", "name at least one horizon")
         for h in self.horizons:
@@ -86,6 +91,14 @@ class LQRConfig:
             _positive("divergence_factor", self.divergence_factor)
         _choice("rng", self.rng, ("philox", "threefry"))
         validate_run_parts(self.methods, self.seeds, self.protocol)
+        d, m, h = self.dim, self.action_dim, max(self.horizons)
+        trajectories = max([getattr(hp, "trajectories", 1) for hp in self.methods.values()]
+                           + [getattr(hp, "num_directions", 1) * 2
+                              for hp in self.methods.values()])
+        # per seed: the system's d x d matrices (A, its eigenvectors, Riccati's P and the
+        # covariance of J(K)), and one update's rollouts (states and actions, H steps)
+        check_memory(8 * (6 * d * d + 2 * d * m + trajectories * h * (d + 2 * m)), 0,
+                     len(self.seeds), "dim", self.dim)
         for name, hp in self.methods.items():
             learner = build_learner(name, hp, self.protocol)
             for h in self.horizons:
@@ -114,7 +127,7 @@ def _int_list(name: str, value) -> tuple[int, ...]:
             value = [int(v) for v in value.split(",") if v.strip()]
         except ValueError:
             raise ConfigError(name, value, "expected a comma list of integers") from None
-    return tuple(int(v) for v in value)
+    return tuple(coerce(name, "int", v) for v in value)
 
 
 def lqr_config(horizons: Sequence[int] | str | None = None, dim: int | None = None,
@@ -125,7 +138,7 @@ def lqr_config(horizons: Sequence[int] | str | None = None, dim: int | None = No
     """Resolve the LQR preset (plus ``--set`` overrides) into a validated LQRConfig."""
     if protocol not in ("faithful", "corrected"):
         raise ConfigError("protocol", protocol, "allowed: faithful, corrected")
-    p = load_preset(preset)
+    p = load_run_preset(preset, "lqr", LQRProtocol)
     exp = p.get("experiment", {})
     if methods is None:
         methods = list(exp.get("methods", ["ars_v1t", "reinforce", "exact"]))
@@ -145,7 +158,7 @@ def lqr_config(horizons: Sequence[int] | str | None = None, dim: int | None = No
         values = dict(p.get("methods", {}).get(key, {}))
         values.update(p.get("methods", {}).get(m, {}) if m != key else {})  # tuned tables
         hps[m] = replace_fields(cls(), values, m)
-    proto = replace_fields(LQRProtocol(), p["protocol"][protocol], "protocol")
+    proto = replace_fields(LQRProtocol(), require_protocol(p, protocol, preset), "protocol")
     top: dict[str, Any] = {}
     for section, key, value in parse_sets(list(sets)):
         if section == "protocol":
@@ -173,14 +186,18 @@ def lqr_config(horizons: Sequence[int] | str | None = None, dim: int | None = No
 
     check_tuning_seeds(seed_list, p.get("tuning"))
     hs = _int_list("horizons", horizons if horizons is not None else exp.get("horizons"))
-    curve_h = int(top.pop("curve_horizon", exp.get("curve_horizon", 40)))
+    top = coerce_top(LQRConfig, top)
+    curve_h = top.pop("curve_horizon", coerce("curve_horizon", "int",
+                                              exp.get("curve_horizon", 40)))
     if curve_h not in hs:
         curve_h = hs[0] if hs else curve_h
     cfg = LQRConfig(
-        dim=int(dim if dim is not None else exp.get("dim", 100)),
-        action_dim=int(action_dim if action_dim is not None else exp.get("action_dim", 1)),
+        dim=coerce("dim", "int", dim if dim is not None else exp.get("dim", 100)),
+        action_dim=coerce("action_dim", "int",
+                          action_dim if action_dim is not None else exp.get("action_dim", 1)),
         horizons=hs, protocol_name=protocol, protocol=proto, methods=hps, seeds=seed_list,
-        budget=int(budget if budget is not None else exp.get("budget", 100_000)),
+        budget=coerce("budget", "int",
+                      budget if budget is not None else exp.get("budget", 100_000)),
         curve_horizon=curve_h, **top)
     cfg.validate()
     return cfg
@@ -311,8 +328,9 @@ def run_lqr(cfg: LQRConfig, out: str | Path,
 
     cfg.validate()
     check_executor(executor, workers, ray_address)
+    out = check_out_dir(out)
     with rng.use(cfg.rng):
-        return _run_lqr(cfg, Path(out), log or (lambda s: None), executor, workers,
+        return _run_lqr(cfg, out, log or (lambda s: None), executor, workers,
                         ray_address)
 
 

@@ -22,7 +22,7 @@ import pandas as pd
 
 from ..api import linreg_config, run_config
 from ..config import ConfigError
-from ..store import Store, atomic_write_text
+from ..store import Store, atomic_write_text, check_out_dir
 from .fit import slope
 
 DIMS = (10, 30, 100, 300, 1000)
@@ -105,7 +105,7 @@ def run_dims(out: str | Path, dims: Sequence[int] = DIMS, methods: Sequence[str]
         raise ConfigError("fraction", fraction, "must be in (0, 1)")
     if not dims or any(not isinstance(d, int) or d < 1 for d in dims):
         raise ConfigError("dims", list(dims), "positive integers")
-    out = Path(out)
+    out = check_out_dir(out)
     say = log or (lambda s: None)
     cfgs = [linreg_config(d, list(methods), seeds, budget, protocol, grid="log",
                           grid_points=100) for d in dims]  # all validated before any work

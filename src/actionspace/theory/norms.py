@@ -37,7 +37,7 @@ from jax import lax
 
 from .. import rng
 from ..config import ConfigError
-from ..store import atomic_write_text
+from ..store import atomic_write_text, check_out_dir
 
 GRID = (5, 10, 20, 50, 100, 200, 500)
 
@@ -154,7 +154,7 @@ def run_norms(cfg: NormsConfig, out: str | Path,
               log: Callable[[str], None] | None = None) -> pd.DataFrame:
     cfg.validate()
     say = log or (lambda s: None)
-    out = Path(out)
+    out = check_out_dir(out)
     h_max = max(cfg.horizons)
     rows = []
     t0 = time.time()

@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 
 from ..config import ConfigError, evaluation_seeds
-from ..store import atomic_write_text
+from ..store import atomic_write_text, check_out_dir
 from .fit import bootstrap_slope, first_crossing
 from .online import LEARNERS, THEORY, StreamParams, best_in_ball, bound, make_stream, run_all
 
@@ -79,7 +79,7 @@ def run_regret(cfg: RegretConfig, out: str | Path,
     """Run every d; write curves.csv, summary.csv, the figures; return the summary."""
     cfg.validate()
     say = log or (lambda s: None)
-    out = Path(out)
+    out = check_out_dir(out)
     p = cfg.stream
     pt = (p.radius, p.feature_norm, p.noise, p.planted)
     rows = []

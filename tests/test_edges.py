@@ -1,0 +1,425 @@
+"""Trust at the edges: damaged stores are set aside and recomputed, bad presets, outputs,
+budgets, sizes and ``--set`` values are refused in one line before any work, downloads
+must be the official files, and written files honour the umask."""
+
+import gzip
+import json
+import os
+import stat
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from actionspace import api
+from actionspace.cli import main
+from actionspace.config import ConfigError, coerce
+from actionspace.data import IDX_FILES, write_idx
+from actionspace.store import Store, atomic_write_text
+
+RUN = ["run", "linreg", "--dim", "6", "--seeds", "2", "--budget", "3000", "--grid-points",
+       "10", "--methods", "sgd,ars_v2t", "--quiet"]
+
+
+def _values(out: Path) -> np.ndarray:
+    df = pd.read_csv(out / "curves.csv").sort_values(["method", "seed", "samples"])
+    return df["value"].to_numpy()
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """One finished store: its curves are what every repaired store must give again."""
+    out = tmp_path_factory.mktemp("ref") / "o"
+    assert main(RUN + ["--out", str(out)]) == 0
+    return out
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+def _one_line(err: str) -> str:
+    lines = [line for line in err.strip().splitlines() if line]
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+# ---------------------------------------------------------------------------------------
+# 1. damaged run files and checkpoints
+
+
+def _damage(path: Path, how: str) -> None:
+    if how == "truncated":
+        path.write_bytes(path.read_bytes()[:200])
+    elif how == "garbage":
+        path.write_bytes(b"\xff\xfe\x00garbage" * 10)
+    elif how == "missing_key":
+        rec = json.loads(path.read_text())
+        del rec["values"]
+        path.write_text(json.dumps(rec))
+    elif how == "short_curve":
+        rec = json.loads(path.read_text())
+        rec["values"] = rec["values"][:5]
+        path.write_text(json.dumps(rec))
+    elif how == "wrong_hash":
+        rec = json.loads(path.read_text())
+        rec["config"]["budget"] = 1
+        path.write_text(json.dumps(rec))
+    elif how == "empty":
+        path.write_bytes(b"")
+
+
+@pytest.mark.parametrize("how", ["truncated", "garbage", "missing_key", "short_curve",
+                                 "wrong_hash", "empty"])
+def test_damaged_run_file_is_set_aside_and_recomputed(reference, tmp_path, capsys, how):
+    out = _copy(reference, tmp_path / "o")
+    victim = sorted((out / "runs").rglob("*.json"))[1]
+    rel = victim.relative_to(out)
+    _damage(victim, how)
+    # plot reads the store: it names the file and goes on without it
+    assert main(["plot", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert str(victim) in err and "moved to" in err and "Traceback" not in err
+    assert (out / "damaged" / rel).exists() and not victim.exists()
+    # run recomputes exactly that run (alone: the same numbers to round-off)
+    assert main(RUN + ["--out", str(out)]) == 0
+    assert victim.exists()
+    np.testing.assert_allclose(_values(out), _values(reference), rtol=1e-9)
+
+
+def test_has_run_counts_only_valid_files(reference, tmp_path):
+    out = _copy(reference, tmp_path / "o")
+    store = Store(out)
+    runs = store.read_runs()
+    assert len(runs) == 4
+    r = runs[0]
+    key = (r["experiment_id"], r["protocol"], r["method"], r["seed"], r["config_hash"])
+    assert store.has_run(*key)
+    path = store.run_path(*key)
+    rec = json.loads(path.read_text())
+    rec["seed"] = rec["seed"] + 1  # a valid record filed under the wrong name
+    path.write_text(json.dumps(rec))
+    assert not store.has_run(*key)
+    assert len(store.read_runs()) == 3
+
+
+def _interrupted(out: Path) -> Path:
+    """A store with a checkpoint of ars_v2t after 1 of its chunks."""
+    cfg = api.linreg_config(6, ["ars_v2t"], 2, 3000, "faithful", grid_points=30)
+
+    def cut(method, n, budget):
+        def on_chunk(done, total):
+            if done == 1:
+                raise KeyboardInterrupt
+        return on_chunk
+
+    with pytest.raises(KeyboardInterrupt):
+        api.run_config(cfg, out, progress=cut)
+    (part,) = (out / "partial").glob("*.npz")
+    return part
+
+
+@pytest.mark.parametrize("how", ["garbage", "next_chunk_out_of_range", "wrong_shape"])
+def test_damaged_checkpoint_is_set_aside_and_recomputed(tmp_path, capsys, how):
+    cfg = api.linreg_config(6, ["ars_v2t"], 2, 3000, "faithful", grid_points=30)
+    ref = api.run_config(cfg, tmp_path / "ref").sort_values(["seed", "samples"])
+    out = tmp_path / "cut"
+    part = _interrupted(out)
+    if how == "garbage":
+        part.write_bytes(b"PK\x03\x04 not a zip")
+    else:
+        with np.load(part) as z:
+            arrays = dict(z)
+        if how == "next_chunk_out_of_range":
+            arrays["next_chunk"] = np.int64(8)  # the run has 4 chunks
+        else:
+            arrays["leaf0"] = arrays["leaf0"][:, :3]
+        np.savez(part, **arrays)
+    capsys.readouterr()
+    df = api.run_config(cfg, out).sort_values(["seed", "samples"])
+    err = capsys.readouterr().err
+    assert "checkpoint" in err and "moved to" in err
+    assert list((out / "damaged").rglob("*.npz"))
+    np.testing.assert_array_equal(df["value"].to_numpy(), ref["value"].to_numpy())
+    assert all(len(r["values"]) == 31 for r in Store(out).read_runs())
+    assert not (out / "partial").exists()  # no empty partial/ left behind
+
+
+# ---------------------------------------------------------------------------------------
+# 2. presets
+
+
+LINREG_PRESET = (Path(api.__file__).parent / "presets" / "linreg.toml").read_text()
+
+
+def _preset(tmp_path: Path, kind: str) -> str:
+    p = tmp_path / f"{kind}.toml"
+    if kind == "missing":
+        return str(p)
+    if kind == "folder":
+        p.mkdir()
+    elif kind == "not_toml":
+        p.write_text("x = [")
+    elif kind == "binary":
+        p.write_bytes(b"\xff\xfe\x00\x01")
+    elif kind == "empty":
+        p.write_text("")
+    elif kind == "no_protocol":
+        p.write_text("[experiment]\nbudget = 1000\n[d10.sgd]\nlr = 0.1\n")
+    elif kind == "no_dims":
+        p.write_text('[protocol.faithful]\nloss = "half"\n')
+    elif kind == "typo_table":
+        p.write_text(LINREG_PRESET + "\n[d10.sdg]\nlr = 0.5\n")
+    elif kind == "typo_key":
+        p.write_text(LINREG_PRESET.replace("ridge = 1e-8", "rigde = 1e-8", 1))
+    elif kind == "typo_top":
+        p.write_text(LINREG_PRESET + "\n[experimnet]\nbudget = 5\n")
+    elif kind == "bad_value":
+        p.write_text(LINREG_PRESET.replace("lr = 0.1", 'lr = "fast"', 1))
+    elif kind == "no_such_protocol":
+        p.write_text(LINREG_PRESET.replace("[protocol.faithful]", "[protocol.faithfull]"))
+    return str(p)
+
+
+PRESETS = {"missing": "no such file", "folder": "is a folder", "not_toml": "not valid TOML",
+           "binary": "not a text file", "empty": "no [protocol.faithful]",
+           "no_protocol": "no [protocol.faithful]", "no_dims": "no [dN.METHOD] tables",
+           "typo_table": "[d10.sdg]", "typo_key": "rigde", "typo_top": "[experimnet]",
+           "bad_value": "must be a number", "no_such_protocol": "unknown protocol"}
+
+
+@pytest.mark.parametrize("kind", sorted(PRESETS))
+def test_bad_preset_is_one_line(tmp_path, capsys, kind):
+    out = tmp_path / "out"
+    args = ["run", "linreg", "--dim", "10", "--seeds", "1", "--budget", "1000", "--quiet",
+            "--preset", _preset(tmp_path, kind), "--out", str(out)]
+    assert main(args) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("actionspace: error:") and PRESETS[kind] in line, line
+    assert not out.exists()
+
+
+def test_shipped_presets_and_tuned_ones_validate():
+    from actionspace.lqr import lqr_config
+
+    api.linreg_config(10, seeds=1)
+    api.mnist_config(seeds=1)
+    lqr_config(seeds=1)
+
+
+# ---------------------------------------------------------------------------------------
+# 3. --out checked before any work
+
+
+def _no_work(monkeypatch):
+    def refuse(*a, **k):
+        raise AssertionError("work started before --out was checked")
+
+    monkeypatch.setattr(api, "per_update", refuse)
+    monkeypatch.setattr(api, "run_method", refuse)
+    monkeypatch.setattr(api, "Runner", refuse)
+
+
+def _read_only_dir() -> Path | None:
+    for d in (Path("/sys/kernel"), Path("/sys")):
+        try:
+            fd, p = tempfile.mkstemp(dir=d)
+        except OSError:
+            return d
+        os.close(fd)
+        os.unlink(p)
+    return None
+
+
+@pytest.mark.parametrize("kind", ["file", "under_file", "read_only"])
+@pytest.mark.parametrize("executor", ["inline", "processes"])
+def test_bad_out_refused_before_any_work(tmp_path, capsys, monkeypatch, kind, executor):
+    _no_work(monkeypatch)
+    f = tmp_path / "a_file"
+    f.write_text("keep me")
+    if kind == "file":
+        out, word = f, "is a file, not a folder"
+    elif kind == "under_file":
+        out, word = f / "sub", "is a file: the folder cannot be made"
+    else:
+        ro = _read_only_dir()
+        if ro is None:
+            pytest.skip("no read-only folder on this machine")
+        out, word = ro / "actionspace-out", "cannot write there"
+    args = RUN + ["--out", str(out), "--executor", executor]
+    assert main(args) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert word in line and str(out) in line
+    assert f.read_text() == "keep me"
+
+
+def test_bad_out_refused_by_every_command(tmp_path, capsys):
+    f = tmp_path / "a_file"
+    f.write_text("")
+    for args in (["run", "lqr", "--horizons", "10", "--seeds", "1", "--methods", "ars_v1t"],
+                 ["run", "regret", "--dims", "2", "--rounds", "1000,2000", "--seeds", "1"],
+                 ["tune", "linreg", "--dim", "6", "--tuning-seeds", "1"],
+                 ["reproduce"]):
+        assert main(args + ["--quiet", "--out", str(f)]) == 2, args
+        assert "is a file, not a folder" in _one_line(capsys.readouterr().err)
+
+
+# ---------------------------------------------------------------------------------------
+# 4. runs that would make no update; 5. sizes
+
+
+@pytest.mark.parametrize("extra,word", [
+    (["--budget", "5"], "budget = 5: sgd draws 64 samples per update"),
+    (["--set", "sgd.batch_size=100000"], "sgd draws 100000 samples per update"),
+    (["--seeds", "20000"], "at most 9997 evaluation seeds"),
+    (["--seeds", "1,99999999999999999999"], "0 .. 2^63 - 1"),
+    (["--budget", "1e30"], "at most 1e+15 samples"),
+    (["--dim", "1000000"], "GiB of memory even for one seed"),
+    (["--dim", "3000", "--seeds", "2000"], "2000 seeds need about"),
+])
+def test_no_work_and_sizes_refused_before_work(tmp_path, capsys, monkeypatch, extra, word):
+    out = tmp_path / "o"
+    args = ["run", "linreg", "--dim", "6", "--seeds", "2", "--budget", "3000", "--methods",
+            "sgd", "--quiet", "--out", str(out)]
+    assert main(args + extra) == 2
+    assert word in _one_line(capsys.readouterr().err)
+    assert not (out / "runs").exists()
+
+
+def test_lqr_sizes_refused(tmp_path, capsys):
+    assert main(["run", "lqr", "--dim", "1000000", "--seeds", "1", "--quiet", "--out",
+                 str(tmp_path)]) == 2
+    assert "GiB of memory" in _one_line(capsys.readouterr().err)
+
+
+# ---------------------------------------------------------------------------------------
+# 6. typed --set
+
+
+@pytest.mark.parametrize("exp,setting,word", [
+    ("lqr", "run.curve_horizon=abc", "run.curve_horizon = 'abc': must be an integer"),
+    ("lqr", "run.curve_horizon=1.5", "run.curve_horizon = 1.5: must be an integer"),
+    ("lqr", "reinforce.init_log_std=true", "reinforce.init_log_std = True: must be a number"),
+    ("lqr", "run.divergence_factor=big", "must be a number or none"),
+    ("linreg", "sgd.lr=abc", "sgd.lr = 'abc': must be a number"),
+    ("linreg", "sgd.batch_size=1.5", "sgd.batch_size = 1.5: must be an integer"),
+    ("linreg", "sgd.lr=true", "must be a number"),
+    ("linreg", "run.dtype=3", "run.dtype = 3: must be a string"),
+    ("linreg", "protocol.instance_seed=1.5", "must be an integer or none"),
+])
+def test_set_values_are_typed(tmp_path, capsys, exp, setting, word):
+    args = ["run", exp, "--seeds", "1", "--quiet", "--out", str(tmp_path / "o"),
+            "--set", setting]
+    args += ["--dim", "6", "--methods", "sgd"] if exp == "linreg" else \
+        ["--horizons", "10", "--methods", "reinforce"]
+    assert main(args) == 2
+    assert word in _one_line(capsys.readouterr().err)
+    assert not (tmp_path / "o").exists()
+
+
+def test_coerce_converts_only_what_is_exact():
+    assert coerce("x", "float", 1) == 1.0 and isinstance(coerce("x", "float", 1), float)
+    assert coerce("x", "int", 1e5) == 100000 and isinstance(coerce("x", "int", 1e5), int)
+    assert coerce("x", "int | None", None) is None
+    assert coerce("x", "str", "a") == "a"
+    for ftype, value in [("int", 1.5), ("int", True), ("float", "1"), ("str", 1),
+                         ("float", None), ("int", float("inf"))]:
+        with pytest.raises(ConfigError):
+            coerce("x", ftype, value)
+
+
+# ---------------------------------------------------------------------------------------
+# 7. tune refuses --set on a key its grid searches
+
+
+def test_tune_refuses_set_on_a_gridded_key(tmp_path, capsys):
+    out = tmp_path / "t"
+    assert main(["tune", "linreg", "--dim", "10", "--set", "ars_v2t.step_size=0.1",
+                 "--quiet", "--out", str(out)]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert "ars_v2t.step_size" in line and "searched by this grid" in line
+    assert not out.exists()
+
+
+# ---------------------------------------------------------------------------------------
+# 8. a download must be the official files
+
+
+def test_short_download_is_refused_and_nothing_kept(tmp_path, capsys):
+    mirror = tmp_path / "mirror"
+    mirror.mkdir()
+    rng = np.random.default_rng(0)
+    for name, (_, ndim, _, _, _) in IDX_FILES.items():
+        shape = (100, 28, 28) if ndim == 3 else (100,)
+        write_idx(mirror / f"{name}.gz", rng.integers(0, 255, shape, dtype=np.uint8))
+    dest = tmp_path / "mnist"
+    assert main(["data", "mnist", "--download", str(dest), "--url",
+                 mirror.resolve().as_uri()]) == 2
+    err = capsys.readouterr().err
+    assert "not the official" in err.strip().splitlines()[-1]
+    assert not any(p.name.endswith(".gz") for p in dest.iterdir())  # nothing kept
+    # a file already there that is not official is not "present and valid"
+    for name in IDX_FILES:
+        (dest / f"{name}.gz").write_bytes((mirror / f"{name}.gz").read_bytes())
+    assert main(["data", "mnist", "--download", str(dest), "--url",
+                 mirror.resolve().as_uri()]) == 2
+    assert "present and valid" not in capsys.readouterr().err
+    assert gzip.open(dest / "train-labels-idx1-ubyte.gz").read()  # the user's file is left
+
+
+# ---------------------------------------------------------------------------------------
+# 9. written files honour the umask
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o002, 0o077])
+def test_atomic_writes_honour_the_umask(tmp_path, mask):
+    old = os.umask(mask)
+    try:
+        path = tmp_path / "sub" / "f.csv"
+        atomic_write_text(path, "x")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask
+
+
+def test_store_files_are_not_private(reference):
+    mask = os.umask(0)
+    os.umask(mask)
+    files = [reference / "curves.csv", reference / "runs.csv",
+             *sorted((reference / "runs").rglob("*.json"))]
+    for f in files:
+        assert stat.S_IMODE(f.stat().st_mode) == 0o666 & ~mask, f
+
+
+# ---------------------------------------------------------------------------------------
+# 11. two processes on one --out compute each run once
+
+
+def test_two_processes_on_one_out_compute_each_run_once(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "o"
+    args = [sys.executable, "-m", "actionspace.cli"] + RUN[:-1] + ["--out", str(out)]
+    procs = [subprocess.Popen(args, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    errs = [p.communicate(timeout=300)[1] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], errs
+    done = sum(e.count(": done in") for e in errs)
+    assert done == 2, errs  # sgd and ars_v2t, each computed by one of the two
+    assert len(Store(out).read_runs()) == 4
+
+
+def test_a_held_lock_makes_the_second_caller_skip_what_the_first_finished(reference,
+                                                                           tmp_path):
+    store = Store(tmp_path)
+    fd = store.lock("x", wait=False)
+    assert fd is not None and store.lock("x", wait=False) is None
+    os.close(fd)
+    fd = store.lock("x", wait=False)
+    assert fd is not None
+    os.close(fd)

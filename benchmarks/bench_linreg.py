@@ -11,7 +11,7 @@ For each method at d = 100 and d = 1000 this measures samples per second of
 
 It also measures the Philox normals against JAX's threefry (``rng`` rows; their
 "samples" are normals), 10 vmapped seeds against 1 seed, and the d^2-flop bound on drawing
-one example (PROTOCOL/issue 2: matmul GFLOP/s / d^2).  Writes a CSV with the columns
+one example (matmul GFLOP/s / d^2).  Writes a CSV with the columns
 benchmark, problem, method, setting, samples_per_s, reference_samples_per_s, ratio.
 
     python benchmarks/bench_linreg.py --out benchmarks/latest.csv [--quick]

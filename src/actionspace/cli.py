@@ -9,6 +9,7 @@ from contextlib import contextmanager
 
 from . import __version__
 from .config import ConfigError
+from .theory.regret import RegretConfig
 
 EPILOG = """examples:
   actionspace run linreg --dim 100                      the paper's d = 100 figure
@@ -27,6 +28,17 @@ EPILOG = """examples:
   actionspace reproduce --quick --out results
   actionspace methods
 """
+
+
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows a default only where there is one: not ``None``, not a flag's ``False``, and
+    not where the help text already says it."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.default in (None, False, [], argparse.SUPPRESS) or "default" in text:
+            return text
+        return super()._get_help_string(action)
 
 
 def _int(text: str) -> int:
@@ -76,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Run one experiment; finished runs in --out are skipped, "
                                    "interrupted ones resume.  Writes curves.csv, runs.csv, "
                                    "runs/**.json and the figure into --out.",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=_Help)
     r.add_argument("experiment",
                    choices=["linreg", "mnist", "lqr", "regret", "estimator-norms",
                             "linreg-dims"], help="which experiment")
@@ -97,7 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--rounds", default=None, metavar="T1,T2,...",
                    help="regret: horizons T, multiples of 1000 (default 1e3,3e3,...,1e6)")
     r.add_argument("--target", type=float, default=None,
-                   help="regret: the average regret for 'rounds to target' (default 0.02)")
+                   help="regret: the average regret for 'rounds to target' (default "
+                        f"{RegretConfig.target})")
     r.add_argument("--mnist-dir", default=None, metavar="DIR",
                    help="mnist: read the four official IDX files (gzipped or not) from DIR "
                         "or DIR/MNIST/raw; default: the built-in 5,000-image subset")
@@ -140,7 +153,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "and write tuning.csv, tuning.md and tuned.toml (a preset "
                                    "for `actionspace run --preset`).  Finished jobs in --out "
                                    "are skipped, so an interrupted tune resumes.",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                       formatter_class=_Help)
     t.add_argument("experiment", choices=["linreg", "mnist", "lqr"])
     t.add_argument("--dim", type=_int, default=None,
                    help="linreg: input dimension (default 100); lqr: state dimension "
@@ -171,13 +184,13 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--quiet", action="store_true", help="no progress display or log lines")
 
     pl = sub.add_parser("plot", help="(re)draw the figures of an output directory",
-                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                        formatter_class=_Help)
     pl.add_argument("dir", help="an output directory of `actionspace run`")
     pl.add_argument("--xscale", choices=["log", "linear"], default=None,
                     help="x axis (default: the paper's for each d)")
 
     rp = sub.add_parser("reproduce", help="reproduce every experiment: figures, tables, report",
-                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                        formatter_class=_Help)
     size = rp.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_true", default=True,
                       help="reduced seeds and budgets, under 5 minutes on 2 cores; with "
@@ -207,7 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                  "torchvision uses)")
 
     me = sub.add_parser("methods", help="list the methods, their information level and presets",
-                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                        formatter_class=_Help)
     me.add_argument("--dim", type=_int, default=None,
                     help="also print every method's linreg preset hyperparameters for this d")
     me.add_argument("--mnist", action="store_true",
@@ -303,14 +316,45 @@ def cmd_run(args) -> int:
         log(f"no preset for d = {cfg.dim}: using the hyperparameters of d = "
             f"{cfg.extra['preset_dim']}")
     with progress_display(not args.quiet) as prog:
-        run_config(cfg, out, progress=prog, log=log, executor=args.executor,
-                   workers=args.workers, ray_address=args.ray_address)
+        curves = run_config(cfg, out, progress=prog, log=log, executor=args.executor,
+                            workers=args.workers, ray_address=args.ray_address)
+    print(final_table(cfg, curves))
     for path in plot_store(out, xscale=cfg.xscale):
         if log:
             log(f"wrote {path}")
     if log:
         log(f"wrote {out}/curves.csv and {out}/runs.csv")
     return 0
+
+
+def final_table(cfg, curves) -> str:
+    """The final metric of this command's runs, per method over its seeds (a diverged seed
+    is counted, never averaged)."""
+    import numpy as np
+    import pandas as pd
+
+    from .api import experiment_id
+    from .config import config_hash
+
+    rows = []
+    for m in cfg.methods:
+        c = curves[(curves["method"] == m) & (curves["protocol"] == cfg.protocol_name)
+                   & (curves["config_hash"] == config_hash(cfg.method_config(m)))
+                   & curves["seed"].isin(cfg.seeds)]
+        last = c[c["samples"] == c["samples"].max()]
+        vals = last["value"].to_numpy(float)
+        ok = vals[np.isfinite(vals)]
+        rows.append({"method": m, "seeds": len(last), "diverged": int((last["status"]
+                                                                        == "diverged").sum()),
+                     "samples": int(c["samples"].max()) if len(c) else 0,
+                     f"mean {last['metric'].iloc[0] if len(last) else ''}":
+                         ok.mean() if ok.size else np.nan,
+                     "std": ok.std() if ok.size else np.nan,
+                     "min": ok.min() if ok.size else np.nan,
+                     "max": ok.max() if ok.size else np.nan})
+    with pd.option_context("display.width", 200, "display.max_columns", 20):
+        table = pd.DataFrame(rows).to_string(index=False, float_format=lambda v: f"{v:.4g}")
+    return f"{experiment_id(cfg)} {cfg.protocol_name}: final values at the budget\n{table}"
 
 
 def _run_lqr_cmd(args) -> int:

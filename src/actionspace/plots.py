@@ -43,11 +43,11 @@ def plot_curves(df: pd.DataFrame, path: str | Path, title: str = "", xscale: str
                 ylim: tuple[float, float] | None = None) -> Path:
     """One panel: every (method, config) in ``df`` (one experiment and protocol)."""
     fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=110)
-    groups = list(df.groupby(["method", "config"], sort=False))
-    multi_cfg = df.groupby("method")["config"].nunique().max() > 1
+    groups = list(df.groupby(["method", "config_hash"], sort=False))
+    settings = [c for c in df.columns if c.startswith(("hp.", "protocol.", "run."))]
     marks = []  # (x, color) of each divergence, drawn at the top edge
     starts = []
-    for (method, chash), g in groups:
+    for (method, _), g in groups:
         wide = g.pivot_table(index="seed", columns="samples", values="value", dropna=False)
         x = wide.columns.to_numpy(dtype=float)
         vals = wide.to_numpy(dtype=float)
@@ -55,7 +55,8 @@ def plot_curves(df: pd.DataFrame, path: str | Path, title: str = "", xscale: str
         bad = ~np.isfinite(vals)
         first_bad = int(np.argmax(bad.any(axis=0))) if bad.any() else len(x)
         color = COLORS.get(method, None)
-        label = LABELS.get(method, method) + (f" [{chash[:6]}]" if multi_cfg else "")
+        label = LABELS.get(method, method) + _what_differs(df[df["method"] == method], g,
+                                                           settings)
         n_div = int(bad.any(axis=1).sum())
         if n_div:
             label += f" ({n_div}/{n_seeds} diverged)"
@@ -94,6 +95,20 @@ def plot_curves(df: pd.DataFrame, path: str | Path, title: str = "", xscale: str
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def _what_differs(method_rows: pd.DataFrame, g: pd.DataFrame, settings: list[str]) -> str:
+    """`` (step_size=0.1, ...)``: the settings in which this line's config differs from the
+    method's other lines in the panel (empty when the method has one line)."""
+    if method_rows["config_hash"].nunique() < 2:
+        return ""
+    parts = []
+    for c in settings:
+        vals = method_rows[c].astype(str).unique()
+        if len(vals) > 1:
+            v = g[c].iloc[0]
+            parts.append(f"{c.split('.', 1)[1]}=" + (f"{v:g}" if isinstance(v, float) else str(v)))
+    return f" ({', '.join(parts)})" if parts else f" [{g['config_hash'].iloc[0][:6]}]"
 
 
 def plot_store(root: str | Path, xscale: str | None = None) -> list[Path]:

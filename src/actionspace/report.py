@@ -407,6 +407,10 @@ def _head_md(prov: dict, claims_df: pd.DataFrame, eff_df: pd.DataFrame, unused) 
              "Seeds: " + "; ".join(f"{k}: {', '.join(map(str, s))}"
                                    for k, s in prov["seeds"].items()) + ".  ",
              f"Tuning: {prov['tuning']}.", "",
+             "`faithful` is what the authors' code did, `corrected` the paper's text with "
+             "the code's defects fixed.  The codes `Qn` (a quirk of the authors' code), `Dn` "
+             "(a disagreement between paper and code) and `PROTOCOL x.y` (a section) refer "
+             "to `docs/protocol.md` of the actionspace repository.", "",
              "## Claims of the paper, checked on this run", "",
              "Each row is computed from this run's tables (`claims.csv`): a difference of "
              "means with a 95% stratified bootstrap interval over seeds (or a fitted "
@@ -1041,7 +1045,7 @@ def theory_claims(regret: pd.DataFrame | None, norms: pd.DataFrame | None,
 
 def _finals(df: pd.DataFrame, method: str, chash: str) -> dict[int, float]:
     """{seed: the last value of its curve (NaN if it diverged)} for one config."""
-    g = df[(df.method == method) & (df.config == chash)]
+    g = df[(df.method == method) & (df.config_hash == chash)]
     last = g.sort_values("samples").groupby("seed").value.last()
     return {int(s): float(v) for s, v in last.items()}
 
@@ -1053,7 +1057,7 @@ def samples_or_budget(g: pd.DataFrame) -> np.ndarray:
 
 
 def _lqr_finals(summary: pd.DataFrame, method: str, chash: str) -> dict[int, float]:
-    g = summary[(summary.method == method) & (summary.config == chash)]
+    g = summary[(summary.method == method) & (summary.config_hash == chash)]
     return {int(s): float(v) for s, v in zip(g.seed, samples_or_budget(g))}
 
 

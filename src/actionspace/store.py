@@ -234,9 +234,14 @@ class Store:
             path.parent.rmdir()
 
     # tidy tables -------------------------------------------------------------------------
-    def curves(self) -> pd.DataFrame:
+    def curves(self, runs: list[dict] | None = None) -> pd.DataFrame:
+        """The tidy table: one row per (run, evaluation point), with a column for each
+        setting that differs between the runs of one method (``hp.step_size``,
+        ``protocol.loss``, ``run.budget``, ...)."""
+        runs = self.read_runs() if runs is None else runs
+        varying = varying_settings(runs)
         rows = []
-        for r in self.read_runs():
+        for r in runs:
             n = len(r["samples"])
             df = pd.DataFrame({
                 "experiment": r["experiment"], "protocol": r["protocol"], "method": r["method"],
@@ -245,21 +250,29 @@ class Store:
             })
             for k, v in {**r.get("coords", {}), **r.get("columns", {})}.items():
                 df[k] = v
-            df["samples_used"] = r["samples_used"]
+            # a curve of sample counts (bandits), or one total (LQR, whose k-th point is
+            # the cost after k updates: samples used there = the point's samples)
+            used = r["samples_used"]
+            df["samples_used"] = used if isinstance(used, list) else r["samples"]
             df["status"] = r["status"]
-            df["config"] = r["config_hash"]
+            df["config_hash"] = r["config_hash"]
+            for k, v in varying.get(id(r), {}).items():
+                df[k] = v
             assert len(df) == n
             rows.append(df)
         if not rows:
             return pd.DataFrame(columns=CURVE_COLUMNS)
         return pd.concat(rows, ignore_index=True)
 
-    def runs_table(self) -> pd.DataFrame:
+    def runs_table(self, runs: list[dict] | None = None) -> pd.DataFrame:
+        runs = self.read_runs() if runs is None else runs
+        varying = varying_settings(runs)
         rows = []
-        for r in self.read_runs():
+        for r in runs:
             row = {k: r[k] for k in ("experiment", "protocol", "method", "seed", "status",
                                      "diverged_at", "config_hash", "wall_s")}
             row.update(r.get("coords", {}))
+            row.update(varying.get(id(r), {}))
             vals = np.array(r["values"], dtype=float)
             row["final_samples"] = r["samples"][-1]
             row["final_value"] = vals[-1]
@@ -267,9 +280,10 @@ class Store:
         return pd.DataFrame(rows)
 
     def write_tables(self) -> pd.DataFrame:
-        curves = self.curves()
+        runs = self.read_runs()
+        curves = self.curves(runs)
         atomic_write_text(self.root / "curves.csv", curves.to_csv(index=False))
-        atomic_write_text(self.root / "runs.csv", self.runs_table().to_csv(index=False))
+        atomic_write_text(self.root / "runs.csv", self.runs_table(runs).to_csv(index=False))
         return curves
 
 
@@ -279,6 +293,38 @@ def _json_default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
     raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+def _flat_settings(config: dict) -> dict[str, Any]:
+    """A run's config as ``--set``-style names: ``hp.KEY``, ``protocol.KEY``, ``run.KEY``."""
+    out = {}
+    for k, v in config.items():
+        if k == "hyperparameters" and isinstance(v, dict):
+            out.update({f"hp.{a}": b for a, b in v.items()})
+        elif k == "protocol" and isinstance(v, dict):
+            out.update({f"protocol.{a}": b for a, b in v.items()})
+        elif k not in ("actionspace_version", "experiment", "method", "protocol_name") \
+                and not isinstance(v, (dict, list)):
+            out[f"run.{k}"] = v
+    return out
+
+
+def varying_settings(runs: list[dict]) -> dict[int, dict[str, Any]]:
+    """For each run (by ``id``), the settings that take more than one value among the runs
+    of its (experiment id, protocol, method): the columns that tell a sweep's lines apart."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in runs:
+        groups.setdefault((r["experiment_id"], r["protocol"], r["method"]), []).append(r)
+    out: dict[int, dict[str, Any]] = {}
+    for members in groups.values():
+        flat = [_flat_settings(r["config"]) for r in members]
+        keys = sorted({k for f in flat for k in f})
+        differ = [k for k in keys if len({json.dumps(f.get(k), sort_keys=True)
+                                          for f in flat}) > 1]
+        for r, f in zip(members, flat):
+            if differ:
+                out[id(r)] = {k: f.get(k) for k in differ}
+    return out
 
 
 def check_out_dir(path: str | os.PathLike, setting: str = "out") -> Path:

@@ -474,11 +474,11 @@ def summary_table(store: Store, cfg: LQRConfig | None = None) -> pd.DataFrame:
             "optimal_cost": r["optimal_cost"], "final_cost": last,
             "final_gap": (last - r["optimal_cost"]) / r["optimal_cost"],
             "max_gap": (max(vals) - r["optimal_cost"]) / r["optimal_cost"] if vals else math.nan,
-            "wall_s": r["wall_s"], "config": r["config_hash"],
+            "wall_s": r["wall_s"], "config_hash": r["config_hash"],
         })
     cols = ["protocol", "method", "dim", "action_dim", "horizon", "seed", "status", "censored",
             "samples_to_threshold", "samples_used", "budget", "updates", "samples_per_update",
-            "optimal_cost", "final_cost", "final_gap", "max_gap", "wall_s", "config"]
+            "optimal_cost", "final_cost", "final_gap", "max_gap", "wall_s", "config_hash"]
     df = pd.DataFrame(rows, columns=cols)
     return df.sort_values(["protocol", "method", "horizon", "seed"], ignore_index=True)
 
@@ -492,7 +492,7 @@ def aggregate(summary: pd.DataFrame) -> pd.DataFrame:
     runs reached the threshold (a censored median is unknown), ``mean_reached`` only
     over the runs that reached it."""
     rows = []
-    keys = [k for k in ("protocol", "method", "dim", "action_dim", "horizon", "config")
+    keys = [k for k in ("protocol", "method", "dim", "action_dim", "horizon", "config_hash")
             if k in summary.columns]
     for vals, g in summary.groupby(keys, sort=False):
         key = dict(zip(keys, vals))

@@ -1,0 +1,57 @@
+"""Every protocol code the project cites resolves to docs/protocol.md, and nothing cites the
+tracker: the repository stands on its own."""
+
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+DOC = (ROOT / "docs" / "protocol.md").read_text()
+
+
+def _cited_in() -> list[Path]:
+    files = [ROOT / "README.md", ROOT / "BENCHMARKS.md", *sorted((ROOT / "docs").rglob("*.md"))]
+    for ext in ("py", "toml"):
+        files += sorted((ROOT / "src").rglob(f"*.{ext}"))
+    files += sorted((ROOT / "benchmarks").glob("*.py"))
+    return [f for f in files if f.name != "protocol.md"]
+
+
+TEXT = {f: f.read_text() for f in _cited_in()}
+SECTION = re.compile(r"PROTOCOL(?: section)? (\d+[A-Z]?(?:\.\d+)?)")
+QUIRK = re.compile(r"(?<![\w.])([QD]\d{1,2})(?![\w.])")
+SECTIONS = set(re.findall(r"^##+ (\d+[A-Z]?(?:\.\d+)?)\.? ", DOC, flags=re.M))
+QUIRKS = set(re.findall(r"^- \*\*(Q\d+) ", DOC, flags=re.M)) | set(
+    re.findall(r"^\| (D\d+) \|", DOC, flags=re.M))
+
+
+def _cites(pattern) -> dict[str, set[str]]:
+    out: dict[str, set[str]] = {}
+    for f, text in TEXT.items():
+        for code in pattern.findall(text):
+            out.setdefault(code, set()).add(str(f.relative_to(ROOT)))
+    return out
+
+
+def test_the_doc_has_its_sections_and_entries():
+    assert {"0.1", "1.4", "2.9", "3", "5A.6", "7", "9"} <= SECTIONS
+    assert {f"Q{i}" for i in range(1, 31)} <= QUIRKS
+    assert {f"D{i}" for i in range(1, 22)} <= QUIRKS
+
+
+@pytest.mark.parametrize("code,where", sorted(_cites(SECTION).items()))
+def test_every_cited_section_exists(code, where):
+    assert code in SECTIONS, f"PROTOCOL {code}, cited in {sorted(where)}, is not a section " \
+                             "of docs/protocol.md"
+
+
+@pytest.mark.parametrize("code,where", sorted(_cites(QUIRK).items()))
+def test_every_cited_quirk_exists(code, where):
+    assert code in QUIRKS, f"{code}, cited in {sorted(where)}, has no entry in docs/protocol.md"
+
+
+def test_nothing_cites_the_tracker_or_an_outside_protocol_file():
+    for f, text in TEXT.items():
+        assert not re.search(r"\bissue \d+|the \w+ issue\b", text), f
+        assert "PROTOCOL.md" not in text, f

@@ -423,3 +423,146 @@ def test_a_held_lock_makes_the_second_caller_skip_what_the_first_finished(refere
     fd = store.lock("x", wait=False)
     assert fd is not None
     os.close(fd)
+
+
+# ---------------------------------------------------------------------------------------
+# 15. sweeps: the settings that vary are columns, lines are labelled by them
+
+
+def test_a_sweep_has_its_varying_settings_as_columns_and_labels(tmp_path):
+    from actionspace.plots import _what_differs
+
+    out = tmp_path / "sw"
+    for a in ("0.02", "0.05"):
+        assert main(["run", "linreg", "--dim", "6", "--seeds", "2", "--budget", "2000",
+                     "--grid-points", "5", "--methods", "sgd,ars_v2t", "--set",
+                     f"ars_v2t.step_size={a}", "--quiet", "--out", str(out)]) == 0
+    curves = pd.read_csv(out / "curves.csv")
+    runs = pd.read_csv(out / "runs.csv")
+    for table in (curves, runs):
+        assert "config_hash" in table.columns and "config" not in table.columns
+        ars = table[table.method == "ars_v2t"]
+        assert sorted(ars["hp.step_size"].unique()) == [0.02, 0.05]
+        assert table.loc[table.method == "sgd", "hp.step_size"].isna().all()
+    assert [c for c in curves.columns if c.startswith("hp.")] == ["hp.step_size"]
+    ars = curves[curves.method == "ars_v2t"]
+    labels = {_what_differs(ars, g, ["hp.step_size"]) for _, g in ars.groupby("config_hash")}
+    assert labels == {" (step_size=0.02)", " (step_size=0.05)"}
+    sgd = curves[curves.method == "sgd"]
+    assert _what_differs(sgd, sgd, ["hp.step_size"]) == ""
+
+
+# ---------------------------------------------------------------------------------------
+# 16. figures: y scale, formats, survivors of a mixed divergence, LQR's x axis
+
+
+def test_plot_formats_and_yscale(reference, tmp_path, capsys):
+    for suffix in (".png", ".pdf", ".svg"):
+        target = tmp_path / f"fig{suffix}"
+        assert main(["plot", str(reference), "--out", str(target), "--yscale", "linear"]) == 0
+        assert target.stat().st_size > 1000
+    head = (tmp_path / "fig.pdf").read_bytes()[:5]
+    assert head == b"%PDF-" and b"<svg" in (tmp_path / "fig.svg").read_bytes()[:400]
+    capsys.readouterr()
+    assert main(["plot", str(reference), "--out", str(tmp_path / "fig.jpg")]) == 2
+    assert "a figure file ending in .png, .pdf, .svg" in _one_line(capsys.readouterr().err)
+
+
+def test_survivors_of_a_mixed_divergence_are_drawn():
+    from actionspace.plots import survivor_stats
+
+    vals = np.array([[4.0, 3.0, 2.0, 1.0],
+                     [4.0, np.nan, np.nan, np.nan],
+                     [6.0, 5.0, 4.0, 3.0]])
+    st = survivor_stats(vals)
+    np.testing.assert_array_equal(st["n"], [3, 2, 2, 2])
+    np.testing.assert_allclose(st["mean"], [14 / 3, 4.0, 3.0, 2.0])
+    assert np.isfinite(st["lo"]).all() and (st["lo"] <= st["mean"]).all()
+
+
+def test_mixed_divergence_figure_and_log_y(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    from actionspace import plots
+
+    rows = []
+    for seed, curve in [(1, [5.0, 2.0, 1.0, 0.5]), (2, [5.0, np.nan, np.nan, np.nan])]:
+        for s, v in zip([0, 10, 20, 30], curve):
+            rows.append({"method": "sgd", "config_hash": "h", "seed": seed, "samples": s,
+                         "value": v, "metric": "test_loss"})
+    df = pd.DataFrame(rows)
+    seen = {}
+    real = plt.Figure.savefig
+
+    def keep(fig, *a, **k):
+        ax = fig.axes[0]
+        seen["yscale"] = ax.get_yscale()
+        seen["labels"] = [t.get_text() for t in ax.get_legend().get_texts()]
+        seen["lines"] = [ln.get_ydata() for ln in ax.get_lines()]
+        return real(fig, *a, **k)
+
+    plt.Figure.savefig = keep
+    try:
+        plots.plot_curves(df, tmp_path / "f.png", xscale="linear")
+    finally:
+        plt.Figure.savefig = real
+    assert seen["yscale"] == "log"
+    assert seen["labels"] == ["SGD (1 of 2 diverged; dashed: mean of the rest)"]
+    survivors = [y for y in seen["lines"] if np.isfinite(np.asarray(y, float)).sum() >= 3]
+    assert survivors, "the surviving seed's curve is drawn past the divergence"
+
+
+def test_lqr_cost_axis_starts_at_zero(tmp_path):
+    from actionspace.plots import plot_lqr_costs
+
+    rows = [{"method": "ars_v1t", "seed": 1, "samples": s, "value": 3.0 - s / 100,
+             "optimal_cost": 2.0} for s in (0, 40, 80)]
+    seen = {}
+    import matplotlib.pyplot as plt
+
+    real = plt.Figure.savefig
+
+    def keep(fig, *a, **k):
+        seen["xlim"] = fig.axes[0].get_xlim()
+        return real(fig, *a, **k)
+
+    plt.Figure.savefig = keep
+    try:
+        plot_lqr_costs(pd.DataFrame(rows), tmp_path / "c.png")
+    finally:
+        plt.Figure.savefig = real
+    assert seen["xlim"][0] == 0
+
+
+# ---------------------------------------------------------------------------------------
+# 18. smaller: help text, final numbers, LQR's samples_used per row, no empty partial/
+
+
+def test_help_shows_only_real_defaults(capsys):
+    from actionspace.cli import build_parser
+
+    for cmd in ("run", "tune", "plot", "reproduce", "methods"):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args([cmd, "--help"])
+        text = capsys.readouterr().out
+        assert "default: None" not in text, cmd
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["run", "--help"])
+    assert "(default 0.06)" in " ".join(capsys.readouterr().out.split())
+
+
+def test_run_prints_final_values(reference, tmp_path, capsys):
+    out = _copy(reference, tmp_path / "o")
+    assert main(RUN + ["--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "final values at the budget" in text and "ars_v2t" in text and "mean test_loss" in text
+
+
+def test_lqr_curves_have_samples_used_per_row(tmp_path):
+    assert main(["run", "lqr", "--horizons", "10", "--seeds", "1", "--methods", "ars_v1t",
+                 "--budget", "2000", "--quiet", "--out", str(tmp_path)]) == 0
+    c = pd.read_csv(tmp_path / "curves.csv")
+    assert (c["samples_used"] == c["samples"]).all() and c["samples_used"].nunique() > 1

@@ -137,6 +137,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="number of evaluation points after 0 (default 100)")
     r.add_argument("--xscale", choices=["log", "linear"], default=None,
                    help="x axis of the figure (default: the paper's for that d)")
+    r.add_argument("--yscale", choices=["log", "linear"], default=None,
+                   help="y axis of the figure (default: log for losses, linear for "
+                        "accuracies)")
     r.add_argument("--out", default=None,
                    help="output directory (default results/linreg-dD, results/mnist or "
                         "results/lqr)")
@@ -188,6 +191,11 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("dir", help="an output directory of `actionspace run`")
     pl.add_argument("--xscale", choices=["log", "linear"], default=None,
                     help="x axis (default: the paper's for each d)")
+    pl.add_argument("--yscale", choices=["log", "linear"], default=None,
+                    help="y axis (default: log for losses, linear for accuracies)")
+    pl.add_argument("--out", default=None, metavar="FILE.png|.pdf|.svg",
+                    help="write the figure to FILE, in the format its suffix names (several "
+                         "figures: FILE-STEM-NAME.SUFFIX); default: DIR/NAME.png")
 
     rp = sub.add_parser("reproduce", help="reproduce every experiment: figures, tables, report",
                         formatter_class=_Help)
@@ -319,7 +327,7 @@ def cmd_run(args) -> int:
         curves = run_config(cfg, out, progress=prog, log=log, executor=args.executor,
                             workers=args.workers, ray_address=args.ray_address)
     print(final_table(cfg, curves))
-    for path in plot_store(out, xscale=cfg.xscale):
+    for path in plot_store(out, xscale=cfg.xscale, yscale=args.yscale):
         if log:
             log(f"wrote {path}")
     if log:
@@ -364,7 +372,7 @@ def _run_lqr_cmd(args) -> int:
     from .plots import plot_lqr
 
     _unused(args, "lqr (it reports samples to a threshold)",
-            ("--mnist-dir", "--grid", "--grid-points", "--xscale"))
+            ("--mnist-dir", "--grid", "--grid-points", "--xscale", "--yscale"))
     cfg = lqr_config(args.horizons, args.dim, args.action_dim, args.methods,
                      10 if args.seeds is None else args.seeds, args.budget,
                      args.protocol or "faithful", args.sets, preset=args.preset or "lqr")
@@ -409,7 +417,7 @@ def _run_regret_cmd(args) -> int:
 
     _unused(args, "regret (see --dims, --rounds, --target; it has no protocol: the paper "
                   "runs no such code)",
-            ("--dim", "--budget", "--methods", "--grid", "--grid-points", "--xscale",
+            ("--dim", "--budget", "--methods", "--grid", "--grid-points", "--xscale", "--yscale",
              "--mnist-dir", "--set", "--protocol", "--preset"))
     seeds = args.seeds if args.seeds is not None else 10
     seeds = evaluation_seeds(seeds) if isinstance(seeds, int) else tuple(seeds)
@@ -447,8 +455,8 @@ def _run_norms_cmd(args) -> int:
     from .theory.norms import NormsConfig, run_norms
 
     _unused(args, "estimator-norms", ("--dim", "--budget", "--methods", "--grid",
-                                      "--grid-points", "--xscale", "--mnist-dir", "--set",
-                                      "--protocol", "--preset"))
+                                      "--grid-points", "--xscale", "--yscale", "--mnist-dir",
+                                      "--set", "--protocol", "--preset"))
     kw = {}
     if args.dims is not None:
         kw["dims"] = _int_csv("--dims", args.dims)
@@ -469,7 +477,7 @@ def _run_norms_cmd(args) -> int:
 def _run_dims_cmd(args) -> int:
     from .theory.dims import DIMS, METHODS, run_dims
 
-    _unused(args, "linreg-dims", ("--dim", "--grid", "--grid-points", "--xscale",
+    _unused(args, "linreg-dims", ("--dim", "--grid", "--grid-points", "--xscale", "--yscale",
                                   "--mnist-dir", "--set", "--preset"))
     out = args.out or "results/linreg-dims"
     methods = tuple(m.strip() for m in args.methods.split(",")) if args.methods else METHODS
@@ -493,7 +501,7 @@ def cmd_plot(args) -> int:
     if not (Path(args.dir) / "runs").exists():
         raise ConfigError("dir", args.dir, "no runs/ folder there: not an output directory of "
                                            "`actionspace run`")
-    for path in plot_store(args.dir, xscale=args.xscale):
+    for path in plot_store(args.dir, xscale=args.xscale, yscale=args.yscale, out=args.out):
         print(path)
     return 0
 

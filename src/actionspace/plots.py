@@ -2,9 +2,12 @@
 
 Mean over seeds at each sample count, with a band of one population standard
 deviation clipped to the per-x min and max over seeds.  A seed that diverged is not
-averaged as if it were a number: the mean line stops where the first seed diverged,
-an ``x`` on the top edge marks each divergence (at its sample count), and the legend
-says how many seeds diverged.
+averaged as if it were a number: from its divergence on, the line is the mean of the
+seeds still running (drawn dashed, so a mean over fewer seeds is never mistaken for the
+whole), an ``x`` on the top edge marks each divergence (at its sample count), and the
+legend says "n of N diverged".  Several configs of one method (a sweep) get line styles
+of their own and labels saying what differs.  Losses are drawn on a log y axis by
+default (so SGD's and Newton's small losses are visible), accuracies on a linear one.
 """
 
 from __future__ import annotations
@@ -39,45 +42,89 @@ def band_stats(wide: np.ndarray) -> dict[str, np.ndarray]:
     return {"mean": mean, "std": std, "lo": lo, "hi": hi}
 
 
+YSCALES = ("log", "linear")
+FIGURE_FORMATS = (".png", ".pdf", ".svg")
+_STYLES = ("-", "--", "-.", ":")
+
+
+def survivor_stats(vals: np.ndarray) -> dict[str, np.ndarray]:
+    """``band_stats`` over the seeds still finite at each x (rows: seeds), and their count."""
+    ok = np.isfinite(vals)
+    n = ok.sum(axis=0)
+    safe = np.where(ok, vals, 0.0)
+    mean = np.where(n > 0, safe.sum(axis=0) / np.maximum(n, 1), np.nan)
+    std = np.sqrt(np.where(n > 0, (np.where(ok, vals - mean, 0.0) ** 2).sum(axis=0)
+                           / np.maximum(n, 1), np.nan))
+    lo = np.maximum(np.where(ok, vals, np.inf).min(axis=0), mean - std)
+    hi = np.minimum(np.where(ok, vals, -np.inf).max(axis=0), mean + std)
+    return {"mean": mean, "std": std, "lo": lo, "hi": hi, "n": n}
+
+
 def plot_curves(df: pd.DataFrame, path: str | Path, title: str = "", xscale: str = "log",
-                ylim: tuple[float, float] | None = None) -> Path:
-    """One panel: every (method, config) in ``df`` (one experiment and protocol)."""
+                ylim: tuple[float, float] | None = None, yscale: str | None = None) -> Path:
+    """One panel: every (method, config) in ``df`` (one experiment and protocol).
+
+    ``yscale`` None: log for losses, linear for accuracies."""
     fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=110)
     groups = list(df.groupby(["method", "config_hash"], sort=False))
     settings = [c for c in df.columns if c.startswith(("hp.", "protocol.", "run."))]
+    metric = df["metric"].iloc[0] if len(df) else ""
+    higher = metric == "accuracy"
+    yscale = yscale or ("linear" if higher else "log")
     marks = []  # (x, color) of each divergence, drawn at the top edge
-    starts = []
+    starts, lows = [], []
+    seen: dict[str, int] = {}
     for (method, _), g in groups:
         wide = g.pivot_table(index="seed", columns="samples", values="value", dropna=False)
         x = wide.columns.to_numpy(dtype=float)
         vals = wide.to_numpy(dtype=float)
         n_seeds = vals.shape[0]
         bad = ~np.isfinite(vals)
-        first_bad = int(np.argmax(bad.any(axis=0))) if bad.any() else len(x)
+        k = seen[method] = seen.get(method, -1) + 1  # this method's k-th config
         color = COLORS.get(method, None)
+        style = _STYLES[k % len(_STYLES)]
         label = LABELS.get(method, method) + _what_differs(df[df["method"] == method], g,
                                                            settings)
         n_div = int(bad.any(axis=1).sum())
         if n_div:
-            label += f" ({n_div}/{n_seeds} diverged)"
-        xs = x[:first_bad]
-        pos = xs > 0 if xscale == "log" else np.ones_like(xs, dtype=bool)
-        if first_bad > 0:
-            st = band_stats(vals[:, :first_bad])
-            starts.append(st["hi"][0])
-            ax.plot(xs[pos], st["mean"][pos], color=color, label=label, lw=1.8)
-            ax.fill_between(xs[pos], st["lo"][pos], st["hi"][pos], color=color, alpha=0.2, lw=0)
+            label += f" ({n_div} of {n_seeds} diverged; dashed: mean of the rest)"
+        st = survivor_stats(vals)
+        whole = st["n"] == n_seeds  # every seed still running
+        pos = x > 0 if xscale == "log" else np.ones_like(x, dtype=bool)
+        show = pos & (st["n"] > 0)
+        if show.any():
+            first = int(np.argmax(show))
+            starts.append(st["hi"][first])
+            lows.append(np.nanmin(np.where(show & (st["lo"] > 0), st["lo"], np.nan))
+                        if (show & (st["lo"] > 0)).any() else np.nan)
+            full = show & whole
+            part = show & ~whole
+            if part.any() and full.any():  # join the survivors' line to the last full point
+                part[int(np.flatnonzero(full)[-1])] = True
+            ax.plot(np.where(full, x, np.nan), np.where(full, st["mean"], np.nan), color=color,
+                    label=label, lw=1.8, ls=style)
+            if part.any():
+                ax.plot(np.where(part, x, np.nan), np.where(part, st["mean"], np.nan),
+                        color=color, lw=1.2, ls="--" if style == "-" else style, alpha=0.8,
+                        label=None if full.any() else label)
+            ax.fill_between(x[show], st["lo"][show], st["hi"][show], color=color,
+                            alpha=0.2 if k == 0 else 0.1, lw=0)
         else:
-            ax.plot([], [], color=color, label=label)
+            ax.plot([], [], color=color, label=label, ls=style)
         for row in vals:
             rb = ~np.isfinite(row)
             if rb.any():
                 marks.append((x[int(np.argmax(rb))], color))
-    metric = df["metric"].iloc[0] if len(df) else ""
-    higher = metric == "accuracy"
+    ax.set_yscale(yscale)
     if ylim is None and starts and not higher:
         # a loss plot: keep the axis on the learning curves, not on a diverging one
-        ylim = (0.0, 1.25 * max(v for v in starts if np.isfinite(v)))
+        top = 1.25 * max(v for v in starts if np.isfinite(v)) if any(
+            np.isfinite(v) for v in starts) else None
+        finite_lows = [v for v in lows if np.isfinite(v)]
+        bottom = 0.0 if yscale == "linear" else (0.5 * min(finite_lows) if finite_lows
+                                                 else None)
+        if top is not None and (bottom is None or bottom < top):
+            ylim = (bottom, top)
     if ylim:
         ax.set_ylim(*ylim)
     top = ax.get_ylim()[1]
@@ -111,33 +158,60 @@ def _what_differs(method_rows: pd.DataFrame, g: pd.DataFrame, settings: list[str
     return f" ({', '.join(parts)})" if parts else f" [{g['config_hash'].iloc[0][:6]}]"
 
 
-def plot_store(root: str | Path, xscale: str | None = None) -> list[Path]:
-    """Write ``linreg-d{d}.png`` (one per dim and protocol) or ``mnist.png`` for ``root``."""
+def check_figure_options(yscale: str | None = None, out: str | Path | None = None) -> None:
+    """Bad figure options are refused before any work."""
+    from .config import ConfigError
+
+    if yscale is not None and yscale not in YSCALES:
+        raise ConfigError("yscale", yscale, "allowed: " + ", ".join(YSCALES))
+    if out is not None and Path(out).suffix.lower() not in FIGURE_FORMATS:
+        raise ConfigError("out", str(out), "a figure file ending in "
+                          + ", ".join(FIGURE_FORMATS))
+
+
+def figure_paths(root: Path, names: list[str], out: str | Path | None) -> list[Path]:
+    """Where each figure goes: ``root/NAME.png``, or ``out`` (its suffix picks PNG, PDF or
+    SVG) when there is one figure, ``OUT-STEM-NAME.SUFFIX`` beside it when there are more."""
+    if out is None:
+        return [root / f"{n}.png" for n in names]
+    out = Path(out)
+    if len(names) == 1:
+        return [out]
+    return [out.with_name(f"{out.stem}-{n}{out.suffix}") for n in names]
+
+
+def plot_store(root: str | Path, xscale: str | None = None, yscale: str | None = None,
+               out: str | Path | None = None) -> list[Path]:
+    """Write ``linreg-d{d}.png`` (one per dim and protocol) or ``mnist.png`` for ``root``
+    (``out``: one file, or a stem for several, in the format its suffix names)."""
     from .store import Store
 
+    check_figure_options(yscale, out)
     root = Path(root)
     df = Store(root).curves()
-    out = []
+    written: list[Path] = []
     if df.empty:
-        return out
+        return written
     if (df["experiment"] == "lqr").any():
-        out += plot_lqr(root)
+        written += plot_lqr(root, out)
         df = df[df["experiment"] != "lqr"]
     protocols = df["protocol"].unique()
+    jobs = []
     for (exp, dim, protocol), g in df.groupby(["experiment", "dim", "protocol"]):
         suffix = "" if len(protocols) == 1 else f"-{protocol}"
         n_seeds = g["seed"].nunique()
         if exp == "mnist":
-            name = f"mnist{suffix}.png"
             title = f"MNIST contextual bandit ({protocol}, {n_seeds} seeds)"
-            out.append(plot_curves(g, root / name, title=title, xscale=xscale or "linear",
-                                   ylim=(0.0, 1.0)))
+            jobs.append((f"mnist{suffix}", g, dict(title=title, xscale=xscale or "linear",
+                                                   ylim=(0.0, 1.0), yscale=yscale)))
             continue
-        xs = xscale or _default_xscale(int(dim))
-        name = f"{exp}-d{int(dim)}{suffix}.png"
         title = f"linear regression, d = {int(dim)} ({protocol}, {n_seeds} seeds)"
-        out.append(plot_curves(g, root / name, title=title, xscale=xs))
-    return out
+        jobs.append((f"{exp}-d{int(dim)}{suffix}", g,
+                     dict(title=title, xscale=xscale or _default_xscale(int(dim)),
+                          yscale=yscale)))
+    for path, (_, g, kw) in zip(figure_paths(root, [j[0] for j in jobs], out), jobs):
+        written.append(plot_curves(g, path, **kw))
+    return written
 
 
 def _default_xscale(dim: int) -> str:
@@ -199,6 +273,7 @@ def plot_lqr_costs(curves: pd.DataFrame, path: str | Path, title: str = "",
     ax.axhline(threshold, color="gray", ls="--", lw=1)
     step = curves.loc[curves["samples"] > 0, "samples"]
     ax.set_xscale("symlog", linthresh=float(step.min()) if len(step) else 1.0)
+    ax.set_xlim(left=0)  # sample counts are never negative
     ax.set_yscale("log")
     finish(fig, ax, "samples (env steps; symlog: K0 is at 0)", "(J(K) - J*) / J*", title, 8)
     return _save(fig, path)
@@ -223,8 +298,9 @@ def _save(fig, path) -> Path:
     return path
 
 
-def plot_lqr(root: str | Path) -> list[Path]:
-    """``lqr[-PROTOCOL].png`` and ``lqr_cost_H{H}[-PROTOCOL].png`` from a store."""
+def plot_lqr(root: str | Path, out: str | Path | None = None) -> list[Path]:
+    """``lqr[-PROTOCOL].png`` and ``lqr_cost_H{H}[-PROTOCOL].png`` from a store (``out``:
+    as for :func:`plot_store`)."""
     from .lqr.experiment import aggregate, summary_table
     from .store import Store
 
@@ -235,7 +311,7 @@ def plot_lqr(root: str | Path) -> list[Path]:
         return []
     curves = store.curves()
     curves = curves[curves["experiment"] == "lqr"]
-    out = []
+    figs = []  # (name, draw(path))
     protocols = summary["protocol"].unique()
     for (protocol, dim, m), g in summary.groupby(["protocol", "dim", "action_dim"]):
         suffix = "" if len(protocols) == 1 else f"-{protocol}"
@@ -243,16 +319,18 @@ def plot_lqr(root: str | Path) -> list[Path]:
         n_seeds = g["seed"].nunique()
         budget = int(g["budget"].max())
         what = f"LQG d = {dim}" + (f", m = {m}" if m != 1 else "")
-        out.append(plot_lqr_samples(
-            agg, root / f"lqr{suffix}.png", budget=budget,
+        figs.append((f"lqr{suffix}", lambda p, agg=agg, budget=budget, what=what,
+                     protocol=protocol, n_seeds=n_seeds: plot_lqr_samples(
+            agg, p, budget=budget,
             title=f"{what}: samples to 5% of J* ({protocol}, mean $\\pm$ SE, {n_seeds} seeds;"
-                  "\nhollow = some runs censored at the budget: a lower bound)"))
+                  "\nhollow = some runs censored at the budget: a lower bound)")))
         hs = sorted(g["horizon"].unique())
         h = 40 if 40 in hs else hs[0]
         c = curves[(curves["protocol"] == protocol) & (curves["horizon"] == h)
                    & (curves["dim"] == dim)]
         if not c.empty:
-            out.append(plot_lqr_costs(c, root / f"lqr_cost_H{h}{suffix}.png",
-                                      title=f"{what}, H = {h}: cost gap before every update "
-                                            f"({protocol})"))
-    return out
+            figs.append((f"lqr_cost_H{h}{suffix}", lambda p, c=c, what=what, h=h,
+                         protocol=protocol: plot_lqr_costs(
+                c, p, title=f"{what}, H = {h}: cost gap before every update ({protocol})")))
+    return [draw(path) for path, (_, draw) in zip(figure_paths(root, [f[0] for f in figs],
+                                                               out), figs)]

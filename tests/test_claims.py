@@ -182,3 +182,32 @@ def test_published_check_near_far_and_reasons():
     assert row["near"].startswith("no: the code's SGD learning rate")  # a known gap
     text = _published_md(list(rows.values()))
     assert "2 of 3 published points" in text and "linreg d = 1000, ARS V2-t" in text
+
+
+def test_a_failing_claim_says_why():
+    import pandas as pd
+
+    from actionspace.report import lqr_claims, mnist_claims, why_fails
+
+    v = claims.Verdict(-1.0, -2.0, -0.5, "fails", "a note")
+    assert why_fails(v, "a reason").note == "why: a reason; a note"
+    ok = claims.Verdict(1.0, 0.5, 2.0, "holds")
+    assert why_fails(ok, "a reason") is ok
+    rows = []
+    for seed in range(4):
+        rows.append({"protocol": "faithful", "method": "ars_v1t", "horizon": 160, "seed": seed,
+                     "status": "reached", "samples_to_threshold": 10_000.0 + seed,
+                     "budget": 100_000})
+        rows.append({"protocol": "faithful", "method": "reinforce", "horizon": 160,
+                     "seed": seed, "status": "reached", "samples_to_threshold": 1_000.0 + seed,
+                     "budget": 100_000})
+    (row,) = [r for r in lqr_claims(pd.DataFrame(rows), "faithful") if "H = 160" in r["claim"]]
+    assert row["verdict"] == "fails" and "their code as in ours" in row["note"]
+    acc = []
+    for m, a in (("sgd", 0.90), ("reinforce", 0.95), ("ars_v2t", 0.5)):
+        for seed in range(3):
+            for x, v in ((0, 0.1), (1000, a + 0.001 * seed)):
+                acc.append({"protocol": "faithful", "method": m, "seed": seed, "samples": x,
+                            "value": v, "experiment": "mnist"})
+    (row,) = mnist_claims(pd.DataFrame(acc), "faithful")
+    assert row["verdict"] == "fails" and "built-in subset" in row["note"]

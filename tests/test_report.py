@@ -47,6 +47,8 @@ def test_reproduce_builds_the_report(tmp_path):
     assert {"SGD > REINFORCE > ARS V2-t in test accuracy",
             "H = 3: REINFORCE needs fewer samples than ARS V1-t"} <= set(claims.claim)
     assert set(claims.verdict) <= {"holds", "fails", "undetermined"}
+    fails = claims[claims.verdict == "fails"]
+    assert fails.note.str.startswith("why: ").all()  # every failing claim says why
     assert "## Claims of the paper, checked on this run" in text
     assert "## Published numbers: near or not" in text  # MNIST's 5,000-sample point
     assert set(pd.read_csv(tmp_path / "published_check.csv").method) <= {
@@ -122,3 +124,16 @@ def test_ordering_check():
     assert ordering_check(df, 10, ["sgd", "reinforce", "ars_v2t"]).startswith("holds")
     assert ordering_check(df, 10, ["ars_v2t", "sgd"]).startswith("does not hold")
     assert ordering_check(df, 10, ["sgd", "newton"]).startswith("not run")
+
+
+def test_reproduce_from_python_records_a_command_to_copy(tmp_path):
+    import shlex
+
+    from actionspace.cli import build_parser
+    from actionspace.report import reproduce_command
+
+    cmd = reproduce_command(False, "both", tmp_path / "my out", True, "processes")
+    assert cmd.startswith("actionspace reproduce --paper")
+    args = build_parser().parse_args(shlex.split(cmd)[1:])  # it parses as written
+    assert args.paper and args.tune and args.out == str(tmp_path / "my out")
+    assert args.executor == "processes" and args.protocol == "both"

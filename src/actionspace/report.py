@@ -6,6 +6,7 @@ Every number in the report is computed from this run's store; the published numb
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shlex
@@ -263,8 +264,16 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
     rows += theory_claims(theory_tables.get("regret"), theory_tables.get("norms"),
                           theory_tables.get("dims"))
     claims_df = pd.DataFrame(rows)
+    if not claims_df.empty:  # every failing claim says why, or that nothing explains it
+        unexplained = (claims_df.verdict == "fails") & ~claims_df.note.fillna("").str.contains(
+            "why: ", regex=False)
+        claims_df.loc[unexplained, "note"] = [
+            "why: not explained by any known cause" + (f"; {n}" if n else "")
+            for n in claims_df.loc[unexplained, "note"].fillna("")]
     atomic_write_text(out / "claims.csv", claims_df.to_csv(index=False))
     wall = time.time() - t0
+    if command is None:  # called from Python: the equivalent command line, to copy
+        command = reproduce_command(quick, protocol, out, tune_first, executor)
     prov = provenance(command, wall, started, executor, quick, protocols, sizes, mnist, lqr,
                       theory, presets["tuning"])
     prov["runs_wall_s"] = runs_wall(out)
@@ -355,6 +364,15 @@ def runs_wall(out: Path) -> float:
         except (OSError, ValueError):
             continue
     return total
+
+
+def reproduce_command(quick: bool, protocol: str, out, tune_first: bool = False,
+                      executor: str = "inline") -> str:
+    """The ``actionspace reproduce`` command line that reruns a report, ready to copy."""
+    return " ".join(["actionspace", "reproduce", "--quick" if quick else "--paper",
+                     "--protocol", protocol, "--out", shlex.quote(str(out))]
+                    + (["--tune"] if tune_first else [])
+                    + (["--executor", executor] if executor != "inline" else []))
 
 
 def provenance(command, wall, started, executor, quick, protocols, sizes, mnist, lqr,
@@ -900,7 +918,15 @@ def linreg_claims(df: pd.DataFrame, protocol: str) -> list[dict]:
     return rows
 
 
-def mnist_claims(df: pd.DataFrame, protocol: str) -> list[dict]:
+def why_fails(v: claims.Verdict, reason: str) -> claims.Verdict:
+    """A failing verdict carries the reason we know for it (or says there is none)."""
+    if v.verdict != "fails":
+        return v
+    why = f"why: {reason}"
+    return dataclasses.replace(v, note=f"{why}; {v.note}" if v.note else why)
+
+
+def mnist_claims(df: pd.DataFrame, protocol: str, builtin: bool = True) -> list[dict]:
     g = df[df.protocol == protocol]
     if g.empty:
         return []
@@ -909,6 +935,13 @@ def mnist_claims(df: pd.DataFrame, protocol: str) -> list[dict]:
     v = _order_claim(g, ["sgd", "reinforce", "ars_v2t"], x, higher=True)
     if v is None:
         return []
+    n = g.seed.nunique()
+    v = why_fails(v, (
+        "the built-in subset has 4,000 training images, a fifteenth of MNIST's, and SGD "
+        "plateaus lower on it (the published 0.977 is on 60,000), while REINFORCE's bandit "
+        f"feedback is less hurt; with {n} seed(s) this may also be the seeds: rerun on full "
+        "MNIST with 10 seeds (`actionspace run mnist --mnist-dir DIR --seeds 10`) to decide")
+        if builtin else f"not explained ({n} seed(s) on {g.experiment.iloc[0]} data)")
     return [claims.row("SGD > REINFORCE > ARS V2-t in test accuracy", "mnist", protocol,
                        _published_at(pub, ["sgd", "reinforce", "ars_v2t"], x),
                        f"accuracy difference of the closest pair at {x:,.0f}", v)]
@@ -934,10 +967,19 @@ def lqr_claims(summary: pd.DataFrame, protocol: str) -> list[dict]:
     hi = hs[-1]
     if hi > 40:
         (r, rc), (a, ac) = group("reinforce", hi), group("ars_v1t", hi)
+        v = claims.less(a, r, ac, rc, what=("ARS V1-t", "REINFORCE"))
+        ref = load_preset("published")["lqr"]["authors_scripts"]
+        v = why_fails(v, (
+            f"the authors' own scripts, run unmodified on their 10 seeds, give ARS V1-t mean "
+            f"{ref['h160_ars_mean']:,} (median {ref['h160_ars_median']:,}) and REINFORCE "
+            f"mean {ref['h160_reinforce_mean']:,} (median {ref['h160_reinforce_median']:,}; "
+            f"{ref['h160_reinforce_censored']} seed censored at "
+            f"{ref['h160_reinforce_censored_at']:,} samples): the published reversal at "
+            "H = 160 rests on that one censored seed, and by median REINFORCE is ahead in "
+            "their code as in ours") if hi == 160 else "not explained")
         rows.append(claims.row(f"H = {hi}: ARS V1-t needs fewer samples than REINFORCE", "lqr",
                                protocol, "REINFORCE needs more samples than ARS only at H = "
-                               "160", "REINFORCE - ARS mean samples to 5%",
-                               claims.less(a, r, ac, rc, what=("ARS V1-t", "REINFORCE"))))
+                               "160", "REINFORCE - ARS mean samples to 5%", v))
     if len(hs) >= 2:
         (r0, _), (r1, rc1) = group("reinforce", hs[0]), group("reinforce", hs[-1])
         est, lo, up = diff_ci(r0, r1, stat=np.std)
@@ -968,11 +1010,16 @@ def theory_claims(regret: pd.DataFrame | None, norms: pd.DataFrame | None,
                 if g.empty:
                     continue
                 x = g.iloc[0]
+                v = why_fails(claims.at_most(x.measured, x.lo, x.hi, x.theory, 0.05),
+                              "over these T the theorem's step size is so small that the "
+                              "learner barely leaves w = 0, so its regret still grows almost "
+                              "linearly; an O(T^0.75) bound describes large T, and the bound "
+                              "itself, constants included, holds at every T (the 'below the "
+                              "theorem's bound' row)")
                 rows.append(claims.row(f"{names[m]}: regret grows at most as T^{x.theory:g} "
                                        f"(d = {dmax})", "theory", "–",
                                        f"O(T^{x.theory:g}) (appendix)",
-                                       "exponent of regret in T",
-                                       claims.at_most(x.measured, x.lo, x.hi, x.theory, 0.05)))
+                                       "exponent of regret in T", v))
         at_t = r[r.fit == "regret at T_max vs d"].set_index("method")
         if "rsas" in at_t.index:
             x = at_t.loc["rsas"]

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -329,9 +330,20 @@ def run_lqr(cfg: LQRConfig, out: str | Path,
     cfg.validate()
     check_executor(executor, workers, ray_address)
     out = check_out_dir(out)
-    with rng.use(cfg.rng):
-        return _run_lqr(cfg, out, log or (lambda s: None), executor, workers,
-                        ray_address)
+    say = log or (lambda s: None)
+    # one process at a time computes an output folder's LQR runs; a second one waits for
+    # it, then finds them finished and skips them
+    name = f"lqr-d{cfg.dim}-m{cfg.action_dim}-{cfg.protocol_name}"
+    store = Store(out)
+    fd = store.lock(name, wait=False)
+    if fd is None:
+        say(f"{name}: another process is computing these runs; waiting for it")
+        fd = store.lock(name, wait=True)
+    try:
+        with rng.use(cfg.rng):
+            return _run_lqr(cfg, out, say, executor, workers, ray_address)
+    finally:
+        os.close(fd)
 
 
 def _systems(cfg: LQRConfig):

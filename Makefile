@@ -34,16 +34,16 @@ figures: reproduce
 	cp results/mnist-accept/mnist.png docs/mnist-faithful-3seeds.png
 	$(BIN)/actionspace run lqr --out results/lqr-faithful --quiet
 	cp results/lqr-faithful/lqr.png docs/lqr-faithful.png
-	cp results/lqr-faithful/lqr_cost_H40.png docs/lqr-cost-H40-faithful.png
+	cp results/lqr-faithful/lqr-cost-H40.png docs/lqr-cost-H40-faithful.png
 	$(BIN)/actionspace run lqr --protocol corrected --out results/lqr-corrected --quiet
 	cp results/lqr-corrected/lqr.png docs/lqr-corrected.png
 	$(BIN)/actionspace run regret --out results/regret-full --quiet
-	cp results/regret-full/regret_vs_T.png docs/regret-vs-T.png
-	cp results/regret-full/rounds_vs_d.png docs/rounds-vs-d.png
+	cp results/regret-full/regret-vs-T.png docs/regret-vs-T.png
+	cp results/regret-full/rounds-vs-d.png docs/rounds-vs-d.png
 	$(BIN)/actionspace run estimator-norms --out results/estimator-norms-full --quiet
-	cp results/estimator-norms-full/estimator_norms.png docs/estimator-norms.png
+	cp results/estimator-norms-full/estimator-norms.png docs/estimator-norms.png
 	$(BIN)/actionspace run linreg-dims --out results/linreg-dims-full --quiet
-	cp results/linreg-dims-full/linreg_dims.png docs/linreg-dims.png
+	cp results/linreg-dims-full/linreg-dims.png docs/linreg-dims.png
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_linreg.py --out benchmarks/latest.csv

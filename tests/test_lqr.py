@@ -353,7 +353,7 @@ def test_cli_run_lqr(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "ars_v1t" in printed and "n_reached" in printed
     assert (out / "lqr.png").stat().st_size > 1000
-    assert (out / "lqr_cost_H3.png").exists()
+    assert (out / "lqr-cost-H3.png").exists()
     assert main(["run", "lqr", "--grid", "log"]) == 2
     assert main(["run", "linreg", "--horizons", "3"]) == 2
 

@@ -21,8 +21,8 @@ def test_reproduce_builds_the_report(tmp_path):
     text = path.read_text()
     figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
     assert figures == ["linreg-d6-faithful.png", "mnist-faithful.png", "lqr-faithful.png",
-                       "lqr_cost_H3-faithful.png", "regret_vs_T.png", "regret_vs_d.png",
-                       "rounds_vs_d.png", "estimator_norms.png", "linreg_dims.png"]
+                       "lqr-cost-H3-faithful.png", "regret-vs-T.png", "regret-vs-d.png",
+                       "rounds-vs-d.png", "estimator-norms.png", "linreg-dims.png"]
     for f in figures:
         assert (tmp_path / f).stat().st_size > 1000
     # the HTML is self-contained: every figure embedded, none referenced by file name

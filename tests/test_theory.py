@@ -188,7 +188,7 @@ def test_cli_run_regret(tmp_path, capsys):
     assert set(curves.dim) == {3, 6} and set(curves.samples) == {1000, 2000}
     summary = pd.read_csv(out / "summary.csv")
     assert {"measured", "lo", "hi", "theory", "verdict"} <= set(summary.columns)
-    for f in ("regret_vs_T.png", "regret_vs_d.png", "rounds_vs_d.png", "constants.json"):
+    for f in ("regret-vs-T.png", "regret-vs-d.png", "rounds-vs-d.png", "constants.json"):
         assert (out / f).exists()
     assert main(args) == 0  # finished dimensions are not recomputed
     assert main(["run", "regret", "--rounds", "1500,3000"]) == 2
@@ -233,7 +233,7 @@ def test_cli_estimator_norms(tmp_path):
                  "1", "--out", str(out), "--quiet"]) == 0
     norms = pd.read_csv(out / "norms.csv")
     assert set(norms.estimator) == {"parameter", "action"} and len(norms) == 2 * 2 * 2 * 2
-    assert (out / "estimator_norms.png").exists() and (out / "summary.csv").exists()
+    assert (out / "estimator-norms.png").exists() and (out / "summary.csv").exists()
 
 
 # --- linreg-dims ---------------------------------------------------------------------------

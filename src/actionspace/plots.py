@@ -299,7 +299,7 @@ def _save(fig, path) -> Path:
 
 
 def plot_lqr(root: str | Path, out: str | Path | None = None) -> list[Path]:
-    """``lqr[-PROTOCOL].png`` and ``lqr_cost_H{H}[-PROTOCOL].png`` from a store (``out``:
+    """``lqr[-PROTOCOL].png`` and ``lqr-cost-H{H}[-PROTOCOL].png`` from a store (``out``:
     as for :func:`plot_store`)."""
     from .lqr.experiment import aggregate, summary_table
     from .store import Store
@@ -329,7 +329,7 @@ def plot_lqr(root: str | Path, out: str | Path | None = None) -> list[Path]:
         c = curves[(curves["protocol"] == protocol) & (curves["horizon"] == h)
                    & (curves["dim"] == dim)]
         if not c.empty:
-            figs.append((f"lqr_cost_H{h}{suffix}", lambda p, c=c, what=what, h=h,
+            figs.append((f"lqr-cost-H{h}{suffix}", lambda p, c=c, what=what, h=h,
                          protocol=protocol: plot_lqr_costs(
                 c, p, title=f"{what}, H = {h}: cost gap before every update ({protocol})")))
     return [draw(path) for path, (_, draw) in zip(figure_paths(root, [f[0] for f in figs],

@@ -471,7 +471,7 @@ def _run_lqr_section(out: Path, protocols, lqr, dim, budget, log, ex=None, prese
                                title=f"LQG d = {cfg.dim}: samples to 5% of J* ({proto}, mean "
                                      f"$\\pm$ SE, {seeds} seeds;\nhollow = some runs censored "
                                      "at the budget: a lower bound)")
-        cost_fig = plot_lqr_costs(curves, out / f"lqr_cost_H{cfg.curve_horizon}-{proto}.png",
+        cost_fig = plot_lqr_costs(curves, out / f"lqr-cost-H{cfg.curve_horizon}-{proto}.png",
                                   threshold=cfg.protocol.threshold,
                                   title=f"LQG d = {cfg.dim}, H = {cfg.curve_horizon}: cost gap "
                                         f"before every update ({proto})")
@@ -598,7 +598,7 @@ def _run_theory(out: Path, sizes: dict, log) -> tuple[str, dict]:
                 f"{max(cfg.rounds):,}, {len(cfg.seeds)} seeds")
         summ = run_regret(cfg, out / "regret", log=log)
         tables["regret"] = summ
-        for f in ("regret_vs_T.png", "regret_vs_d.png", "rounds_vs_d.png"):
+        for f in ("regret-vs-T.png", "regret-vs-d.png", "rounds-vs-d.png"):
             shutil.copy(out / "regret" / f, out / f)
         p = cfg.stream.constants()
         lines += ["### Online regret: OGD, BGD (parameter space), random search in action space",
@@ -606,8 +606,8 @@ def _run_theory(out: Path, sizes: dict, log) -> tuple[str, dict]:
                   + f"; {len(cfg.seeds)} seeds; T = " + ", ".join(f"{t:,}" for t in cfg.rounds)
                   + ".  Each T is its own run with the theorem's step size and perturbation "
                   "for that T; the comparator is the exact best w in the ball.", "",
-                  "![regret vs T](regret_vs_T.png)", "",
-                  "![regret vs d](regret_vs_d.png) ![rounds vs d](rounds_vs_d.png)", "",
+                  "![regret vs T](regret-vs-T.png)", "",
+                  "![regret vs d](regret-vs-d.png) ![rounds vs d](rounds-vs-d.png)", "",
                   "Measured exponents (played points; 95% bootstrap interval over seeds) "
                   "beside the theorem's, which are upper bounds on the rate:", "",
                   "| fit | method | d | measured | 95% interval | theory | verdict |",
@@ -628,9 +628,9 @@ def _run_theory(out: Path, sizes: dict, log) -> tuple[str, dict]:
             log(f"== estimator-norms: d, H in {cfg.dims}")
         summ = run_norms(cfg, out / "estimator-norms", log=log)
         tables["norms"] = summ
-        shutil.copy(out / "estimator-norms" / "estimator_norms.png", out / "estimator_norms.png")
+        shutil.copy(out / "estimator-norms" / "estimator-norms.png", out / "estimator-norms.png")
         lines += ["### Estimator norms: parameter space against action space (appendix B)", "",
-                  "![estimator norms](estimator_norms.png)", "",
+                  "![estimator norms](estimator-norms.png)", "",
                   "Horizon H* where the two mean squared errors are equal, per d (the appendix "
                   "predicts H* m = d):", "", "| rho | d | H* | H* m / d |", "|---|---|---|---|"]
         for r in summ[summ.dim != "all"].itertuples():
@@ -648,9 +648,9 @@ def _run_theory(out: Path, sizes: dict, log) -> tuple[str, dict]:
             log(f"== linreg-dims: d = {kw['dims']}")
         tables["dims"] = summ = run_dims(out / "linreg-dims", kw["dims"], seeds=kw["seeds"],
                                          budget=kw["budget"], log=log)
-        shutil.copy(out / "linreg-dims" / "linreg_dims.png", out / "linreg_dims.png")
+        shutil.copy(out / "linreg-dims" / "linreg-dims.png", out / "linreg-dims.png")
         lines += ["### Samples against d on linear regression (the paper's thesis)", "",
-                  "![linreg dims](linreg_dims.png)", "",
+                  "![linreg dims](linreg-dims.png)", "",
                   f"Samples to 10% of the initial expected loss (`corrected`; budget "
                   f"{kw['budget']:,}; hyperparameters of the nearest preset d), slope of log "
                   "median samples on log d (over the d where most seeds reached it; past a "

@@ -12,7 +12,7 @@ Outputs in the output directory: ``runs/lqr-dD-HH/PROTOCOL/METHOD/seedS-HASH.jso
 (one per run), ``curves.csv`` (J(K) before every update, metric ``cost``),
 ``summary.csv`` (one row per method, horizon and seed), ``aggregate.csv`` (per method
 and horizon), ``systems.csv`` (J*, J(K0), J(0) per seed and horizon), ``lqr.png`` and
-``lqr_cost_H{H}.png``.
+``lqr-cost-H{H}.png``.
 """
 
 from __future__ import annotations

@@ -40,7 +40,7 @@ def plot_regret(curves: pd.DataFrame, summary: pd.DataFrame, out: Path,
         ax.legend(fontsize=7)
     axes[0][0].set_ylabel("regret of the played points (mean over seeds)")
     fig.tight_layout()
-    paths.append(_save(fig, out / "regret_vs_T.png"))
+    paths.append(_save(fig, out / "regret-vs-T.png"))
     # regret at the largest T vs d
     T_max = curves.samples.max()
     fig, ax = plt.subplots(figsize=(5.2, 4.0), dpi=110)
@@ -55,7 +55,7 @@ def plot_regret(curves: pd.DataFrame, summary: pd.DataFrame, out: Path,
     ax.set_xscale("log")
     ax.set_yscale("log")
     finish(fig, ax, "dimension d", f"regret at T = {T_max:,} (played)")
-    paths.append(_save(fig, out / "regret_vs_d.png"))
+    paths.append(_save(fig, out / "regret-vs-d.png"))
     # rounds to reach the target average regret vs d
     fig, ax = plt.subplots(figsize=(5.2, 4.0), dpi=110)
     from .fit import first_crossing
@@ -80,7 +80,7 @@ def plot_regret(curves: pd.DataFrame, summary: pd.DataFrame, out: Path,
     ax.set_yscale("log")
     finish(fig, ax, "dimension d",
            f"rounds to average regret {target:g}\n(hollow triangle: not within T_max)")
-    paths.append(_save(fig, out / "rounds_vs_d.png"))
+    paths.append(_save(fig, out / "rounds-vs-d.png"))
     return paths
 
 
@@ -115,7 +115,7 @@ def plot_norms(df: pd.DataFrame, out: Path) -> list[Path]:
         ax.legend(fontsize=7, loc="lower right")
         fig.colorbar(im, ax=ax, shrink=0.8)
     fig.tight_layout()
-    return [_save(fig, out / "estimator_norms.png")]
+    return [_save(fig, out / "estimator-norms.png")]
 
 
 def plot_dims(per_seed: pd.DataFrame, summary: pd.DataFrame, out: Path, fraction: float,
@@ -151,4 +151,4 @@ def plot_dims(per_seed: pd.DataFrame, summary: pd.DataFrame, out: Path, fraction
     finish(fig, ax, "dimension d", f"samples to {fraction:g} x the initial test loss",
            "linear regression: samples against d (median over seeds)\n"
            "triangle: not reached within the budget; x: diverged")
-    return [_save(fig, out / "linreg_dims.png")]
+    return [_save(fig, out / "linreg-dims.png")]

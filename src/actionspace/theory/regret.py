@@ -10,7 +10,7 @@ fixed w in the ball on each realised prefix, computed exactly.  Outputs in ``out
 * ``summary.csv``: one row per fitted exponent (regret against T per d, regret at the
   largest T against d, rounds to an average regret ``target`` against d), the
   measured slope with a 95% bootstrap interval over seeds, and the theory's exponent;
-* ``regret_vs_T.png``, ``regret_vs_d.png``, ``rounds_vs_d.png``; ``constants.json``.
+* ``regret-vs-T.png``, ``regret-vs-d.png``, ``rounds-vs-d.png``; ``constants.json``.
 """
 
 from __future__ import annotations

@@ -566,3 +566,52 @@ def test_lqr_curves_have_samples_used_per_row(tmp_path):
                  "--budget", "2000", "--quiet", "--out", str(tmp_path)]) == 0
     c = pd.read_csv(tmp_path / "curves.csv")
     assert (c["samples_used"] == c["samples"]).all() and c["samples_used"].nunique() > 1
+
+
+def test_flags_an_experiment_does_not_read_are_refused_not_ignored(tmp_path, capsys):
+    # found by scripts/bad_inputs.py: both used to start a run with the flag ignored
+    assert main(["run", "mnist", "--dim", "10", "--seeds", "1", "--budget", "1000",
+                 "--quiet", "--out", str(tmp_path / "m")]) == 2
+    assert "--dim = 10: not for mnist" in _one_line(capsys.readouterr().err)
+    assert main(["run", "linreg-dims", "--budget", "0", "--dims", "6", "--seeds", "1",
+                 "--quiet", "--out", str(tmp_path / "d")]) == 2
+    assert "budget = 0" in _one_line(capsys.readouterr().err)
+
+
+def test_pool_workers_end_when_their_driver_is_killed():
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    code = ("from actionspace.sweep import Job, execute\n"
+            "execute([Job('a', 'time:sleep', 120)], lambda j, r: None, 'processes', "
+            "workers=1, progress=False)\n")
+    driver = subprocess.Popen([sys.executable, "-c", code])
+    children_file = Path(f"/proc/{driver.pid}/task/{driver.pid}/children")
+    if not children_file.exists():
+        driver.kill()
+        pytest.skip("no /proc children list on this machine")
+    children: list[int] = []
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        children = [int(c) for c in children_file.read_text().split()]
+        workers = [c for c in children
+                   if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
+        if workers:
+            break
+        time.sleep(0.5)
+    assert workers, "no pool worker started"
+    time.sleep(3)  # the worker is inside its 120 s job
+    driver.send_signal(signal.SIGKILL)
+    driver.wait()
+    deadline = time.time() + 20
+    while time.time() < deadline and any(Path(f"/proc/{w}").exists() and b"spawn_main" in
+                                         Path(f"/proc/{w}/cmdline").read_bytes()
+                                         for w in workers):
+        time.sleep(0.5)
+    alive = [w for w in workers if Path(f"/proc/{w}").exists()
+             and b"spawn_main" in Path(f"/proc/{w}/cmdline").read_bytes()]
+    for w in alive:
+        os.kill(w, signal.SIGKILL)
+    assert not alive, "pool workers outlived their killed driver"

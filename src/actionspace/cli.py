@@ -307,6 +307,9 @@ def cmd_run(args) -> int:
     if args.protocol is None:
         args.protocol = "faithful"
     if args.experiment == "mnist":
+        if args.dim is not None:
+            raise ConfigError("--dim", args.dim, "not for mnist (its images have 784 pixels, "
+                                                 "its model 21,840 parameters)")
         cfg = mnist_config(args.methods, args.seeds, args.budget, args.protocol, args.sets,
                            args.grid, args.grid_points, xscale=args.xscale,
                            mnist_dir=args.mnist_dir, preset=args.preset or "mnist")
@@ -486,7 +489,7 @@ def _run_dims_cmd(args) -> int:
     log = _log(args.quiet)
     with progress_display(not args.quiet) as prog:
         summary = run_dims(out, dims, methods, 10 if args.seeds is None else args.seeds,
-                           args.budget or 300_000, protocol,
+                           300_000 if args.budget is None else args.budget, protocol,
                            args.fraction if args.fraction is not None else 0.1, log=log,
                            progress=prog)
     print(summary.to_string(index=False, float_format=lambda v: f"{v:,.3g}"))

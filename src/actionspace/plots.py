@@ -15,6 +15,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -87,7 +88,8 @@ def plot_curves(df: pd.DataFrame, path: str | Path, title: str = "", xscale: str
                                                            settings)
         n_div = int(bad.any(axis=1).sum())
         if n_div:
-            label += f" ({n_div} of {n_seeds} diverged; dashed: mean of the rest)"
+            label += f" ({n_div} of {n_seeds} diverged" + (
+                "; dashed: mean of the rest)" if n_div < n_seeds else ")")
         st = survivor_stats(vals)
         whole = st["n"] == n_seeds  # every seed still running
         pos = x > 0 if xscale == "log" else np.ones_like(x, dtype=bool)
@@ -127,6 +129,12 @@ def plot_curves(df: pd.DataFrame, path: str | Path, title: str = "", xscale: str
             ylim = (bottom, top)
     if ylim:
         ax.set_ylim(*ylim)
+    if yscale == "log":  # plain numbers (0.3, 20), not 3 x 10^-1; 2s and 5s on short ranges
+        lo_y, hi_y = ax.get_ylim()
+        short = lo_y > 0 and hi_y / lo_y < 300
+        ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(matplotlib.ticker.FuncFormatter(
+            lambda v, _: f"{v:g}" if short and f"{v:.0e}"[0] in "25" else ""))
     top = ax.get_ylim()[1]
     for xm, color in marks:
         ax.plot([xm], [top], marker="x", color=color, ms=9, mew=2, clip_on=False)

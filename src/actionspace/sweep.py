@@ -135,6 +135,20 @@ def default_workers() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
+def _exit_with_parent(parent: int, every: float = 1.0) -> None:
+    """A pool worker ends itself once its driver is gone (killed, say), instead of
+    computing a job nobody will collect."""
+    import threading
+
+    def watch():
+        while True:
+            time.sleep(every)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
+
+
 def _processes(jobs, on_result, workers, bar) -> None:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -142,7 +156,8 @@ def _processes(jobs, on_result, workers, bar) -> None:
 
     n = min(workers or default_workers(), len(jobs))
     # spawn, not fork: a forked JAX runtime (threads, XLA state) is not safe
-    pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_exit_with_parent, initargs=(os.getpid(),))
     try:
         pending = {pool.submit(call, j.fn, j.payload): j for j in jobs}
         while pending:

@@ -1,0 +1,398 @@
+"""Try the CLI as a careless user would: bad flags, bad values, bad presets, bad folders,
+damaged stores.  Each case runs ``actionspace.cli.main`` in this process and is classed:
+
+- ``clean``: exit 2 with one ``actionspace: error: ...`` line (or argparse's usage and
+  error lines), nothing else on stderr;
+- ``repaired``: a damaged store, named on stderr, set aside, and the command went on
+  (exit 0);
+- ``traceback``: an exception escaped;
+- ``silent``: exit 0 without a word, for input that should have been refused.
+
+    python scripts/bad_inputs.py [--out bad_inputs.csv]
+
+It prints the table of counts per group and writes one row per case.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import os
+import re
+import shutil
+import sys
+import tempfile
+import traceback
+from pathlib import Path
+
+LIN = ["run", "linreg", "--dim", "6", "--seeds", "1", "--budget", "2000", "--grid-points", "5",
+       "--methods", "sgd", "--quiet"]
+LQR = ["run", "lqr", "--horizons", "5", "--seeds", "1", "--methods", "ars_v1t", "--budget",
+       "2000", "--quiet"]
+PRESET = (Path(__file__).resolve().parent.parent / "src" / "actionspace" / "presets"
+          / "linreg.toml").read_text()
+
+
+def cases(tmp: Path):
+    """(group, name, argv, setup, expect): setup(tmp) prepares files; expect is
+    ``clean`` or ``repaired``."""
+    out = str(tmp / "out")
+    a_file = tmp / "a_file"
+    a_file.write_text("x")
+
+    def lin(*extra):
+        return LIN + list(extra) + ["--out", out]
+
+    c = []
+    add = c.append
+    # values of the run flags
+    for flag, vals in {"--dim": ["0", "-1", "1.5", "abc", "1e7", "1000000"],
+                       "--seeds": ["0", "-1", "abc", "1,1", "1,-5", "20000",
+                                   "1,99999999999999999999", "1.5", ","],
+                       "--budget": ["0", "-5", "1e30", "abc", "5", "1.5", "63"],
+                       "--grid-points": ["0", "1", "abc", "-3"],
+                       "--grid": ["foo", "LOG"], "--protocol": ["x", "Faithful"],
+                       "--xscale": ["x"], "--yscale": ["x"],
+                       "--methods": ["foo", "", "sgd,sgd", "sgd,,foo", ",", "SGD"],
+                       "--executor": ["x", "thread"], "--workers": ["0", "-1", "abc"]}.items():
+        for v in vals:
+            add(("run linreg flags", f"{flag} {v}", lin(flag, v), None, "clean"))
+    add(("run linreg flags", "--ray-address without ray", lin("--ray-address", "auto"), None,
+         "clean"))
+    for flag, v in [("--mnist-dir", "x"), ("--horizons", "10"), ("--action-dim", "2"),
+                    ("--dims", "10"), ("--rounds", "1000,2000"), ("--target", "0.1"),
+                    ("--fraction", "0.1")]:
+        add(("run linreg flags", f"{flag} (not for linreg)", lin(flag, v), None, "clean"))
+    # --set
+    sets = ["nonsense", "sgd.lr", "=1", "sgd=1", "foo.lr=1", "reinforce.lr=0.1",
+            "sgd.lrr=0.1", "sgd.lr=abc", "sgd.lr=true", "sgd.lr=-1", "sgd.lr=0", "sgd.lr=inf",
+            "sgd.lr=nan", "sgd.lr=[1,2]", "sgd.batch_size=1.5", "sgd.batch_size=0",
+            "sgd.batch_size=-64", "sgd.batch_size=abc", "sgd.batch_size=100000",
+            "sgd.momentum=1", "sgd.momentum=-0.5", "protocol.loss=quarter",
+            "protocol.test_set=all", "protocol.test_size=0", "protocol.test_size=1.5",
+            "protocol.noise_std=-1", "protocol.instance_seed=1.5",
+            "protocol.instance_seed=abc", "protocol.label_noise=none", "protocol.foo=1",
+            "run.dtype=float16", "run.dtype=3", "run.rng=mt", "run.divergence_factor=0",
+            "run.divergence_factor=-1", "run.divergence_factor=abc", "run.curve_horizon=10",
+            "run.foo=1", "protocol.covariance_order=svd", "protocol.natural_step=adam"]
+    for s in sets:
+        add(("--set", s, lin("--set", s), None, "clean"))
+    ars = LIN[:-3] + ["--methods", "ars_v2t,ars_v1", "--quiet", "--out", out]
+    for s in ["ars_v2t.num_top_directions=20", "ars_v1.num_top_directions=5",
+              "ars_v2t.num_directions=0", "ars_v2t.perturbation=0", "ars_v2t.step_size=-1",
+              "ars_v2t.num_directions=2.5"]:
+        add(("--set", s, ars + ["--set", s], None, "clean"))
+    # presets
+    kinds = {"missing": None, "folder": "DIR", "not_toml": "x = [", "binary": b"\xff\xfe\x00",
+             "empty": "", "no_protocol": "[experiment]\nbudget = 10\n",
+             "no_dims": '[protocol.faithful]\nloss = "half"\n',
+             "typo_table": PRESET + "\n[d10.sdg]\nlr = 0.5\n",
+             "typo_key": PRESET.replace("ridge = 1e-8", "rigde = 1e-8", 1),
+             "typo_top": PRESET + "\n[experimnet]\nbudget = 5\n",
+             "bad_value": PRESET.replace("lr = 0.1", 'lr = "fast"', 1),
+             "bad_protocol": PRESET.replace("[protocol.faithful]", "[protocol.faithfull]"),
+             "bad_protocol_value": PRESET.replace('loss = "half"', 'loss = "quarter"', 1),
+             "table_is_value": PRESET + "\nfigure = 3\n",
+             "bad_figure_key": PRESET.replace('xscale = "linear"', 'xscal = "linear"', 1),
+             "override_unknown_d": PRESET + "\n[protocol_overrides.faithful.d77.sgd]\nlr = 1\n"}
+    for kind, text in kinds.items():
+        path = tmp / f"preset-{kind}.toml"
+
+        def setup(_tmp, path=path, text=text):
+            if text == "DIR":
+                path.mkdir(exist_ok=True)
+            elif isinstance(text, bytes):
+                path.write_bytes(text)
+            elif text is not None:
+                path.write_text(text)
+
+        add(("--preset", kind, LIN[:2] + ["--dim", "10"] + LIN[4:] + ["--preset", str(path),
+                                                                        "--out", out],
+             setup, "clean"))
+    add(("--preset", "no such shipped", lin("--preset", "nosuch"), None, "clean"))
+    # --out
+    for name, target in [("a file", a_file), ("under a file", a_file / "sub"),
+                         ("read-only", Path("/sys/actionspace-out")), ("in /proc",
+                                                                       Path("/proc/x/y"))]:
+        for cmd in (LIN, LQR, ["run", "regret", "--dims", "2", "--rounds", "1000,2000",
+                               "--seeds", "1", "--quiet"],
+                    ["tune", "linreg", "--dim", "6", "--tuning-seeds", "1", "--quiet"],
+                    ["reproduce", "--quiet"]):
+            add(("--out", f"{cmd[0]} {cmd[1]}: {name}", cmd + ["--out", str(target)], None,
+                 "clean"))
+    # mnist
+    mn = ["run", "mnist", "--seeds", "1", "--budget", "1000", "--quiet", "--out", out]
+    empty_dir = tmp / "empty"
+    junk = tmp / "junk"
+
+    def make_junk(_tmp):
+        empty_dir.mkdir(exist_ok=True)
+        junk.mkdir(exist_ok=True)
+        for n in ("train-images-idx3-ubyte", "train-labels-idx1-ubyte",
+                  "t10k-images-idx3-ubyte", "t10k-labels-idx1-ubyte"):
+            (junk / n).write_bytes(b"garbage")
+
+    for name, extra in [("--mnist-dir missing", ["--mnist-dir", str(tmp / "nope")]),
+                        ("--mnist-dir empty", ["--mnist-dir", str(empty_dir)]),
+                        ("--mnist-dir junk files", ["--mnist-dir", str(junk)]),
+                        ("--mnist-dir a file", ["--mnist-dir", str(a_file)]),
+                        ("--methods newton", ["--methods", "newton"]),
+                        ("--methods natural_reinforce", ["--methods", "natural_reinforce"]),
+                        ("--dim", ["--dim", "10"]), ("--budget 5", ["--budget", "5"]),
+                        ("--set protocol.pixels=x", ["--set", "protocol.pixels=x"]),
+                        ("--set protocol.ars_ties=x", ["--set", "protocol.ars_ties=x"]),
+                        ("--set sgd.momentum=2", ["--set", "sgd.momentum=2"]),
+                        ("--set protocol.test_draws=0", ["--set", "protocol.test_draws=0"]),
+                        ("--seeds 100000", ["--seeds", "100000"])]:
+        add(("run mnist", name, mn + extra, make_junk, "clean"))
+    # lqr
+    for name, extra in [("--horizons 0", ["--horizons", "0"]), ("--horizons abc",
+                                                                  ["--horizons", "abc"]),
+                        ("--horizons 10,10", ["--horizons", "10,10"]),
+                        ("--horizons 1.5", ["--horizons", "1.5"]),
+                        ("--action-dim 0", ["--action-dim", "0"]), ("--dim 0", ["--dim", "0"]),
+                        ("--dim 1000000", ["--dim", "1000000"]),
+                        ("--budget 10", ["--budget", "10"]), ("--budget 1e30",
+                                                               ["--budget", "1e30"]),
+                        ("--methods sgd", ["--methods", "sgd"]),
+                        ("--seeds 1,1", ["--seeds", "1,1"]),
+                        ("--seeds 52205065 (tuning seed)", []),
+                        ("--set run.curve_horizon=abc", ["--set", "run.curve_horizon=abc"]),
+                        ("--set run.curve_horizon=1.5", ["--set", "run.curve_horizon=1.5"]),
+                        ("--set reinforce.init_log_std=true",
+                         ["--methods", "reinforce", "--set", "reinforce.init_log_std=true"]),
+                        ("--set protocol.threshold=0", ["--set", "protocol.threshold=0"]),
+                        ("--set protocol.policy_cost=x", ["--set", "protocol.policy_cost=x"]),
+                        ("--set run.dtype=float32", ["--set", "run.dtype=float32"]),
+                        ("--grid log", ["--grid", "log"]), ("--xscale log", ["--xscale", "log"]),
+                        ("--yscale log", ["--yscale", "log"]),
+                        ("--mnist-dir x", ["--mnist-dir", "x"])]:
+        argv = LQR + extra + ["--out", out]
+        if "tuning seed" in name:
+            argv = [a if a != "1" else "52205065,64019225" for a in argv]
+            argv += ["--preset", str(tmp / "tuned-lqr.toml")]
+
+            def setup(_tmp):
+                import tomli_w
+
+                from actionspace.config import load_preset
+
+                p = load_preset("lqr")
+                p["tuning"] = {"seeds": [52205065, 64019225]}
+                (tmp / "tuned-lqr.toml").write_text(tomli_w.dumps(p))
+            add(("run lqr", name, argv, setup, "clean"))
+            continue
+        add(("run lqr", name, argv, None, "clean"))
+    # theory experiments
+    th = [("regret", ["--rounds", "1000"]), ("regret", ["--rounds", "abc"]),
+          ("regret", ["--rounds", "1500,3000"]), ("regret", ["--dims", "0"]),
+          ("regret", ["--target", "-1"]), ("regret", ["--set", "sgd.lr=1"]),
+          ("regret", ["--protocol", "faithful"]), ("regret", ["--executor", "processes"]),
+          ("regret", ["--seeds", "20000"]), ("regret", ["--budget", "100"]),
+          ("estimator-norms", ["--dims", "0"]), ("estimator-norms", ["--horizons", "abc"]),
+          ("estimator-norms", ["--action-dim", "0"]), ("estimator-norms", ["--budget", "1"]),
+          ("estimator-norms", ["--set", "a.b=1"]), ("linreg-dims", ["--fraction", "2"]),
+          ("linreg-dims", ["--dims", "0"]), ("linreg-dims", ["--methods", "foo"]),
+          ("linreg-dims", ["--set", "sgd.lr=1"]), ("linreg-dims", ["--budget", "0"])]
+    for exp, extra in th:
+        add(("run theory", f"{exp} {' '.join(extra)}", ["run", exp, "--quiet"] + extra
+             + ["--out", out], None, "clean"))
+    # tune
+    for name, extra in [("--grid foo", ["--grid", "foo"]),
+                        ("--grid missing.toml", ["--grid", str(tmp / "missing.toml")]),
+                        ("--set gridded key", ["--set", "ars_v2t.step_size=0.1"]),
+                        ("--tuning-seeds 5488,7151 (evaluation seeds)",
+                         ["--tuning-seeds", "5488,7151"]),
+                        ("--threshold 0", ["--threshold", "0"]),
+                        ("--horizon for linreg", ["--horizon", "10"]),
+                        ("--points-per-job 0", ["--points-per-job", "0"]),
+                        ("--methods foo", ["--methods", "foo"]),
+                        ("--protocol x", ["--protocol", "x"]),
+                        ("--preset missing", ["--preset", str(tmp / "missing.toml")])]:
+        add(("tune", name, ["tune", "linreg", "--dim", "6", "--quiet", "--out", out] + extra,
+             None, "clean"))
+    add(("tune", "mnist --dim", ["tune", "mnist", "--dim", "10", "--quiet", "--out", out],
+         None, "clean"))
+    # plot, data, methods, reproduce
+    for name, argv in [("plot: no folder", ["plot", str(tmp / "nope")]),
+                       ("plot: a file", ["plot", str(a_file)]),
+                       ("plot: --out .jpg", ["plot", str(tmp / "nope"), "--out", "x.jpg"]),
+                       ("plot: --yscale x", ["plot", str(tmp), "--yscale", "x"]),
+                       ("data: --check missing", ["data", "mnist", "--check",
+                                                  str(tmp / "nope")]),
+                       ("data: --check junk", ["data", "mnist", "--check", str(junk)]),
+                       ("data: unknown data set", ["data", "cifar"]),
+                       ("methods: --dim 0", ["methods", "--dim", "0"]),
+                       ("methods: --dim abc", ["methods", "--dim", "abc"]),
+                       ("reproduce: --executor x", ["reproduce", "--executor", "x"]),
+                       ("reproduce: --workers 0", ["reproduce", "--workers", "0",
+                                                   "--executor", "processes"]),
+                       ("reproduce: --protocol x", ["reproduce", "--protocol", "x"]),
+                       ("reproduce: --quick --paper", ["reproduce", "--quick", "--paper"]),
+                       ("no command", []), ("unknown command", ["frobnicate"])]:
+        add(("plot, data, methods, reproduce", name, argv, make_junk, "clean"))
+    return c
+
+
+DAMAGE = ["truncated", "garbage", "missing_key", "short_curve", "wrong_hash", "empty",
+          "wrong_name", "not_an_object", "bad_status", "values_not_numbers"]
+CHECKPOINT = ["garbage", "next_chunk_out_of_range", "wrong_shape", "missing_array", "empty"]
+
+
+def damage_run(path: Path, how: str) -> None:
+    rec = json.loads(path.read_text())
+    if how == "truncated":
+        path.write_bytes(path.read_bytes()[:200])
+        return
+    if how == "garbage":
+        path.write_bytes(b"\xff\xfe garbage" * 10)
+        return
+    if how == "empty":
+        path.write_bytes(b"")
+        return
+    if how == "not_an_object":
+        path.write_text("[1, 2, 3]")
+        return
+    if how == "missing_key":
+        del rec["values"]
+    elif how == "short_curve":
+        rec["values"] = rec["values"][:2]
+    elif how == "wrong_hash":
+        rec["config"]["budget"] = 1
+    elif how == "wrong_name":
+        rec["seed"] += 1
+    elif how == "bad_status":
+        rec["status"] = "great"
+    elif how == "values_not_numbers":
+        rec["values"] = ["a"] * len(rec["values"])
+    path.write_text(json.dumps(rec))
+
+
+def run_case(argv, setup, tmp) -> tuple[int | None, str]:
+    from actionspace.cli import main
+
+    if setup is not None:
+        setup(tmp)
+    err = io.StringIO()
+    code = None
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code = main(argv)
+        except SystemExit as e:
+            code = e.code if isinstance(e.code, int) else 2
+        except BaseException:
+            traceback.print_exc(file=err)
+    return code, err.getvalue()
+
+
+def classify(code, err: str, expect: str) -> str:
+    if "Traceback" in err:
+        return "traceback"
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    if expect == "repaired":
+        ok = code == 0 and any("moved to" in ln for ln in lines)
+        return "repaired" if ok else ("silent" if code == 0 else "other")
+    if code == 0:
+        return "silent"
+    one_line = len(lines) == 1 and lines[0].startswith("actionspace: error:")
+    argparse_style = lines and lines[0].startswith("usage:") and re.match(
+        r"actionspace( \w+)?: error: ", lines[-1])
+    if code == 2 and (one_line or argparse_style):
+        return "clean"
+    return "other"
+
+
+def damaged_store_cases(tmp: Path):
+    """Each damage to a finished store, then ``run`` and ``plot`` on it."""
+    from actionspace.api import linreg_config, run_config
+
+    ref = tmp / "ref"
+    cfg = linreg_config(6, ["sgd"], 2, 2000, "faithful", grid_points=5)
+    run_config(cfg, ref)
+    rows = []
+    for how in DAMAGE:
+        for cmd in ("run", "plot"):
+            d = tmp / f"dmg-{how}-{cmd}"
+            shutil.copytree(ref, d)
+            damage_run(sorted((d / "runs").rglob("*.json"))[0], how)
+            argv = (LIN[:4] + ["--seeds", "2"] + LIN[6:] + ["--out", str(d)]) if cmd == "run" \
+                else ["plot", str(d)]
+            code, err = run_case(argv, None, tmp)
+            rows.append(("damaged run file", f"{how} ({cmd})", argv,
+                         classify(code, err, "repaired"), err.strip().splitlines()[-1:]))
+    for how in CHECKPOINT:
+        d = tmp / f"ckpt-{how}"
+        cfg2 = linreg_config(6, ["sgd"], 2, 2000, "faithful", grid_points=30)
+
+        def cut(method, n, budget):
+            def on_chunk(done, total):
+                if done == 1:
+                    raise KeyboardInterrupt
+            return on_chunk
+
+        try:
+            run_config(cfg2, d, progress=cut)
+        except KeyboardInterrupt:
+            pass
+        (part,) = (d / "partial").glob("*.npz")
+        import numpy as np
+
+        if how == "garbage":
+            part.write_bytes(b"PK\x03\x04 junk")
+        elif how == "empty":
+            part.write_bytes(b"")
+        else:
+            with np.load(part) as z:
+                arrays = dict(z)
+            if how == "next_chunk_out_of_range":
+                arrays["next_chunk"] = np.int64(99)
+            elif how == "wrong_shape":
+                arrays["leaf0"] = arrays["leaf0"][:1]
+            else:
+                del arrays["leaf0"]
+            np.savez(part, **arrays)
+        argv = (LIN[:4] + ["--seeds", "2"] + LIN[6:8] + ["--grid-points", "30", "--methods",
+                                                          "sgd", "--quiet", "--out", str(d)])
+        code, err = run_case(argv, None, tmp)
+        rows.append(("damaged checkpoint", how, argv, classify(code, err, "repaired"),
+                     err.strip().splitlines()[-1:]))
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="bad_inputs.csv")
+    args = ap.parse_args()
+    os.environ.setdefault("ACTIONSPACE_NO_COMPILATION_CACHE", "")
+    import pandas as pd
+
+    tmp = Path(tempfile.mkdtemp(prefix="bad-inputs-"))
+    rows = []
+    for i, (group, name, argv, setup, expect) in enumerate(cases(tmp)):
+        print(f"{i:4d} {group}: {name}", file=sys.stderr, flush=True)
+        shutil.rmtree(tmp / "out", ignore_errors=True)
+        code, err = run_case(argv, setup, tmp)
+        rows.append((group, name, argv, classify(code, err, expect),
+                     err.strip().splitlines()[-1:]))
+    rows += damaged_store_cases(tmp)
+    df = pd.DataFrame(rows, columns=["group", "case", "argv", "outcome", "last_line"])
+    df["argv"] = df["argv"].map(" ".join)
+    df["last_line"] = df["last_line"].map(lambda x: x[0] if x else "")
+    df.to_csv(args.out, index=False)
+    table = df.pivot_table(index="group", columns="outcome", values="case", aggfunc="count",
+                           fill_value=0, sort=False)
+    table.loc["all"] = table.sum()
+    table.insert(0, "tried", table.sum(axis=1))
+    print(table.to_string())
+    bad = df[~df.outcome.isin(["clean", "repaired"])]
+    if len(bad):
+        print("\nnot clean:")
+        print(bad[["group", "case", "outcome", "last_line"]].to_string(index=False))
+    shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

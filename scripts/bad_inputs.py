@@ -5,8 +5,9 @@ damaged stores.  Each case runs ``actionspace.cli.main`` in this process and is 
   error lines), nothing else on stderr;
 - ``repaired``: a damaged store, named on stderr, set aside, and the command went on
   (exit 0);
-- ``traceback``: an exception escaped;
-- ``silent``: exit 0 without a word, for input that should have been refused.
+- ``traceback``: an exception escaped, or the process died;
+- ``silent``: exit 0 without a word, or still running after 60 s (started work, or
+  hung), for input that should have been refused.
 
     python scripts/bad_inputs.py [--out bad_inputs.csv]
 
@@ -270,24 +271,60 @@ def damage_run(path: Path, how: str) -> None:
     path.write_text(json.dumps(rec))
 
 
-def run_case(argv, setup, tmp) -> tuple[int | None, str]:
+class Overtime(BaseException):
+    """A case still running after ``LIMIT`` seconds: it was not refused."""
+
+
+LIMIT = 60
+
+
+def _overtime(signum, frame):
+    raise Overtime
+
+
+SUBPROCESS = False  # --subprocess: every case in a fresh process (survives a crash)
+
+
+def run_case(argv, setup, tmp) -> tuple[int | str | None, str]:
+    import signal
+    import subprocess
+
     from actionspace.cli import main
 
     if setup is not None:
         setup(tmp)
+    if SUBPROCESS:
+        try:
+            done = subprocess.run([sys.executable, "-m", "actionspace.cli", *argv],
+                                  capture_output=True, text=True, timeout=LIMIT)
+        except subprocess.TimeoutExpired:
+            return "overtime", ""
+        if done.returncode < 0 or done.returncode > 128:
+            return "crash", done.stderr
+        return done.returncode, done.stderr
     err = io.StringIO()
     code = None
+    signal.signal(signal.SIGALRM, _overtime)
+    signal.alarm(LIMIT)
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
         try:
             code = main(argv)
         except SystemExit as e:
             code = e.code if isinstance(e.code, int) else 2
+        except Overtime:
+            code = "overtime"
         except BaseException:
             traceback.print_exc(file=err)
+        finally:
+            signal.alarm(0)
     return code, err.getvalue()
 
 
 def classify(code, err: str, expect: str) -> str:
+    if code == "overtime":  # it started work (or hung) instead of refusing the input
+        return "silent"
+    if code == "crash":  # the process died (an abort in XLA, say)
+        return "traceback"
     if "Traceback" in err:
         return "traceback"
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
@@ -364,7 +401,11 @@ def damaged_store_cases(tmp: Path):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="bad_inputs.csv")
+    ap.add_argument("--subprocess", action="store_true",
+                    help="run every case in a fresh process (slower; survives a crash)")
     args = ap.parse_args()
+    global SUBPROCESS
+    SUBPROCESS = args.subprocess
     os.environ.setdefault("ACTIONSPACE_NO_COMPILATION_CACHE", "")
     import pandas as pd
 

@@ -1,6 +1,7 @@
 """Tuning and the sweep engine: grids, seeds, selection, vectorised points, executors,
 resume after a killed worker."""
 
+import json
 import os
 import subprocess
 import sys
@@ -327,3 +328,19 @@ def test_cli_tune_rejects_bad_input_before_work(tmp_path, capsys):
     capsys.readouterr()
     assert main(["run", "regret", "--executor", "processes", "--out", str(tmp_path)]) == 2
     assert "only inline" in capsys.readouterr().err
+
+
+def test_a_damaged_tuning_job_is_set_aside_and_redone(tmp_path, grid_file, capsys):
+    out = tmp_path / "t"
+    first = _tune(out, grid_file, "inline")
+    jobs = sorted((out / "jobs").glob("*.json"))
+    jobs[0].write_bytes(jobs[0].read_bytes()[:50])  # truncated
+    rec = json.loads(jobs[1].read_text())
+    rec["key"] = "another job"
+    jobs[1].write_text(json.dumps(rec))
+    capsys.readouterr()
+    again = _tune(out, grid_file, "inline")
+    err = capsys.readouterr().err
+    assert err.count("moved to") == 2 and "Traceback" not in err
+    assert len(list((out / "damaged" / "jobs").glob("*.json"))) == 2
+    pd.testing.assert_frame_equal(first, again)

@@ -106,6 +106,24 @@ def _evaluation_pool(lqr: bool) -> tuple[int, ...]:
     return lqr_seeds(100) if lqr else evaluation_seeds(100)
 
 
+def _read_job(out: Path, path: Path, key: str) -> dict | None:
+    """A finished tuning job's record, or None; a damaged one is set aside (and redone)."""
+    from .store import Store
+
+    if not path.exists():
+        return None
+    try:
+        record = json.loads(path.read_bytes().decode())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        Store(out).set_aside(path, f"damaged tuning job ({type(err).__name__})")
+        return None
+    if not isinstance(record, dict) or record.get("key") != key or not isinstance(
+            record.get("result"), dict) or not isinstance(record.get("indices"), list):
+        Store(out).set_aside(path, "invalid tuning job (not this job's record)")
+        return None
+    return record
+
+
 def check_disjoint(seeds: Sequence[int], others: Sequence[int], setting: str,
                    what: str) -> None:
     """Q30: tuning and evaluation seeds never overlap."""
@@ -469,7 +487,8 @@ def tune(experiment: str, out: str | Path, *, dim: int | None = None, horizon: i
         say(f"{plan.method}: {sum(plan.in_grid)} grid points ({plan.skipped} skipped: b > N), "
             f"{n_groups} compiled group(s), {len(seeds)} tuning seeds "
             f"({', '.join(map(str, seeds))}), {threshold:,} samples each")
-    todo = [j for j in all_jobs if not (jobs_dir / f"{j.key}.json").exists()]
+    finished = {j.key: _read_job(out, jobs_dir / f"{j.key}.json", j.key) for j in all_jobs}
+    todo = [j for j in all_jobs if finished[j.key] is None]
     if len(todo) < len(all_jobs):
         say(f"{len(all_jobs) - len(todo)} of {len(all_jobs)} jobs already finished, skipped")
 
@@ -477,6 +496,7 @@ def tune(experiment: str, out: str | Path, *, dim: int | None = None, horizon: i
         record = {"key": job.key, "method": job.payload["method"],
                   "indices": job.payload["indices"], "result": result}
         atomic_write_text(jobs_dir / f"{job.key}.json", json.dumps(record))
+        finished[job.key] = json.loads(json.dumps(record))  # as a rerun would read it
 
     t0 = time.time()
     execute(todo, store, executor, workers, ray_address, progress, title=f"tune {experiment}")
@@ -488,8 +508,7 @@ def tune(experiment: str, out: str | Path, *, dim: int | None = None, horizon: i
         results = {}
         for job in all_jobs:
             if plan_of[job.key] is plan:
-                with open(jobs_dir / f"{job.key}.json") as fh:
-                    results[job.key] = json.load(fh)
+                results[job.key] = finished[job.key]
         tables.append(_plan_table(plan, results, threshold))
     table = pd.concat(tables, ignore_index=True)
     atomic_write_text(out / "tuning.csv", table.to_csv(index=False))

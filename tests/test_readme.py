@@ -45,3 +45,11 @@ def test_every_block_parses_and_its_imports_work(i):
 def test_the_gymnasium_block_runs():
     (block,) = [b for b in BLOCKS if "gym.make" in b]
     exec(compile(block, "README.md", "exec"), {})
+
+
+@pytest.mark.parametrize("doc", ["README.md", "docs/results.md", "docs/protocol.md"])
+def test_every_linked_file_exists(doc):
+    path = ROOT / doc
+    for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", path.read_text()):
+        if "://" not in target:
+            assert (path.parent / target).exists(), f"{doc} links to missing {target}"

@@ -8,7 +8,7 @@ import numpy as np
 from actionspace.api import linreg_config, run_config
 
 METHODS = ["sgd", "newton", "natural_reinforce", "ars_v2t"]
-ROUND_OFF = 1e-9  # measured: at most 2e-12 relative (Newton), most methods bit-identical
+ROUND_OFF = 1e-9  # round-off compounded over a run's updates (Newton's solves the most)
 
 
 def curves(path, seeds, protocol="faithful"):

@@ -285,13 +285,17 @@ def _method_job(payload: dict) -> dict:
         return run_method(cfg, payload["method"], payload["seeds"])
 
 
+def _per_update(problem, est, inst) -> int:
+    """The samples one update of ``est`` draws on instance ``inst``, as its oracle counts."""
+    params = problem.init_params(jax.random.key(0), problem.bind(problem.shared_data(), inst))
+    return samples_per_update(problem, est, inst, params)
+
+
 def per_update(cfg: RunConfig, method: str) -> int:
     """The samples one update of ``method`` draws, as its oracle counts them."""
     problem = make_problem(cfg)
     est, _ = get_method(method).build(problem, cfg.methods[method], cfg.protocol)
-    inst = _instance(cfg, problem, cfg.seeds[0])
-    params = problem.init_params(jax.random.key(0), problem.bind(problem.shared_data(), inst))
-    return samples_per_update(problem, est, inst, params)
+    return _per_update(problem, est, _instance(cfg, problem, cfg.seeds[0]))
 
 
 def check_updates(cfg: RunConfig, method: str) -> None:
@@ -315,9 +319,7 @@ def run_method(cfg: RunConfig, method: str, seeds: Sequence[int], store: Store |
     instances = [_instance(cfg, problem, s) for s in seeds]
     insts = stack_instances(instances)
     keys = np.stack([np.asarray(jax.random.key_data(seed_key(s))) for s in seeds])
-    inst0 = problem.bind(problem.shared_data(), instances[0])
-    per_update = samples_per_update(problem, est, instances[0],
-                                    problem.init_params(jax.random.key(0), inst0))
+    per_update = _per_update(problem, est, instances[0])
     runner = Runner(problem, est, opt, cfg.divergence_factor)
     grid = sample_grid(cfg.budget, cfg.grid_points, cfg.grid)
     resume = checkpoint = None
@@ -400,13 +402,10 @@ def run_configs(items: Sequence[tuple[RunConfig, str | Path]],
         None when another process holds the lock and ``wait`` is False."""
         cfg, store = cfg_of[job.key], store_of[job.key]
         method = job.payload["method"]
-        fd = store.lock(job.payload["run_id"], wait=False)
-        if fd is None and not wait:
-            return None
+        fd = store.acquire(job.payload["run_id"], say) if wait else \
+            store.lock(job.payload["run_id"], wait=False)
         if fd is None:
-            say(f"{job.payload['run_id']}: another process is computing these runs; waiting "
-                "for it")
-            fd = store.lock(job.payload["run_id"], wait=True)
+            return None
         todo = unfinished(cfg, store, method)
         if not todo:
             say(f"{experiment_id(cfg)} {cfg.protocol_name} {method}: finished by another "

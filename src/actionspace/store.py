@@ -125,22 +125,25 @@ class Store:
         warn(f"{path}: {why}; moved to {dest} and recomputed")
         return dest
 
-    def _read_valid(self, path: Path) -> dict[str, Any] | None:
-        """The run in ``path`` if it is valid; else it is set aside and None returned."""
+    def read_json(self, path: Path, problem, what: str) -> Any:
+        """The JSON record in ``path`` if it parses and ``problem(record)`` finds nothing
+        wrong with it (returns None); else the file is set aside and None returned."""
         try:
-            with open(path, "rb") as fh:
-                record = json.loads(fh.read().decode())
+            record = json.loads(path.read_bytes().decode())
         except FileNotFoundError:
             return None
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-            self.set_aside(path, f"damaged run file ({type(err).__name__}: "
-                                 f"{str(err).splitlines()[0][:80]})")
+            self.set_aside(path, f"damaged {what} ({type(err).__name__}: "
+                                 f"{str(err).splitlines()[0][:80] if str(err) else ''})")
             return None
-        why = run_problem(record, path)
+        why = problem(record)
         if why is not None:
-            self.set_aside(path, f"invalid run file ({why})")
+            self.set_aside(path, f"invalid {what} ({why})")
             return None
         return record
+
+    def _read_valid(self, path: Path) -> dict[str, Any] | None:
+        return self.read_json(path, lambda r: run_problem(r, path), "run file")
 
     # finished runs -------------------------------------------------------------------------
     def run_path(self, experiment: str, protocol: str, method: str, seed: int, chash: str) -> Path:
@@ -182,6 +185,14 @@ class Store:
         except BlockingIOError:
             os.close(fd)
             return None
+        return fd
+
+    def acquire(self, name: str, say) -> int:
+        """:meth:`lock`, waiting (and saying so) while another process holds it."""
+        fd = self.lock(name, wait=False)
+        if fd is None:
+            say(f"{name}: another process is computing these runs; waiting for it")
+            fd = self.lock(name, wait=True)
         return fd
 
     # partial (resumable) state ---------------------------------------------------------

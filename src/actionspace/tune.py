@@ -110,18 +110,13 @@ def _read_job(out: Path, path: Path, key: str) -> dict | None:
     """A finished tuning job's record, or None; a damaged one is set aside (and redone)."""
     from .store import Store
 
-    if not path.exists():
+    def problem(record):
+        if not isinstance(record, dict) or record.get("key") != key or not isinstance(
+                record.get("result"), dict) or not isinstance(record.get("indices"), list):
+            return "not this job's record"
         return None
-    try:
-        record = json.loads(path.read_bytes().decode())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        Store(out).set_aside(path, f"damaged tuning job ({type(err).__name__})")
-        return None
-    if not isinstance(record, dict) or record.get("key") != key or not isinstance(
-            record.get("result"), dict) or not isinstance(record.get("indices"), list):
-        Store(out).set_aside(path, "invalid tuning job (not this job's record)")
-        return None
-    return record
+
+    return Store(out).read_json(path, problem, "tuning job")
 
 
 def check_disjoint(seeds: Sequence[int], others: Sequence[int], setting: str,

@@ -333,12 +333,7 @@ def run_lqr(cfg: LQRConfig, out: str | Path,
     say = log or (lambda s: None)
     # one process at a time computes an output folder's LQR runs; a second one waits for
     # it, then finds them finished and skips them
-    name = f"lqr-d{cfg.dim}-m{cfg.action_dim}-{cfg.protocol_name}"
-    store = Store(out)
-    fd = store.lock(name, wait=False)
-    if fd is None:
-        say(f"{name}: another process is computing these runs; waiting for it")
-        fd = store.lock(name, wait=True)
+    fd = Store(out).acquire(f"lqr-d{cfg.dim}-m{cfg.action_dim}-{cfg.protocol_name}", say)
     try:
         with rng.use(cfg.rng):
             return _run_lqr(cfg, out, say, executor, workers, ray_address)

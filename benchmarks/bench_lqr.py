@@ -34,9 +34,15 @@ from jax import lax
 
 import actionspace  # noqa: F401
 from actionspace.lqr import lqr_config, run_lqr
-from actionspace.lqr.experiment import KEY_ALG, KEY_ENV, _key, build_systems, seed_keys
-from actionspace.lqr.learners import build_learner
-from actionspace.lqr.system import policy_cost
+from actionspace.lqr.experiment import (
+    KEY_ALG,
+    KEY_ENV,
+    _key,
+    build_learner,
+    build_systems,
+    seed_keys,
+)
+from actionspace.problems.lqr import LQR, policy_cost
 
 COLUMNS = ["benchmark", "method", "setting", "seconds", "samples_per_s",
            "reference_samples_per_s", "ratio"]
@@ -80,11 +86,11 @@ def ours(method: str, dim: int, H: int, updates: int, n_seeds: int = 10) -> floa
 
             def body(e, c):
                 st, n = c
-                st, k = learner.update(st, sys, jax.random.fold_in(ka, e),
+                st, k = learner.update(st, LQR.oracle(sys), jax.random.fold_in(ka, e),
                                        jax.random.fold_in(ke, e), H)
                 return st, n + k
 
-            st, n = lax.fori_loop(0, updates, body, (learner.init(sys), 0))
+            st, n = lax.fori_loop(0, updates, body, (learner.init(sys.K0), 0))
             return learner.gain(st), n  # return the gain: else XLA drops the rollouts
 
         return jax.vmap(one)(systems, kds)

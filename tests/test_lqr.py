@@ -23,20 +23,30 @@ from actionspace.config import (
     LQRReinforceParams,
     lqr_seeds,
 )
+from actionspace.estimators.episodic import ARS, ExAct, LinearPolicy, Reinforce
 from actionspace.lqr import aggregate, lqr_config, run_lqr
-from actionspace.lqr.learners import ARS, LQR_METHODS, ExAct, Reinforce, build_learner
-from actionspace.lqr.system import (
+from actionspace.lqr.experiment import LQR_METHODS, build_learner
+from actionspace.problems.lqr import (
+    LQR,
     initial_states,
     make_system,
     optimal_costs,
     policy_cost,
     process_noise,
-    rollout_returns,
     stage_cost,
     transition,
 )
 
 D, M = 5, 2
+
+
+def rollout_returns(sys, gains, key, H):
+    """The parameter-level oracle's returns of the linear policies ``gains``."""
+    return LQR.oracle(sys).returns(LinearPolicy().apply_each, gains, None, key, H).returns
+
+
+def _update(learner):
+    return jax.jit(lambda st, sys, ka, ke, H: learner.update(st, LQR.oracle(sys), ka, ke, H))
 SMALL = dict(horizons=[3, 6], dim=D, seeds=2, budget=3000)
 
 
@@ -148,16 +158,15 @@ def test_seeds_are_the_authors_and_extend_disjointly():
 
 @pytest.mark.parametrize("name", list(LQR_METHODS))
 def test_every_sample_is_counted_by_the_rollouts(system, name):
-    cls = LQR_METHODS[name][0]
+    cls = LQR_METHODS[name].params_cls
     hp = cls(num_directions=4, num_top_directions=2) if cls is not LQRReinforceParams \
         else cls(trajectories=3)
     if name == "ars_v1":
         hp = dataclasses.replace(hp, num_top_directions=hp.num_directions)
     learner = build_learner(name, hp, LQRProtocol())
-    state = learner.init(system)
+    state = learner.init(system.K0)
     for H in (2, 7):
-        _, n = jax.jit(learner.update, static_argnums=())(state, system, jax.random.key(0),
-                                                           jax.random.key(1), H)
+        _, n = _update(learner)(state, system, jax.random.key(0), jax.random.key(1), H)
         assert int(n) == learner.samples_per_update(H)
     expected = {"ars_v1": 8 * 7, "ars_v1t": 8 * 7, "ars_v1t_onepoint": 4 * 7 + 7,
                 "reinforce": 3 * 7, "exact": 8 * 7 + 7, "exact_onepoint": 4 * 7 + 7}
@@ -185,11 +194,11 @@ def test_reinforce_estimate_is_the_gradient_of_the_surrogate(system, ret, base):
     H, n = 4, 6
     p = LQRProtocol(reinforce_return=ret, reinforce_baseline=base)
     learner = Reinforce(LQRReinforceParams(trajectories=n), p)
-    state = learner.init(system)
+    state = learner.init(system.K0)
     K = 0.1 * jax.random.normal(jax.random.key(4), (M, D))
     state = state._replace(K=K, log_std=jnp.asarray([0.2, -0.3]))
     ka, ke = jax.random.key(11), jax.random.key(12)
-    gK, gs, _ = learner.gradient(state, system, ka, ke, H)
+    gK, gs, _ = learner.gradient(state, LQR.oracle(system), ka, ke, H)
     xs, eps, rs = _reinforce_batch(system, state.K, state.log_std, ka, ke, H, n)
     acts = jnp.einsum("tnd,md->tnm", xs, state.K) + jnp.exp(state.log_std) * eps
     G = jnp.cumsum(rs[::-1], 0)[::-1] if ret == "to_go" else jnp.broadcast_to(rs.sum(0), rs.shape)
@@ -205,7 +214,7 @@ def test_reinforce_estimate_is_the_gradient_of_the_surrogate(system, ret, base):
     np.testing.assert_allclose(gs, as_, rtol=1e-9, atol=1e-9)
     code = Reinforce(LQRReinforceParams(trajectories=n),
                      dataclasses.replace(p, reinforce_score="code", reinforce_average="steps"))
-    cK, cs, _ = code.gradient(state, system, ka, ke, H)
+    cK, cs, _ = code.gradient(state, LQR.oracle(system), ka, ke, H)
     np.testing.assert_allclose(cK * H, aK, rtol=1e-9, atol=1e-9)  # per step: /(nH)
     np.testing.assert_allclose(cs * H, as_ + W.sum() / n, rtol=1e-9, atol=1e-9)
 
@@ -226,7 +235,7 @@ def test_exact_step_points_along_its_target_gradient(system, replay):
                                 perturbation=1e-3), p, one_point=False)
     K = 0.5 * jax.random.normal(jax.random.key(6), (M, D))  # strong feedback
     ka, ke = jax.random.key(21), jax.random.key(22)
-    K1, _ = learner.update(K, system, ka, ke, H)
+    K1, _ = learner.update(K, LQR.oracle(system), ka, ke, H)
     step = np.asarray(K1 - K)
     k_x1, k_xi, _ = jax.random.split(ke, 3)
     x1 = initial_states(system, k_x1, 1)
@@ -264,7 +273,8 @@ def test_ars_one_point_uses_the_unperturbed_return(system):
     hp = ARSParams(step_size=1.0, num_directions=3, num_top_directions=3, perturbation=0.1)
     one = ARS(hp, top=True, one_point=True)
     K = system.K0
-    K1, n = one.update(K, system, jax.random.key(1), jax.random.key(2), 4)
+    st, n = one.update(one.init(K), LQR.oracle(system), jax.random.key(1), jax.random.key(2), 4)
+    K1 = one.gain(st)
     deltas = rng.normal(jax.random.key(1), (3,) + K.shape, K.dtype)
     gains = jnp.concatenate([K[None], K + 0.1 * deltas])
     ret = rollout_returns(system, gains, jax.random.key(2), 4)

@@ -28,7 +28,7 @@ from actionspace.config import (
     with_values,
 )
 from actionspace.estimators.parameter import top_b_step
-from actionspace.lqr.learners import LQR_METHODS
+from actionspace.lqr import LQR_METHODS
 from actionspace.methods import METHODS, get_method
 from actionspace.train import Runner, seed_key, stack_instances
 from actionspace.tune import expand, load_grid, select, structure, tune, tuning_seeds
@@ -57,7 +57,7 @@ def test_paper_and_code_grids_expand_with_b_at_most_n():
     assert (len(pts), skipped) == (475, 150)  # Table I: 625 combinations, b > N skipped
     assert all(p.num_top_directions <= p.num_directions for p in pts)
     assert len({structure(p) for p in pts}) == 5  # one compiled program per N
-    g = load_grid("paper", "lqr", ["ars_v1t"], lambda m: LQR_METHODS[m][1])["ars_v1t"]
+    g = load_grid("paper", "lqr", ["ars_v1t"], lambda m: LQR_METHODS[m].preset_key)["ars_v1t"]
     pts, skipped = expand("ars_v1t", ARSParams(), g)
     assert (len(pts), skipped) == (112, 32)  # Table V
     g = load_grid("code", "mnist", ["ars_v2t"], pkey)["ars_v2t"]
@@ -191,8 +191,13 @@ def test_points_runner_equals_separate_runs():
 
 
 def test_lqr_points_loop_equals_separate_loops():
-    from actionspace.lqr.experiment import build_systems, lqr_config, make_loop, seed_keys
-    from actionspace.lqr.learners import build_learner
+    from actionspace.lqr.experiment import (
+        build_learner,
+        build_systems,
+        lqr_config,
+        make_loop,
+        seed_keys,
+    )
 
     cfg = lqr_config([5], 4, None, ["ars_v1t"], [1, 2], 4_000)
     kds = seed_keys(cfg.seeds)

@@ -90,8 +90,21 @@ def build_parser() -> argparse.ArgumentParser:
                                    "runs/**.json and the figure into --out.",
                        formatter_class=_Help)
     r.add_argument("experiment",
-                   choices=["linreg", "mnist", "lqr", "regret", "estimator-norms",
+                   choices=["linreg", "mnist", "lqr", "gym", "regret", "estimator-norms",
                             "linreg-dims"], help="which experiment")
+    r.add_argument("--env", default=None, metavar="ID|module:Class",
+                   help="gym: a registered gymnasium id (e.g. Pendulum-v1, "
+                        "actionspace/LQR-v0) or your own gymnasium.Env class")
+    r.add_argument("--env-kwargs", default=None, metavar="JSON",
+                   help='gym: keyword arguments for the environment, e.g. \'{"dim": 10}\'')
+    r.add_argument("--horizon", type=_int, default=None,
+                   help="gym: episode length H (default: the environment's limit)")
+    r.add_argument("--num-envs", type=_int, default=None,
+                   help="gym: episodes stepped at once (default: one update's batch); "
+                        "results do not depend on it")
+    r.add_argument("--vector", choices=["sync", "async"], default=None,
+                   help="gym: step the episodes in this process (sync, default) or one "
+                        "spawned process each (async: for slow environments)")
     r.add_argument("--dim", type=_int, default=None,
                    help="linreg: input dimension d (default 100; presets exist for 10, 100, "
                         "1000, other d use the nearest); lqr: state dimension (default 100)")
@@ -283,7 +296,9 @@ def cmd_run(args) -> int:
 
     only = {"--horizons": ("lqr", "estimator-norms"), "--action-dim": ("lqr", "estimator-norms"),
             "--dims": ("regret", "estimator-norms", "linreg-dims"), "--rounds": ("regret",),
-            "--target": ("regret",), "--fraction": ("linreg-dims",)}
+            "--target": ("regret",), "--fraction": ("linreg-dims",), "--env": ("gym",),
+            "--env-kwargs": ("gym",), "--horizon": ("gym",), "--num-envs": ("gym",),
+            "--vector": ("gym",)}
     for flag, exps in only.items():
         v = getattr(args, flag[2:].replace("-", "_"))
         if v is not None and args.experiment not in exps:
@@ -296,6 +311,8 @@ def cmd_run(args) -> int:
                           "inline, without --workers or --ray-address")
     if args.experiment == "lqr":
         return _run_lqr_cmd(args)
+    if args.experiment == "gym":
+        return _run_gym_cmd(args)
     if args.experiment == "regret":
         return _run_regret_cmd(args)
     if args.experiment == "estimator-norms":
@@ -445,6 +462,32 @@ def _run_regret_cmd(args) -> int:
     return 0
 
 
+def _run_gym_cmd(args) -> int:
+    from .gymrun import gym_config, run_gym
+
+    _unused(args, "gym", ("--mnist-dir", "--grid", "--grid-points", "--xscale", "--yscale",
+                          "--dim", "--workers", "--ray-address"))
+    if args.env is None:
+        raise ConfigError("--env", None, "run gym needs --env ID (a gymnasium id or "
+                                         "module:Class)")
+    if args.executor != "inline":
+        raise ConfigError("--executor", args.executor, "gym runs in this process; use "
+                                                       "--vector async for processes")
+    cfg = gym_config(args.env, args.env_kwargs, args.horizon, args.methods, args.seeds,
+                     args.budget, args.protocol or "faithful", args.sets,
+                     preset=args.preset or "gym", num_envs=args.num_envs,
+                     vector=args.vector or "sync")
+    out = args.out or "results/gym"
+    log = _log(args.quiet)
+    summary = run_gym(cfg, out, log=log)
+    cols = ["method", "seed", "status", "metric", "final", "samples_used",
+            "samples_to_threshold"]
+    print(summary[cols].to_string(index=False))
+    if log:
+        log(f"wrote {out}/summary.csv, {out}/curves.csv, {out}/runs/ and {out}/gym.png")
+    return 0
+
+
 def _unused(args, experiment: str, flags: tuple[str, ...]) -> None:
     for flag in flags:
         v = getattr(args, "sets" if flag == "--set" else flag[2:].replace("-", "_"))
@@ -583,10 +626,11 @@ def cmd_methods(args) -> int:
         print(f"{m.name:<19} {m.level:<10} {m.summary}")
     print("\nlevels: full = sees x and y; action = sees x and its own action's reward; "
           "parameter = sees only the return of proposed parameters")
-    from .lqr.learners import LQR_METHODS
+    from .lqr import LQR_METHODS
 
     print(f"\n{'lqr method':<19} summary")
-    for name, (_, _, _, summary) in LQR_METHODS.items():
+    for name, spec in LQR_METHODS.items():
+        summary = spec.summary
         print(f"{name:<19} {summary}")
     if args.lqr:
         from .lqr import lqr_config

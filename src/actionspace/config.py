@@ -257,7 +257,39 @@ class MNISTProtocol:
 
 
 @dataclass(frozen=True)
-class LQRProtocol:
+class EpisodicProtocol:
+    """The episodic estimators' choices (REINFORCE's Q21 and ExAct's replay), for any
+    episodic problem; :class:`LQRProtocol` adds the LQG system's fields.
+
+    REINFORCE's log-std score: "code" (a - mu)^2 / s^2 (the -1 is missing) or "exact"
+    (a - mu)^2 / s^2 - 1; the return weighting each step: the whole trajectory's
+    ("total", code) or the reward to go ("to_go"); "none" (code) or "batch_mean"
+    baseline; gradients averaged over all steps ("steps", code) or summed over time and
+    averaged over trajectories ("trajectories").  ExAct (appendix eq. action_space_rl):
+    the perturbed action sequence is replayed "open_loop" (the paper: a_t + nu delta_t,
+    whatever the states do) or "closed_loop" (a_t = K y_t + nu delta_t on the perturbed
+    trajectory, whose derivative is the true policy gradient); with the base rollout's
+    start state and process noise ("common") or fresh noise ("fresh")."""
+
+    reinforce_score: str = "exact"
+    reinforce_return: str = "total"
+    reinforce_baseline: str = "none"
+    reinforce_average: str = "trajectories"
+    exact_replay: str = "closed_loop"
+    exact_noise: str = "common"
+
+    def validate(self) -> None:
+        _choice("protocol.reinforce_score", self.reinforce_score, ("code", "exact"))
+        _choice("protocol.reinforce_return", self.reinforce_return, ("total", "to_go"))
+        _choice("protocol.reinforce_baseline", self.reinforce_baseline, ("none", "batch_mean"))
+        _choice("protocol.reinforce_average", self.reinforce_average,
+                ("steps", "trajectories"))
+        _choice("protocol.exact_replay", self.exact_replay, ("open_loop", "closed_loop"))
+        _choice("protocol.exact_noise", self.exact_noise, ("common", "fresh"))
+
+
+@dataclass(frozen=True)
+class LQRProtocol(EpisodicProtocol):
     """The finite-horizon LQG system and the quirks of the authors' LQG code (PROTOCOL 5A,
     Q21 to Q27), one field each."""
 
@@ -277,22 +309,7 @@ class LQRProtocol:
     cost_noise: str = "included"
     # 5A.6: "within 5%" = |J(K) - J*| / J* < threshold, tested before every update.
     threshold: float = 0.05
-    # Q21: REINFORCE's log-std score: "code" (a - mu)^2 / s^2 (the -1 is missing) or
-    # "exact" (a - mu)^2 / s^2 - 1; the return weighting each step: the whole
-    # trajectory's ("total", code) or the reward to go ("to_go"); "none" (code) or
-    # "batch_mean" baseline; gradients averaged over all steps ("steps", code) or
-    # summed over time and averaged over trajectories ("trajectories").
-    reinforce_score: str = "exact"
-    reinforce_return: str = "total"
-    reinforce_baseline: str = "none"
-    reinforce_average: str = "trajectories"
-    # ExAct (appendix eq. action_space_rl): the perturbed action sequence is replayed
-    # "open_loop" (the paper: a_t + nu delta_t, whatever the states do) or
-    # "closed_loop" (a_t = K y_t + nu delta_t on the perturbed trajectory, whose
-    # derivative is the true policy gradient); with the base rollout's start state and
-    # process noise ("common") or fresh noise ("fresh").
-    exact_replay: str = "closed_loop"
-    exact_noise: str = "common"
+    # the REINFORCE and ExAct fields (Q21, eq. action_space_rl): see EpisodicProtocol
 
     def validate(self) -> None:
         _positive("protocol.control_cost", self.control_cost)
@@ -303,13 +320,7 @@ class LQRProtocol:
         _choice("protocol.policy_cost", self.policy_cost, ("code", "exact"))
         _choice("protocol.cost_noise", self.cost_noise, ("ignored", "included"))
         _positive("protocol.threshold", self.threshold)
-        _choice("protocol.reinforce_score", self.reinforce_score, ("code", "exact"))
-        _choice("protocol.reinforce_return", self.reinforce_return, ("total", "to_go"))
-        _choice("protocol.reinforce_baseline", self.reinforce_baseline, ("none", "batch_mean"))
-        _choice("protocol.reinforce_average", self.reinforce_average,
-                ("steps", "trajectories"))
-        _choice("protocol.exact_replay", self.exact_replay, ("open_loop", "closed_loop"))
-        _choice("protocol.exact_noise", self.exact_noise, ("common", "fresh"))
+        EpisodicProtocol.validate(self)
 
 
 # --------------------------------------------------------------------------------------
@@ -595,6 +606,8 @@ _EXPERIMENT_KEYS = {
     "linreg": {"budget", "grid", "grid_points", "seeds"},
     "mnist": {"budget", "grid", "grid_points", "seeds"},
     "lqr": {"dim", "action_dim", "horizons", "budget", "seeds", "methods", "curve_horizon"},
+    "gym": {"budget", "seeds", "methods", "eval_every", "eval_episodes", "bias", "threshold",
+            "horizon"},
 }
 _FIGURE_KEYS = {"methods", "xscale", "grid"}
 _TUNING_KEYS = {"seeds", "grid", "criterion", "threshold", "protocol", "tuning_samples",
@@ -603,11 +616,13 @@ _TUNING_KEYS = {"seeds", "grid", "criterion", "threshold", "protocol", "tuning_s
 
 def _method_classes(experiment: str) -> dict[str, type]:
     """Preset table name -> hyperparameter class: every method and every shared table."""
-    if experiment == "lqr":
-        from .lqr.learners import LQR_METHODS
+    if experiment in ("lqr", "gym"):
+        from .lqr import LQR_METHODS
+        from .methods import EPISODIC_METHODS
 
-        out = {name: cls for name, (cls, _, _, _) in LQR_METHODS.items()}
-        out.update({key: cls for cls, key, _, _ in LQR_METHODS.values()})
+        specs = LQR_METHODS if experiment == "lqr" else EPISODIC_METHODS
+        out = {name: s.params_cls for name, s in specs.items()}
+        out.update({s.preset_key: s.params_cls for s in specs.values()})
         return out
     from .methods import METHODS
 

@@ -1,8 +1,14 @@
-"""Method registry: name -> estimator + optax optimizer + hyperparameter class.
+"""Method registry: name -> estimator + hyperparameter class, for both kinds of problem.
 
-To add a method: write an estimator (``estimators/``), then register a
-:class:`MethodSpec` here with a ``build(problem, hp, protocol)`` that returns the
-estimator and its optax optimizer.  Its defaults go in the presets.
+Bandit problems (linear regression, MNIST; ``problems/base.py``): to add a method,
+write an estimator (``estimators/``), then register a :class:`MethodSpec` in
+:data:`METHODS` with a ``build(problem, hp, protocol)`` that returns the estimator and
+its optax optimizer.
+
+Episodic problems (LQR, any gymnasium environment; ``problems/episodic.py``): register
+an :class:`EpisodicSpec` in :data:`EPISODIC_METHODS` whose ``build(hp, protocol,
+policy)`` returns an estimator of ``estimators/episodic.py``'s shape.  Its defaults go
+in the presets (the LQR preset's ``[methods.*]`` tables).
 """
 
 from __future__ import annotations
@@ -17,6 +23,8 @@ import optax
 from .config import (
     ARSParams,
     ConfigError,
+    ExActParams,
+    LQRReinforceParams,
     NaturalReinforceParams,
     NewtonParams,
     ReinforceParams,
@@ -98,3 +106,129 @@ def get_method(name: str) -> MethodSpec:
     if name not in METHODS:
         raise ConfigError("method", name, "unknown method; allowed: " + ", ".join(METHODS))
     return METHODS[name]
+
+
+@dataclass(frozen=True)
+class EpisodicSpec:
+    name: str
+    params_cls: type
+    preset_key: str  # the preset table its hyperparameters come from
+    build: Callable[[Any, Any, Any], Any]  # (hp, protocol, LinearPolicy) -> estimator
+    summary: str
+    compiled: bool = True  # runs in the compiled LQR loop (False: needs visited states)
+
+
+def _ep_ars(top: bool, one_point: bool, use_filter: bool = False):
+    def build(hp, protocol, policy):
+        from .estimators.episodic import ARS as EpisodicARS
+
+        return EpisodicARS(hp, top=top, one_point=one_point, use_filter=use_filter,
+                           policy=policy)
+
+    return build
+
+
+def _ep_reinforce(hp, protocol, policy):
+    from .estimators.episodic import Reinforce as EpisodicReinforce
+
+    return EpisodicReinforce(hp, protocol, policy)
+
+
+def _ep_exact(one_point: bool):
+    def build(hp, protocol, policy):
+        from .estimators.episodic import ExAct
+
+        return ExAct(hp, protocol, one_point=one_point, policy=policy)
+
+    return build
+
+
+EPISODIC_METHODS: dict[str, EpisodicSpec] = {
+    m.name: m
+    for m in [
+        EpisodicSpec("ars_v1", ARSParams, "ars", _ep_ars(False, False),
+                     "ARS V1 on the gain: all N directions, two-point, no filter"),
+        EpisodicSpec("ars_v1t", ARSParams, "ars", _ep_ars(True, False),
+                     "ARS V1-t on the gain: top-b directions, two-point (the paper's)"),
+        EpisodicSpec("ars_v1t_onepoint", ARSParams, "ars", _ep_ars(True, True),
+                     "ARS V1-t, one-point: K + nu delta against one rollout of K"),
+        EpisodicSpec("ars_v2", ARSParams, "ars", _ep_ars(False, False, True),
+                     "ARS V2: all directions, running state filter (gymnasium only)",
+                     compiled=False),
+        EpisodicSpec("ars_v2t", ARSParams, "ars", _ep_ars(True, False, True),
+                     "ARS V2-t: top-b directions, running state filter (gymnasium only)",
+                     compiled=False),
+        EpisodicSpec("reinforce", LQRReinforceParams, "reinforce", _ep_reinforce,
+                     "Gaussian REINFORCE with Adam (the paper's)"),
+        EpisodicSpec("exact", ExActParams, "exact", _ep_exact(False),
+                     "ExAct: action-sequence search chained through the visited states, "
+                     "two-point"),
+        EpisodicSpec("exact_onepoint", ExActParams, "exact", _ep_exact(True),
+                     "ExAct, one-point: a + nu delta against the base rollout"),
+    ]
+}
+
+
+def build_episodic(name: str, hp, protocol, policy=None, compiled: bool = True):
+    """The episodic estimator ``name`` (``compiled``: for the compiled LQR loop)."""
+    from .estimators.episodic import LinearPolicy
+
+    allowed = [m for m, s in EPISODIC_METHODS.items() if s.compiled or not compiled]
+    if name not in allowed:
+        raise ConfigError("methods", name, "unknown method here; allowed: " + ", ".join(allowed))
+    return EPISODIC_METHODS[name].build(hp, protocol, policy or LinearPolicy())
+
+
+def resolve_episodic(preset: str, experiment: str, protocol_cls: type, protocol: str,
+                     methods, registry: dict, sets, run_keys: tuple[str, ...]):
+    """An episodic experiment's preset, methods and protocol, with ``--set`` overrides.
+
+    ``methods``: a list or comma string (None: the preset's [experiment] methods);
+    each method's hyperparameters are its preset table ([methods.ars] for every ARS
+    variant), then a table of its own name (a tuned preset), then ``--set``.
+    Returns (the preset, hyperparameters by method, protocol, the ``run.*`` overrides)."""
+    import dataclasses
+
+    from .config import load_run_preset, parse_sets, replace_fields, require_protocol
+
+    if protocol not in ("faithful", "corrected"):
+        raise ConfigError("protocol", protocol, "allowed: faithful, corrected")
+    p = load_run_preset(preset, experiment, protocol_cls)
+    proto = replace_fields(protocol_cls(), require_protocol(p, protocol, preset), "protocol")
+
+    if methods is None:
+        methods = list(p.get("experiment", {}).get("methods", ["ars_v1t", "reinforce", "exact"]))
+    if isinstance(methods, str):
+        methods = [m.strip() for m in methods.split(",") if m.strip()]
+    if not methods:
+        raise ConfigError("methods", "", "name at least one method; allowed: "
+                          + ", ".join(registry))
+    if len(set(methods)) != len(methods):
+        raise ConfigError("methods", ",".join(methods), "each method at most once")
+    hps: dict[str, Any] = {}
+    for m in methods:
+        if m not in registry:
+            raise ConfigError("methods", m, f"unknown method for {experiment}; allowed: "
+                              + ", ".join(registry))
+        spec = registry[m]
+        values = dict(p.get("methods", {}).get(spec.preset_key, {}))
+        values.update(p.get("methods", {}).get(m, {}) if m != spec.preset_key else {})
+        hps[m] = replace_fields(spec.params_cls(), values, m)
+    run: dict[str, Any] = {}
+    for section, key, value in parse_sets(list(sets)):
+        if section == "protocol":
+            proto = replace_fields(proto, {key: value}, "protocol")
+        elif section in hps:
+            hps[section] = replace_fields(hps[section], {key: value}, section)
+        elif section == "run":
+            if key not in run_keys:
+                raise ConfigError(f"--set run.{key}", value,
+                                  "allowed: " + ", ".join(sorted(run_keys)))
+            run[key] = value
+        else:
+            raise ConfigError(f"--set {section}.{key}", value,
+                              "unknown section; allowed: protocol, run, " + ", ".join(methods))
+    for m, hp in hps.items():  # ARS V1 and V2 use every direction
+        if m in ("ars_v1", "ars_v2"):
+            hps[m] = dataclasses.replace(hp, num_top_directions=hp.num_directions)
+    return p, hps, proto, run

@@ -258,8 +258,7 @@ def _lqr_job(p: dict) -> dict:
     """Samples to the threshold for every point of one group x every tuning seed."""
     import jax
 
-    from .lqr.experiment import build_systems, make_loop, seed_keys
-    from .lqr.learners import build_learner
+    from .lqr.experiment import build_learner, build_systems, make_loop, seed_keys
 
     cfg, method, h = p["cfg"], p["method"], p["horizon"]
     t0 = time.time()
@@ -350,8 +349,8 @@ class _Plan:
 def _plans(experiment, dim, horizon, methods, grid, seeds, threshold, protocol, sets,
            preset) -> list[_Plan]:
     from .api import _method_list, linreg_config, mnist_config
+    from .lqr import LQR_METHODS
     from .lqr.experiment import lqr_config
-    from .lqr.learners import LQR_METHODS
     from .methods import METHODS
 
     if experiment == "lqr":
@@ -360,7 +359,7 @@ def _plans(experiment, dim, horizon, methods, grid, seeds, threshold, protocol, 
                          preset=preset or "lqr")
 
         def pkey(m):
-            return LQR_METHODS[m][1] if m in LQR_METHODS else m
+            return LQR_METHODS[m].preset_key if m in LQR_METHODS else m
     else:
         methods = _method_list(methods, DEFAULT_METHODS[experiment])
         if experiment == "mnist":

@@ -10,14 +10,14 @@ experiment's exact numbers.  An episode is ``horizon`` steps:
 ``info`` of a step holds ``cost`` and the ``noise`` xi drawn, so a step can be replayed
 exactly elsewhere (a test checks it against the JAX system).  Randomness comes from
 ``self.np_random`` (seeded by ``reset(seed=...)``), the system from the constructor's
-``seed``.
+``seed``, or from ``system=`` (the arrays of :meth:`LQREnv.system_arrays`): then the
+environment needs no JAX at all, which keeps the worker processes of a vector
+environment light.  Reset with the same seed replays the same start and the same noise.
 """
 
 from __future__ import annotations
 
 import gymnasium as gym
-import jax
-import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 
@@ -38,43 +38,87 @@ def _protocol(protocol) -> LQRProtocol:
     return p
 
 
+SYSTEM_KEYS = ("A", "B", "Q", "R", "K0", "m0", "noise_std", "s0_std")
+
+
 class LQREnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, dim: int = 100, action_dim: int = 1, horizon: int = 40,
-                 seed: int = LQR_SEEDS[0], protocol: str | LQRProtocol = "faithful"):
+                 seed: int = LQR_SEEDS[0], protocol: str | LQRProtocol = "faithful",
+                 system: dict | None = None):
         from ..config import ConfigError
-        from ..lqr.experiment import KEY_SYSTEM
-        from ..lqr.system import make_system, optimal_costs
 
         for name, v in (("dim", dim), ("action_dim", action_dim), ("horizon", horizon)):
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ConfigError(name, v, "must be a positive integer")
         self.protocol = _protocol(protocol)
-        key = jax.random.fold_in(jax.random.key(int(seed)), KEY_SYSTEM)
-        self.system = make_system(key, dim, action_dim, self.protocol)
-        sysn = jax.tree_util.tree_map(np.asarray, self.system)
-        self.A, self.B, self.Q, self.R = sysn.A, sysn.B, sysn.Q, sysn.R
-        self.K0 = sysn.K0
-        self.noise_std = float(sysn.noise_std)
-        self.m0, self.s0_std = sysn.m0, float(sysn.s0_std)
+        self.seed_ = seed
+        if system is None:
+            system = self._build(seed, dim, action_dim, self.protocol)
+        missing = [k for k in SYSTEM_KEYS if k not in system]
+        if missing:
+            raise ConfigError("system", sorted(system), "missing " + ", ".join(missing))
+        self.A, self.B, self.Q, self.R, self.K0, self.m0 = (
+            np.asarray(system[k], np.float64) for k in ("A", "B", "Q", "R", "K0", "m0"))
+        self.noise_std = float(system["noise_std"])
+        self.s0_std = float(system["s0_std"])
+        dim, action_dim = self.B.shape
         self.horizon, self.dim, self.action_dim = horizon, dim, action_dim
-        noise = self.protocol.cost_noise == "included"
-        self.optimal_cost = float(optimal_costs(self.system, horizon, noise)[-1])
+        self._optimal_cost: float | None = None
+        self._system = None
         self.observation_space = spaces.Box(-np.inf, np.inf, (dim,), np.float64)
         self.action_space = spaces.Box(-np.inf, np.inf, (action_dim,), np.float64)
         self._x: np.ndarray | None = None
         self._t = 0
 
+    @staticmethod
+    def _build(seed, dim, action_dim, protocol) -> dict:
+        import jax
+
+        from ..lqr.experiment import KEY_SYSTEM
+        from ..problems.lqr import make_system
+
+        key = jax.random.fold_in(jax.random.key(int(seed)), KEY_SYSTEM)
+        sysn = make_system(key, dim, action_dim, protocol)
+        return {k: np.asarray(getattr(sysn, k)) for k in SYSTEM_KEYS}
+
+    def system_arrays(self) -> dict:
+        """The system as plain arrays: ``LQREnv(system=env.system_arrays(), ...)`` is the
+        same environment, built without JAX."""
+        return {"A": self.A, "B": self.B, "Q": self.Q, "R": self.R, "K0": self.K0,
+                "m0": self.m0, "noise_std": self.noise_std, "s0_std": self.s0_std}
+
+    @property
+    def system(self):
+        """The JAX system (``problems.lqr.LQRSystem``) of these arrays (built once)."""
+        if self._system is None:
+            from ..problems.lqr import system_from_arrays
+
+            self._system = system_from_arrays(self.system_arrays())
+        return self._system
+
+    @property
+    def optimal_cost(self) -> float:
+        """J*(horizon), the optimal non-stationary policy's expected cost (Riccati)."""
+        if self._optimal_cost is None:
+            from ..problems.lqr import optimal_costs
+
+            noise = self.protocol.cost_noise == "included"
+            self._optimal_cost = float(optimal_costs(self.system, self.horizon, noise)[-1])
+        return self._optimal_cost
+
     def policy_cost(self, K) -> float:
         """J(K), the exact expected cost of a = K x over ``horizon`` steps (the
         experiment's formula under this protocol)."""
-        from ..lqr.system import policy_cost
+        import jax.numpy as jnp
+
+        from ..problems.lqr import policy_cost_jit
 
         K = jnp.asarray(np.asarray(K, np.float64).reshape(self.action_dim, self.dim))
         p = self.protocol
-        return float(policy_cost(self.system, K, self.horizon, p.policy_cost == "exact",
-                                 p.cost_noise == "included"))
+        return float(policy_cost_jit(self.system, K, self.horizon, p.policy_cost == "exact",
+                                     p.cost_noise == "included"))
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

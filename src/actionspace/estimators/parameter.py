@@ -89,6 +89,19 @@ class RunningStat(NamedTuple):
         m2 = self.m2 + m2_b + delta**2 * self.n * nb / n
         return RunningStat(n, mean, m2)
 
+    def push_masked(self, batch: jax.Array, mask: jax.Array) -> RunningStat:
+        """Push the rows of ``batch`` where ``mask`` is 1 (the states an episode visited
+        before it ended): the same as :meth:`push` of those rows."""
+        w = mask.astype(batch.dtype)[:, None]
+        nb = jnp.sum(mask).astype(self.n.dtype)
+        mean_b = jnp.sum(w * batch, axis=0) / jnp.maximum(nb, 1)
+        m2_b = jnp.sum(w * (batch - mean_b) ** 2, axis=0)
+        n = self.n + nb
+        delta = mean_b - self.mean
+        mean = self.mean + delta * nb / jnp.maximum(n, 1)
+        m2 = self.m2 + m2_b + delta**2 * self.n * nb / jnp.maximum(n, 1)
+        return RunningStat(n, mean, m2)
+
     def std(self) -> jax.Array:
         var = self.m2 / jnp.maximum(self.n - 1, 1)
         var = jnp.where(var == 0, 1.0, var)

@@ -44,21 +44,23 @@ from ..config import (
     coerce,
     coerce_top,
     config_hash,
-    load_run_preset,
     lqr_seeds,
-    parse_sets,
-    replace_fields,
-    require_protocol,
     validate_run_parts,
 )
+from ..methods import EPISODIC_METHODS, build_episodic, resolve_episodic
+from ..problems.lqr import LQR, make_system, optimal_costs, policy_cost, spectral_radius
 from ..store import Store, atomic_write_text, check_out_dir
-from .learners import LQR_METHODS, build_learner
-from .system import make_system, optimal_costs, policy_cost, spectral_radius
 
 # purposes of the keys derived from a seed (Q27): the system, the environment's
 # randomness (start states, process noise), the learner's (directions, action noise)
 KEY_SYSTEM, KEY_ENV, KEY_ALG = 0, 1, 2
 STATUSES = ("reached", "censored", "diverged")
+# the episodic methods the compiled loop runs (the registry is methods.EPISODIC_METHODS)
+LQR_METHODS = {n: s for n, s in EPISODIC_METHODS.items() if s.compiled}
+
+
+def build_learner(name: str, hp, protocol):
+    return build_episodic(name, hp, protocol)
 
 
 @dataclass(frozen=True)
@@ -137,46 +139,10 @@ def lqr_config(horizons: Sequence[int] | str | None = None, dim: int | None = No
                protocol: str = "faithful", sets: Sequence[str] = (),
                preset: str = "lqr") -> LQRConfig:
     """Resolve the LQR preset (plus ``--set`` overrides) into a validated LQRConfig."""
-    if protocol not in ("faithful", "corrected"):
-        raise ConfigError("protocol", protocol, "allowed: faithful, corrected")
-    p = load_run_preset(preset, "lqr", LQRProtocol)
+    p, hps, proto, top = resolve_episodic(preset, "lqr", LQRProtocol, protocol, methods,
+                                          LQR_METHODS, sets,
+                                          ("divergence_factor", "rng", "curve_horizon"))
     exp = p.get("experiment", {})
-    if methods is None:
-        methods = list(exp.get("methods", ["ars_v1t", "reinforce", "exact"]))
-    if isinstance(methods, str):
-        methods = [m.strip() for m in methods.split(",") if m.strip()]
-    if not methods:
-        raise ConfigError("methods", "", "name at least one method; allowed: "
-                          + ", ".join(LQR_METHODS))
-    if len(set(methods)) != len(methods):
-        raise ConfigError("methods", ",".join(methods), "each method at most once")
-    hps: dict[str, Any] = {}
-    for m in methods:
-        if m not in LQR_METHODS:
-            raise ConfigError("methods", m, "unknown method for lqr; allowed: "
-                              + ", ".join(LQR_METHODS))
-        cls, key, _, _ = LQR_METHODS[m]
-        values = dict(p.get("methods", {}).get(key, {}))
-        values.update(p.get("methods", {}).get(m, {}) if m != key else {})  # tuned tables
-        hps[m] = replace_fields(cls(), values, m)
-    proto = replace_fields(LQRProtocol(), require_protocol(p, protocol, preset), "protocol")
-    top: dict[str, Any] = {}
-    for section, key, value in parse_sets(list(sets)):
-        if section == "protocol":
-            proto = replace_fields(proto, {key: value}, "protocol")
-        elif section in hps:
-            hps[section] = replace_fields(hps[section], {key: value}, section)
-        elif section == "run":
-            if key not in ("divergence_factor", "rng", "curve_horizon"):
-                raise ConfigError(f"--set run.{key}", value,
-                                  "allowed: curve_horizon, divergence_factor, rng")
-            top[key] = value
-        else:
-            raise ConfigError(f"--set {section}.{key}", value,
-                              "unknown section; allowed: protocol, run, " + ", ".join(methods))
-    for m, hp in hps.items():  # ARS V1 uses every direction
-        if m == "ars_v1":
-            hps[m] = dataclasses.replace(hp, num_top_directions=hp.num_directions)
     if isinstance(seeds, int) and not isinstance(seeds, bool):
         seed_list = lqr_seeds(seeds)
     else:
@@ -244,7 +210,8 @@ def make_loop(learner, protocol, max_checks: int, divergence_factor: float | Non
     def one(sys, j_star, kd, H, budget, hpv):
         learner_ = learner if build is None else build(hpv)
         k_env, k_alg = _key(kd, KEY_ENV), _key(kd, KEY_ALG)
-        state = learner_.init(sys)
+        state = learner_.init(LQR.initial_gain(sys))
+        oracle = LQR.oracle(sys)
         per = learner_.samples_per_update(H)
         j0 = policy_cost(sys, learner_.gain(state), H, cross, noise)
         limit = jnp.inf if divergence_factor is None else \
@@ -265,7 +232,7 @@ def make_loop(learner, protocol, max_checks: int, divergence_factor: float | Non
                                         if jnp.issubdtype(x.dtype, jnp.floating)]))
             bad = ~jnp.isfinite(J) | (J > limit) | ~finite
             done = reached | bad | ((e + 1) * per > budget)
-            new, n = learner_.update(state, sys, jax.random.fold_in(k_alg, e),
+            new, n = learner_.update(state, oracle, jax.random.fold_in(k_alg, e),
                                     jax.random.fold_in(k_env, e), H)
             state = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), state, new)
             return (state, e + jnp.where(done, 0, 1), used + jnp.where(done, 0, n), done,

@@ -1,4 +1,4 @@
-"""The finite-horizon LQG system of the paper's figure and its exact costs (PROTOCOL 5A).
+"""The finite-horizon LQG problem of the paper's figure and its exact costs (PROTOCOL 5A).
 
 x_{t+1} = A x_t + B a_t + xi_t,  xi_t ~ N(0, noise_var I),  x_1 ~ N(m0, S0),
 cost c(x, a) = x'Qx + a'Ra summed over t = 1..H.  Nothing here is estimated by rollouts:
@@ -8,6 +8,10 @@ mean and covariance of the states under a stationary linear policy a = K x.
 ``policy_cost`` works in the eigenbasis of the symmetric A = U diag(s) U', where
 A + BK = diag(s) + b k' is diagonal plus rank m: one step costs O(d^2 m), not O(d^3),
 so the 5% test before every update is cheaper than one rollout batch.
+
+:data:`LQR` is the system as an episodic problem (``problems.episodic``): the
+rollout oracles and every episodic estimator see it only through ``reset``, ``noise``
+and ``step``.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from .. import rng
+from .episodic import Episodic
 
 
 class LQRSystem(NamedTuple):
@@ -136,6 +141,10 @@ def policy_cost(sys: LQRSystem, K: jax.Array, horizon, cross_terms: bool,
     return J
 
 
+# J(K) compiled once per (shapes, formula); the horizon is traced
+policy_cost_jit = jax.jit(policy_cost, static_argnums=(3, 4))
+
+
 def spectral_radius(M: jax.Array) -> jax.Array:
     return jnp.max(jnp.abs(jnp.linalg.eigvals(M)))
 
@@ -164,18 +173,37 @@ def stage_cost(sys: LQRSystem, x: jax.Array, a: jax.Array) -> jax.Array:
     return jnp.sum((x @ sys.Q) * x, axis=-1) + jnp.sum((a @ sys.R) * a, axis=-1)
 
 
-def rollout_returns(sys: LQRSystem, gains: jax.Array, key: jax.Array, horizon) -> jax.Array:
-    """Returns (sum of -cost over H steps) of the deterministic policies a = gains[i] x,
-    one stochastic rollout each (own start state and noise): shape (n,)."""
-    n = gains.shape[0]
-    k_x1, k_xi = jax.random.split(key)
-    x = initial_states(sys, k_x1, n)
+def system_from_arrays(arrays: dict) -> LQRSystem:
+    """The system of plain arrays (A, B, Q, R, K0, m0, noise_std, s0_std), with A's
+    eigenbasis recomputed (A is symmetric)."""
+    f = jnp.float64
+    A, B, Q = (jnp.asarray(arrays[k], f) for k in ("A", "B", "Q"))
+    m0 = jnp.asarray(arrays["m0"], f)
+    s, U = jnp.linalg.eigh(A)
+    s, U = s[::-1], U[:, ::-1]
+    return LQRSystem(A=A, B=B, Q=Q, R=jnp.asarray(arrays["R"], f),
+                     noise_std=jnp.asarray(arrays["noise_std"], f), m0=m0,
+                     s0_std=jnp.asarray(arrays["s0_std"], f), K0=jnp.asarray(arrays["K0"], f),
+                     U=U, s=s, B_e=U.T @ B, Q_e=U.T @ Q @ U, m0_e=U.T @ m0)
 
-    def body(t, carry):
-        x, ret = carry
-        a = jnp.einsum("nmd,nd->nm", gains, x)
-        ret = ret - stage_cost(sys, x, a)
-        return transition(sys, x, a, process_noise(sys, k_xi, t, n)), ret
 
-    _, ret = lax.fori_loop(0, horizon, body, (x, jnp.zeros((n,), x.dtype)))
-    return ret
+class LQRProblem(Episodic):
+    """LQG as an episodic problem; its instance is an :class:`LQRSystem`.  The policy
+    input is the state itself, and reward = -cost."""
+
+    name = "lqr"
+
+    def reset(self, sys: LQRSystem, key, n: int):
+        return initial_states(sys, key, n)
+
+    def noise(self, sys: LQRSystem, key, t, n: int):
+        return process_noise(sys, key, t, n)
+
+    def step(self, sys: LQRSystem, x, a, xi):
+        return transition(sys, x, a, xi), -stage_cost(sys, x, a)
+
+    def initial_gain(self, sys: LQRSystem):
+        return sys.K0
+
+
+LQR = LQRProblem()

@@ -1,0 +1,273 @@
+"""Episodic estimators on a linear policy: ARS, REINFORCE and ExAct.
+
+Each sees only the oracle of its information level (``problems/episodic.py``) and
+runs unchanged on a JAX problem (the LQR system, inside the compiled loop) and on a
+gymnasium environment (``problems/gym.py``, host side).  Every estimator has
+
+* ``init(K0) -> state``, ``gain(state) -> K`` (the policy whose cost or return is
+  evaluated),
+* ``update(state, oracle, key_alg, key_env, H) -> (state, samples)``: one update from
+  fresh rollouts, ``samples`` as counted by the oracle,
+* ``samples_per_update(H)``: what that count is for episodes that run all H steps (the
+  budget check before an update; a test checks it against the oracle's count).
+
+``key_alg`` drives the learner's randomness (directions, action noise), ``key_env`` the
+environment's (start states, process noise): separate streams (Q27).  The policy is
+a = K phi(x): phi(x) = x for LQR; for a gymnasium environment optionally the running
+ARS filter (x - mean) / std and a constant 1 (a bias), see :class:`LinearPolicy`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from .. import rng
+from ..config import ARSParams, ExActParams, LQRReinforceParams
+from .parameter import RunningStat, top_b_step
+
+
+class LinearPolicy(NamedTuple):
+    """a = K phi(x) with phi(x) = [(x - mean) / std, 1]: the filter when ``pstate`` is
+    (mean, std), the 1 when ``bias``.  K has shape (m, d + bias)."""
+
+    bias: bool = False
+
+    def features(self, x, pstate=None):
+        if pstate is not None:
+            x = (x - pstate[0]) / pstate[1]
+        if self.bias:
+            x = jnp.concatenate([x, jnp.ones(x.shape[:-1] + (1,), x.dtype)], axis=-1)
+        return x
+
+    def apply(self, K, x, pstate=None):
+        """One gain K (m, p) for rows x (n, d): actions (n, m)."""
+        return self.features(x, pstate) @ K.T
+
+    def apply_each(self, gains, x, pstate=None):
+        """Gains (n, m, p), one per row of x (n, d): a_i = gains_i phi(x_i)."""
+        return jnp.einsum("nmd,nd->nm", gains, self.features(x, pstate))
+
+
+STATE_POLICY = LinearPolicy()  # a = K x: the LQR gain
+
+
+class ARSState(NamedTuple):
+    K: jax.Array
+    filter: Any  # RunningStat of the policy inputs (V2) or None
+
+
+class ARS:
+    """ARS V1 / V1-t / V2 / V2-t on the gain K (Mania et al. Alg. 2; PROTOCOL 0.5, 5A.3).
+
+    Two-point: K +/- nu delta_k, k = 1..N, one rollout each (2NH samples); one-point
+    (A's one-direction variant): K + nu delta_k and one rollout of K itself (NH + H).
+    Step (Mania et al., Alg. 2 line 7):
+        K <- K + alpha / (b sigma_R) sum_top (r+_k - r-_k) delta_k.
+    V2 standardises the policy input with a running filter: this update's rollouts use
+    the snapshot taken before it, and the states they visited are pushed afterwards.
+    """
+
+    level = "parameter"
+
+    def __init__(self, hp: ARSParams, top: bool, one_point: bool, use_filter: bool = False,
+                 policy: LinearPolicy = STATE_POLICY):
+        self.hp, self.top, self.one_point = hp, top, one_point
+        self.use_filter, self.policy = use_filter, policy
+
+    def samples_per_update(self, H):
+        N = self.hp.num_directions
+        return (N * H + H) if self.one_point else 2 * N * H
+
+    def init(self, K0) -> ARSState:
+        obs_dim = K0.shape[-1] - int(self.policy.bias)
+        f = RunningStat.create((obs_dim,), K0.dtype) if self.use_filter else None
+        return ARSState(K0, f)
+
+    def gain(self, state):
+        return state.K
+
+    def pstate(self, state):
+        """The filter the current policy applies: (mean, std) or None."""
+        return None if state.filter is None else (state.filter.mean, state.filter.std())
+
+    def act(self, thetas, x, pstate):
+        return self.policy.apply_each(thetas, x, pstate)
+
+    def update(self, state: ARSState, oracle, key_alg, key_env, H):
+        hp, K = self.hp, state.K
+        deltas = rng.normal(key_alg, (hp.num_directions,) + K.shape, K.dtype)
+        if self.one_point:
+            gains = jnp.concatenate([K[None], K + hp.perturbation * deltas])
+        else:
+            gains = jnp.concatenate([K + hp.perturbation * deltas, K - hp.perturbation * deltas])
+        if self.use_filter:
+            fb = oracle.returns(self.act, gains, self.pstate(state), key_env, H, visited=True)
+        else:
+            fb = oracle.returns(self.act, gains, None, key_env, H)
+        ret = fb.returns
+        if self.one_point:
+            r_plus, r_minus = ret[1:], ret[0]
+        else:
+            r_plus, r_minus = ret[:hp.num_directions], ret[hp.num_directions:]
+        step = top_b_step(r_plus, r_minus, deltas, hp.num_top_directions, self.top,
+                          one_point=self.one_point)
+        filt = state.filter.push_masked(*fb.visited) if self.use_filter else None
+        return ARSState(K + hp.step_size * step, filt), fb.samples
+
+
+class ReinforceState(NamedTuple):
+    K: jax.Array
+    log_std: jax.Array
+    opt_state: Any
+
+
+class Reinforce:
+    """Gaussian REINFORCE: a ~ N(K phi(x), exp(log_std)^2), Adam ascent on (K, log_std)
+    (PROTOCOL 5A.2; Williams 1992).  A batch is ``trajectories`` rollouts of H steps.
+
+    With eps_t = (a_t - K phi_t) / s the scores are eps phi' / s (for K) and eps^2 - 1
+    (for log_std; the code drops the -1, Q21).  The estimate (paper eq. J(theta)) is
+        g = sum_{n,t} (G_{n,t} - b_t) score_{n,t} / (steps   or   n),
+    G_{n,t} = the trajectory's whole return (code) or its reward to go, b_t = 0 (code) or
+    the batch mean of G_{., t}; divided by all steps taken (code) or by trajectories.
+    The terms accumulate step by step (:meth:`observe`): no trajectory is stored.
+    """
+
+    level = "action"
+
+    def __init__(self, hp: LQRReinforceParams, protocol, policy: LinearPolicy = STATE_POLICY):
+        self.hp, self.p, self.policy = hp, protocol, policy
+        self.opt = optax.adam(hp.lr, b1=0.9, b2=0.999, eps=1e-8)  # PROTOCOL 0.4
+
+    def samples_per_update(self, H):
+        return self.hp.trajectories * H
+
+    def init(self, K0) -> ReinforceState:
+        log_std = jnp.full((K0.shape[0],), self.hp.init_log_std, K0.dtype)
+        return ReinforceState(K0, log_std, self.opt.init((K0, log_std)))
+
+    def gain(self, state):
+        return state.K
+
+    def act(self, params, key_alg, t, x):
+        """a_t = K phi(x_t) + s eps_t; eps_t is the aux the oracle hands to observe."""
+        K, std = params
+        eps = rng.normal(jax.random.fold_in(key_alg, t), (x.shape[0], K.shape[0]), x.dtype)
+        return self.policy.apply(K, x) + std * eps, eps
+
+    def observe(self, params, c, t, x, eps, r, alive):
+        """One step's terms: returns so far G, scores sK, ss and (reward to go) their
+        products with the reward before t.  ``alive`` (n,) masks ended episodes."""
+        K, std = params
+        G, C, sK, ss, cK, cs = c
+        p = self.p
+        minus_one = 1.0 if p.reinforce_score == "exact" else 0.0
+        phi = self.policy.features(x)
+        score_K = (eps / std)[:, :, None] * phi[:, None, :]  # (n, m, d)
+        score_s = eps**2 - minus_one  # (n, m)
+        if alive is not None:
+            r, score_K, score_s = r * alive, score_K * alive[:, None, None], \
+                score_s * alive[:, None]
+        sK, ss = sK + score_K, ss + score_s
+        if p.reinforce_return == "to_go":  # G_{n,t} = G_n - C_{n,t}, centred if baseline
+            Cc = C - jnp.mean(C) if p.reinforce_baseline == "batch_mean" else C
+            cK = cK + Cc[:, None, None] * score_K
+            cs = cs + Cc[:, None] * score_s
+        return G + r, C + r, sK, ss, cK, cs
+
+    def gradient(self, state: ReinforceState, oracle, key_alg, key_env, H):
+        """The ascent estimate (g_K, g_log_std) from one fresh batch, and its samples."""
+        n, p = self.hp.trajectories, self.p
+        K, log_std = state.K, state.log_std
+        m, d = K.shape
+        z = jnp.zeros
+        acc0 = (z((n,)), z((n,)), z((n, m, d)), z((n, m)), z((n, m, d)), z((n, m)))
+        acc, samples = oracle.rollouts(self.act, self.observe, acc0, (K, jnp.exp(log_std)),
+                                       key_alg, key_env, n, H)
+        G, _, sK, ss, cK, cs = acc
+        to_go = p.reinforce_return == "to_go"
+        w = G - jnp.mean(G) if p.reinforce_baseline == "batch_mean" else G
+        gK = jnp.einsum("n,nmd->md", w, sK) - (jnp.sum(cK, 0) if to_go else 0.0)
+        gs = jnp.einsum("n,nm->m", w, ss) - (jnp.sum(cs, 0) if to_go else 0.0)
+        denom = samples if p.reinforce_average == "steps" else n
+        return gK / denom, gs / denom, samples
+
+    def update(self, state: ReinforceState, oracle, key_alg, key_env, H):
+        gK, gs, samples = self.gradient(state, oracle, key_alg, key_env, H)
+        params = (state.K, state.log_std)
+        # Adam minimises: negate the ascent direction (PROTOCOL 5A.2)
+        upd, opt_state = self.opt.update((-gK, -gs), state.opt_state, params)
+        K, log_std = optax.apply_updates(params, upd)
+        return ReinforceState(K, log_std, opt_state), samples
+
+
+class ExAct:
+    """ExAct: exploration in action space for RL (appendix eq. action_space_rl).
+
+    Roll out K once (states x_t, actions a_t, return r_0); perturb the whole action
+    sequence by nu delta_k, delta_k in R^(H m) Gaussian, k = 1..N, and replay it from
+    the base rollout's start: open loop (a_t + nu delta_kt, the paper) or closed loop
+    (K phi(y_t) + nu delta_kt on the replayed states y, whose derivative in nu is
+    exactly the policy gradient), with the base's process noise (common) or fresh.
+    The action-space estimate g_a = sum_top (r+ - r-) delta_k / (b sigma_R) is chained
+    through the policy Jacobian at the visited states (the paper's X u_H):
+        K <- K + alpha sum_t g_a,t phi(x_t)'.
+    Two-point: 2NH + H samples; one-point (r+ - r_0): NH + H.
+    """
+
+    level = "replay"
+
+    def __init__(self, hp: ExActParams, protocol, one_point: bool,
+                 policy: LinearPolicy = STATE_POLICY):
+        self.hp, self.one_point, self.policy = hp, one_point, policy
+        self.closed = protocol.exact_replay == "closed_loop"
+        self.common = protocol.exact_noise == "common"
+
+    def samples_per_update(self, H):
+        N = self.hp.num_directions
+        return (N * H + H) if self.one_point else 2 * N * H + H
+
+    def init(self, K0):
+        return K0
+
+    def gain(self, state):
+        return state
+
+    def delta(self, key_alg, t, K):
+        """The perturbations of step t, delta_kt, for the N directions."""
+        return rng.normal(jax.random.fold_in(key_alg, t), (self.hp.num_directions, K.shape[0]),
+                          K.dtype)
+
+    def base(self, params, x):
+        return self.policy.apply(params[0], x)
+
+    def perturb(self, params, t, x, a, y):
+        K, key_alg = params
+        delta = self.delta(key_alg, t, K)
+        n = delta.shape[0]
+        signs = jnp.ones((n,), K.dtype) if self.one_point else jnp.concatenate(
+            [jnp.ones((n,), K.dtype), -jnp.ones((n,), K.dtype)])
+        dlt = jnp.concatenate([delta, delta])[:signs.shape[0]] * signs[:, None]  # (nrep, m)
+        return (self.policy.apply(K, y) if self.closed else a) + self.hp.perturbation * dlt
+
+    def observe(self, params, Z, t, x, a):
+        K, key_alg = params
+        phi = self.policy.features(x)
+        return Z + self.delta(key_alg, t, K)[:, :, None] * phi[0][None, None, :]  # sum_t d x'
+
+    def update(self, K, oracle, key_alg, key_env, H):
+        hp = self.hp
+        N = hp.num_directions
+        nrep = N if self.one_point else 2 * N
+        Z0 = jnp.zeros((N,) + K.shape, K.dtype)
+        fb = oracle.replays(self.base, self.perturb, self.observe, Z0, (K, key_alg), nrep,
+                            key_env, H, self.common)
+        rr, r0 = fb.rr, fb.r0
+        r_plus, r_minus = (rr, r0) if self.one_point else (rr[:N], rr[N:])
+        step = top_b_step(r_plus, r_minus, fb.acc, hp.num_top_directions, True,
+                          one_point=self.one_point)
+        return K + hp.step_size * step, fb.samples

@@ -1,0 +1,518 @@
+"""Experiment ``gym``: ARS, REINFORCE and ExAct on any gymnasium environment.
+
+    actionspace run gym --env Pendulum-v1 --methods ars_v1t,reinforce --seeds 3
+
+The environment is a registered gymnasium id, ``package.module:Class`` or
+``path/to/file.py:Class`` (a ``gymnasium.Env`` subclass); it needs 1-D Box observation
+and action spaces.  The policy is
+linear, a = K [(x - mean) / std, 1] (the filter for ARS V2 / V2-t, the 1 unless
+``run.bias=false``), and the estimators are those of ``estimators/episodic.py``, the
+same code the compiled LQR loop runs; the environment steps on the host
+(``problems/gym.py``).  One sample = one environment step inside an episode.
+
+Stop rule: environments with an exact expected cost (``policy_cost`` and
+``optimal_cost``, as ``actionspace/LQR-v0`` has) are run like ``run lqr``: J(K) before
+every update, stop within ``threshold`` of J* ("reached") or at the budget
+("censored").  Every other environment runs to the budget, and the current policy's
+mean return over ``eval_episodes`` fixed-seed episodes (not counted) is recorded every
+``eval_every`` samples.  A non-finite policy or return is "diverged".
+
+Outputs in ``--out``: ``runs/gym-ENV-HH/PROTOCOL/METHOD/seedS-HASH.json`` (curve, status,
+the trained policy: gain, filter and bias, loadable with :func:`load_policy`),
+``curves.csv``, ``runs.csv``, ``summary.csv`` and ``gym.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import math
+import re
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .config import (
+    ConfigError,
+    EpisodicProtocol,
+    _choice,
+    _positive,
+    check_budget,
+    coerce,
+    config_hash,
+    validate_run_parts,
+)
+from .store import Store, atomic_write_text, check_out_dir
+
+# purposes of the keys derived from a seed: as in ``run lqr`` (Q27), plus evaluation
+KEY_ENV, KEY_ALG, KEY_EVAL = 1, 2, 3
+RUN_KEYS = ("bias", "eval_every", "eval_episodes", "threshold")
+
+
+class EnvFactory:
+    """Makes the environment ``spec`` with ``kwargs``; picklable, so spawned workers of
+    an async vector environment can call it.  ``actionspace/...`` ids import
+    ``actionspace.envs`` (no JAX) first."""
+
+    def __init__(self, spec: str, kwargs: dict | None = None):
+        self.spec, self.kwargs = spec, dict(kwargs or {})
+
+    def __call__(self):
+        import gymnasium as gym
+
+        if self.spec.startswith("actionspace/"):
+            importlib.import_module("actionspace.envs")
+        cls = env_class(self.spec)
+        if cls is not None:
+            return cls(**self.kwargs)
+        return gym.make(self.spec, **self.kwargs)
+
+
+def env_class(spec: str):
+    """The class ``package.module:Class`` names, or None for a gymnasium id."""
+    import gymnasium as gym
+
+    if ":" not in spec:
+        return None
+    mod, name = spec.rsplit(":", 1)
+    if not name.isidentifier():
+        return None  # gymnasium's own "module:env-id" form
+    if mod.endswith(".py"):
+        module = _load_file(spec, mod)
+    else:
+        try:
+            module = importlib.import_module(mod)
+        except ImportError as e:
+            raise ConfigError("env", spec, f"cannot import {mod}: {e}") from None
+    cls = getattr(module, name, None)
+    if not (isinstance(cls, type) and issubclass(cls, gym.Env)):
+        raise ConfigError("env", spec, f"{mod}.{name} is not a gymnasium.Env subclass")
+    return cls
+
+
+def _load_file(spec: str, path: str):
+    """The module of a Python file (``path/to/file.py:Class``), loaded once."""
+    import importlib.util
+    import sys
+
+    file = Path(path).resolve()
+    if not file.is_file():
+        raise ConfigError("env", spec, f"no file {path}")
+    name = "actionspace_user_env_" + re.sub(r"\W", "_", str(file))
+    if name not in sys.modules:
+        loader = importlib.util.spec_from_file_location(name, file)
+        module = importlib.util.module_from_spec(loader)
+        sys.modules[name] = module
+        try:
+            loader.loader.exec_module(module)
+        except Exception:
+            del sys.modules[name]
+            raise
+    return sys.modules[name]
+
+
+def make_env(spec: str, kwargs: dict | None = None):
+    """The environment, or a one-line error naming ``env``."""
+    import gymnasium as gym
+
+    try:
+        return EnvFactory(spec, kwargs)()
+    except ConfigError:
+        raise
+    except gym.error.Error as e:
+        raise ConfigError("env", spec, f"gymnasium cannot make it: {e}") from None
+    except TypeError as e:
+        raise ConfigError("env-kwargs", json.dumps(kwargs or {}), str(e)) from None
+
+
+@dataclass(frozen=True)
+class GymConfig:
+    env: str
+    horizon: int
+    protocol_name: str
+    protocol: EpisodicProtocol
+    methods: dict[str, Any]
+    seeds: tuple[int, ...]
+    env_kwargs: dict = field(default_factory=dict)
+    budget: int = 100_000
+    eval_every: int = 5000
+    eval_episodes: int = 5
+    bias: bool = True
+    threshold: float = 0.05
+    num_envs: int | None = None  # episodes stepped at once (None: one update's batch)
+    vector: str = "sync"  # "sync": one process; "async": one process per member (spawn)
+
+    def validate(self) -> None:
+        from .methods import build_episodic
+
+        check_budget(self.budget)
+        _positive("horizon", self.horizon, integer=True)
+        _positive("run.eval_every", self.eval_every, integer=True)
+        _positive("run.eval_episodes", self.eval_episodes, integer=True)
+        _positive("run.threshold", self.threshold)
+        if not isinstance(self.bias, bool):
+            raise ConfigError("run.bias", self.bias, "true or false")
+        if self.num_envs is not None:
+            _positive("num-envs", self.num_envs, integer=True)
+        _choice("vector", self.vector, ("sync", "async"))
+        validate_run_parts(self.methods, self.seeds, self.protocol)
+        for name, hp in self.methods.items():
+            est = build_episodic(name, hp, self.protocol, compiled=False)
+            if est.samples_per_update(self.horizon) > self.budget:
+                raise ConfigError("budget", self.budget,
+                                  f"{name} needs up to {est.samples_per_update(self.horizon)} "
+                                  f"samples per update at H = {self.horizon}")
+
+    def method_config(self, method: str) -> dict[str, Any]:
+        from . import __version__
+
+        return {"actionspace_version": __version__, "experiment": "gym", "env": self.env,
+                "env_kwargs": self.env_kwargs, "horizon": self.horizon,
+                "protocol_name": self.protocol_name,
+                "protocol": dataclasses.asdict(self.protocol), "method": method,
+                "hyperparameters": dataclasses.asdict(self.methods[method]),
+                "budget": self.budget, "eval_every": self.eval_every,
+                "eval_episodes": self.eval_episodes, "bias": self.bias,
+                "threshold": self.threshold}
+
+    @property
+    def experiment_id(self) -> str:
+        slug = re.sub(r"[^A-Za-z0-9.]+", "-", self.env).strip("-")
+        return f"gym-{slug}-H{self.horizon}"
+
+
+def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | None = None,
+               methods: Sequence[str] | str | None = None,
+               seeds: int | Sequence[int] | None = None, budget: int | None = None,
+               protocol: str = "faithful", sets: Sequence[str] = (), preset: str = "gym",
+               num_envs: int | None = None, vector: str = "sync") -> GymConfig:
+    """Resolve the gym preset, the environment and ``--set`` overrides into a config."""
+    from .methods import EPISODIC_METHODS, resolve_episodic
+
+    if not isinstance(env, str) or not env:
+        raise ConfigError("env", env, "a gymnasium id (e.g. Pendulum-v1) or module:Class")
+    if isinstance(env_kwargs, str):
+        try:
+            env_kwargs = json.loads(env_kwargs)
+        except json.JSONDecodeError as e:
+            raise ConfigError("env-kwargs", env_kwargs, f"not JSON: {e}") from None
+    if env_kwargs is not None and not isinstance(env_kwargs, dict):
+        raise ConfigError("env-kwargs", env_kwargs, "a JSON object of keyword arguments")
+    p, hps, proto, sets_run = resolve_episodic(preset, "gym", EpisodicProtocol, protocol,
+                                               methods, EPISODIC_METHODS, sets, RUN_KEYS)
+    exp = p.get("experiment", {})
+    run = {**{k: exp[k] for k in RUN_KEYS if k in exp}, **sets_run}
+    types = {"bias": "bool", "eval_every": "int", "eval_episodes": "int", "threshold": "float"}
+    run = {k: (v if types[k] == "bool" else coerce(f"run.{k}", types[k], v))
+           for k, v in run.items()}
+    n = seeds if seeds is not None else exp.get("seeds", 3)
+    if isinstance(n, int) and not isinstance(n, bool):
+        _positive("seeds", n, integer=True)
+        seed_list = tuple(range(n))
+    else:
+        seed_list = tuple(int(s) for s in n)
+        if not seed_list:
+            raise ConfigError("seeds", list(n), "name at least one seed")
+    e = make_env(env, env_kwargs)
+    try:
+        h = horizon if horizon is not None else exp.get("horizon")
+        if h is None:
+            h = getattr(e.spec, "max_episode_steps", None) if e.spec is not None else None
+            h = h or getattr(e.unwrapped, "horizon", None)
+        if h is None:
+            raise ConfigError("horizon", None, f"{env} has no episode limit: give --horizon")
+        _check_spaces(env, e)
+    finally:
+        e.close()
+    cfg = GymConfig(env=env, env_kwargs=dict(env_kwargs or {}),
+                    horizon=coerce("horizon", "int", h), protocol_name=protocol,
+                    protocol=proto, methods=hps, seeds=seed_list,
+                    budget=coerce("budget", "int", budget if budget is not None
+                                  else exp.get("budget", 100_000)),
+                    num_envs=num_envs, vector=vector, **run)
+    cfg.validate()
+    return cfg
+
+
+def _check_spaces(spec: str, env) -> None:
+    from gymnasium import spaces
+
+    for what, space in (("observation", env.observation_space), ("action", env.action_space)):
+        if not isinstance(space, spaces.Box) or len(space.shape) != 1:
+            raise ConfigError("env", spec, f"needs a 1-D Box {what} space (a linear policy); "
+                              f"it has {space}")
+
+
+# ---------------------------------------------------------------------------------------
+# One run
+
+
+def _vector_maker(cfg: GymConfig, factory: EnvFactory) -> Callable[[int], Any]:
+    import gymnasium as gym
+
+    def make_vec(n: int):
+        if cfg.vector == "async":
+            # spawn, never fork: forking a process that has JAX loaded can hang forever
+            return gym.vector.AsyncVectorEnv([factory] * n, context="spawn")
+        return gym.vector.SyncVectorEnv([factory] * n)
+
+    return make_vec
+
+
+def _exact_cost(env, cfg: GymConfig):
+    """(J(K) function, J*) when the environment has exact costs and the policy is a
+    plain state feedback (no bias), else None."""
+    u = env.unwrapped
+    if cfg.bias or not (hasattr(u, "policy_cost") and hasattr(u, "optimal_cost")):
+        return None
+    if any(m in ("ars_v2", "ars_v2t") for m in cfg.methods):
+        return None
+    return u.policy_cost, float(u.optimal_cost)
+
+
+def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> dict[str, Any]:
+    """One (method, seed) run: the run record (not yet written)."""
+    import jax
+    import jax.numpy as jnp
+
+    from .estimators.episodic import LinearPolicy
+    from .methods import build_episodic
+    from .problems.gym import GymOracle
+
+    factory = EnvFactory(cfg.env, cfg.env_kwargs)
+    own_env = env is None
+    env = env or factory()
+    d, m = env.observation_space.shape[0], env.action_space.shape[0]
+    policy = LinearPolicy(bias=cfg.bias)
+    est = build_episodic(method, cfg.methods[method], cfg.protocol, policy, compiled=False)
+    per = est.samples_per_update(cfg.horizon)
+    if oracle is None:
+        if hasattr(env.unwrapped, "system_arrays"):  # workers rebuild it without JAX
+            factory = EnvFactory(cfg.env, {**cfg.env_kwargs,
+                                           "system": env.unwrapped.system_arrays()})
+        width = cfg.num_envs or _batch(est, method)
+        oracle = GymOracle(_vector_maker(cfg, factory), width, d, m, cfg.env)
+    K0 = np.zeros((m, d + int(cfg.bias)))
+    k0 = getattr(env.unwrapped, "K0", None)
+    if k0 is not None and np.shape(k0) == (m, d):
+        K0[:, :d] = k0
+    exact = _exact_cost(env, cfg)
+    key = jax.random.key(int(seed))
+    k_env, k_alg = jax.random.fold_in(key, KEY_ENV), jax.random.fold_in(key, KEY_ALG)
+    eval_seeds = GymOracle.seeds(jax.random.fold_in(key, KEY_EVAL), cfg.eval_episodes)
+    state = est.init(jnp.asarray(K0))
+
+    def evaluate(state) -> float:
+        K = np.asarray(est.gain(state))
+        if exact is not None:
+            return float(exact[0](K))
+        ps = est.pstate(state) if hasattr(est, "pstate") else None
+        ps = None if ps is None else tuple(np.asarray(v) for v in ps)
+        return float(np.mean(_episode_returns(env, K, ps, policy, eval_seeds, cfg.horizon)))
+
+    samples, values = [], []
+    used, e, status, reached_at = 0, 0, "finished", None
+    next_eval = 0
+    t0 = time.time()
+    try:
+        while True:
+            if exact is not None or used >= next_eval:
+                v = evaluate(state)
+                samples.append(used)
+                values.append(v if math.isfinite(v) else None)
+                next_eval = (used // cfg.eval_every + 1) * cfg.eval_every
+                if not math.isfinite(v):
+                    status = "diverged"
+                    break
+                if exact is not None and abs(v - exact[1]) / exact[1] < cfg.threshold:
+                    status, reached_at = "reached", used
+                    break
+            if used + per > cfg.budget:
+                status = "censored" if exact is not None else "finished"
+                break
+            state, n = est.update(state, oracle, jax.random.fold_in(k_alg, e),
+                                  jax.random.fold_in(k_env, e), cfg.horizon)
+            used += int(n)
+            e += 1
+            if not all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(state)
+                       if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)):
+                samples.append(used)
+                values.append(None)
+                status = "diverged"
+                break
+        if status == "finished" and samples[-1] != used:
+            samples.append(used)  # the final policy
+            v = evaluate(state)
+            values.append(v if math.isfinite(v) else None)
+    finally:
+        if own_env:
+            env.close()
+    K = np.asarray(est.gain(state))
+    ps = est.pstate(state) if hasattr(est, "pstate") else None
+    mcfg = cfg.method_config(method)
+    return {
+        "experiment": "gym", "experiment_id": cfg.experiment_id,
+        "coords": {"env": cfg.env, "horizon": cfg.horizon},
+        "protocol": cfg.protocol_name, "method": method, "seed": int(seed),
+        "config_hash": config_hash(mcfg), "config": mcfg, "status": status,
+        "metric": "cost" if exact is not None else "return",
+        "samples": samples, "values": values, "samples_used": used, "updates": e,
+        "diverged_at": used if status == "diverged" else None,
+        "samples_to_threshold": reached_at, "samples_per_update": per,
+        "optimal_cost": exact[1] if exact is not None else None,
+        "policy": {"gain": K.tolist(), "bias": cfg.bias,
+                   "filter": None if ps is None else [np.asarray(v).tolist() for v in ps]},
+        "check_steps": oracle.check_steps, "wall_s": time.time() - t0,
+    }
+
+
+def _batch(est, method: str) -> int:
+    hp = est.hp
+    if method.startswith("ars"):
+        return 2 * hp.num_directions if not getattr(est, "one_point", False) \
+            else hp.num_directions + 1
+    if method == "reinforce":
+        return hp.trajectories
+    return (hp.num_directions if est.one_point else 2 * hp.num_directions) + 1
+
+
+def _episode_returns(env, K, pstate, policy, seeds, horizon) -> list[float]:
+    """Returns of the deterministic policy K on one environment (evaluation; not counted)."""
+    out = []
+    for s in seeds:
+        x, _ = env.reset(seed=int(s))
+        total = 0.0
+        for _ in range(horizon):
+            a = _act_np(K, np.asarray(x, np.float64), pstate, policy.bias)
+            x, r, term, trunc, _ = env.step(a.astype(env.action_space.dtype))
+            total += float(r)
+            if term or trunc:
+                break
+        out.append(total)
+    return out
+
+
+def _act_np(K, x, pstate, bias: bool):
+    if pstate is not None:
+        x = (x - pstate[0]) / pstate[1]
+    if bias:
+        x = np.append(x, 1.0)
+    return K @ x
+
+
+def load_policy(path: str | Path) -> Callable[[np.ndarray], np.ndarray]:
+    """The trained policy of a run file: ``act(obs) -> action`` (NumPy), as evaluated."""
+    rec = json.loads(Path(path).read_text())
+    pol = rec["policy"]
+    K = np.asarray(pol["gain"], np.float64)
+    ps = None if pol["filter"] is None else tuple(np.asarray(v) for v in pol["filter"])
+    return lambda obs: _act_np(K, np.asarray(obs, np.float64), ps, pol["bias"])
+
+
+# ---------------------------------------------------------------------------------------
+# The sweep
+
+
+def run_gym(cfg: GymConfig, out: str | Path, log: Callable[[str], None] | None = None
+            ) -> pd.DataFrame:
+    """Every (method, seed) not yet finished in ``out``; tables and the figure; summary."""
+    cfg.validate()
+    out = check_out_dir(out)
+    say = log or (lambda s: None)
+    store = Store(out)
+    fd = store.acquire(f"gym-{config_hash([cfg.env, cfg.env_kwargs, cfg.horizon])}", say)
+    import os
+
+    try:
+        for method in cfg.methods:
+            chash = config_hash(cfg.method_config(method))
+            for seed in cfg.seeds:
+                if store.has_run(cfg.experiment_id, cfg.protocol_name, method, seed, chash):
+                    say(f"{method} seed {seed}: already finished, skipped")
+                    continue
+                rec = run_one(cfg, method, seed)
+                store.write_run(rec)
+                last = next((v for v in reversed(rec["values"]) if v is not None), math.nan)
+                say(f"{method} seed {seed}: {rec['status']}, {rec['samples_used']:,} samples, "
+                    f"{rec['metric']} {last:.4g}, {rec['wall_s']:.1f}s")
+        store.write_tables()
+        summary = summary_table(store)
+        atomic_write_text(out / "summary.csv", summary.to_csv(index=False))
+        plot_gym(out)
+    finally:
+        os.close(fd)
+    return summary_table(store, cfg)
+
+
+def summary_table(store: Store, cfg: GymConfig | None = None) -> pd.DataFrame:
+    rows = []
+    for r in store.read_runs():
+        if r.get("experiment") != "gym":
+            continue
+        c = r["config"]
+        if cfg is not None and (r["experiment_id"] != cfg.experiment_id
+                                or r["protocol"] != cfg.protocol_name
+                                or r["method"] not in cfg.methods or r["seed"] not in cfg.seeds
+                                or r["config_hash"] != config_hash(
+                                    cfg.method_config(r["method"]))):
+            continue
+        vals = [v for v in r["values"] if v is not None]
+        rows.append({"env": c["env"], "horizon": c["horizon"], "protocol": r["protocol"],
+                     "method": r["method"], "seed": r["seed"], "status": r["status"],
+                     "metric": r["metric"], "final": vals[-1] if vals else math.nan,
+                     "samples_used": r["samples_used"], "updates": r["updates"],
+                     "samples_to_threshold": r["samples_to_threshold"],
+                     "wall_s": r["wall_s"], "config_hash": r["config_hash"]})
+    cols = ["env", "horizon", "protocol", "method", "seed", "status", "metric", "final",
+            "samples_used", "updates", "samples_to_threshold", "wall_s", "config_hash"]
+    return pd.DataFrame(rows, columns=cols).sort_values(["env", "protocol", "method", "seed"],
+                                                        ignore_index=True)
+
+
+def plot_gym(root: str | Path) -> Path | None:
+    """``gym.png``: each seed's curve (thin) and the mean of the seeds' curves, linearly
+    interpolated onto common sample counts (thick), per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    root = Path(root)
+    df = Store(root).curves()
+    df = df[df["experiment"] == "gym"] if not df.empty else df
+    if df.empty:
+        return None
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)
+    for i, (method, g) in enumerate(df.groupby("method", sort=False)):
+        color = f"C{i}"
+        grid = np.linspace(0, g["samples"].max(), 200)
+        curves = []
+        for _, s in g.groupby("seed"):
+            s = s.dropna(subset=["value"]).sort_values("samples")
+            ax.plot(s["samples"], s["value"], color=color, lw=0.6, alpha=0.35)
+            inside = grid <= s["samples"].max()
+            c = np.full(grid.shape, np.nan)
+            c[inside] = np.interp(grid[inside], s["samples"], s["value"])
+            curves.append(c)
+        ax.plot(grid, np.nanmean(np.stack(curves), 0), color=color, lw=2,
+                label=f"{method} ({len(curves)} seeds)")
+    metric = df["metric"].iloc[0]
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("J(K)" if metric == "cost" else "mean evaluation return")
+    ax.set_title(f"{df['env'].iloc[0]}, H = {int(df['horizon'].iloc[0])} "
+                 f"({df['protocol'].iloc[0]})")
+    if metric == "cost":
+        ax.set_yscale("log")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    path = root / "gym.png"
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path

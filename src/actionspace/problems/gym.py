@@ -1,0 +1,235 @@
+"""Any gymnasium environment as an episodic problem: the oracles, host side.
+
+:class:`GymOracle` answers the same three calls as the JAX oracle
+(``problems/episodic.py``): ``returns`` (parameter level), ``rollouts`` (action level)
+and ``replays`` (ExAct), by stepping a gymnasium vector environment.  The policy and
+the estimator's per-step terms are the estimator's own JAX functions, compiled once;
+only the environment steps on the host.
+
+* One episode per proposed policy or trajectory, from ``reset(seed=s)`` with seeds
+  drawn from the update's environment key, so a run is a pure function of its seed
+  (and the environment's own determinism).
+* An episode ends when the environment says terminated or truncated, or after the
+  run's horizon H.  One sample = one step inside an episode, counted here; the steps a
+  vector environment takes after one of its members has ended (it keeps stepping all of
+  them) are thrown away, not counted.
+* Episodes run ``num_envs`` at a time; the policy is always evaluated on the full batch
+  (rows of episodes not in this chunk are zeros and discarded), so the random draws and
+  the results do not depend on ``num_envs``.
+* ExAct replays its base rollout's actions from ``reset(seed=s)`` with the base's seed
+  (common random numbers).  Every replay's start state is compared with the base's; a
+  mismatch stops the run with :class:`ReplayError` naming the environment.  Before the
+  first replay, :meth:`GymOracle.check_replay` also replays a whole episode of the
+  current policy and compares every state (those steps are reported, not counted as
+  learning samples).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from .episodic import Replays, Returns
+
+
+class ReplayError(RuntimeError):
+    """A replay from the same seed did not meet the same states."""
+
+
+class GymOracle:
+    """The episodic oracles of a gymnasium vector environment.
+
+    ``make_vec(n)`` returns a vector environment with n members (called once per
+    distinct chunk size); ``env_id`` names the environment in errors."""
+
+    def __init__(self, make_vec: Callable[[int], Any], num_envs: int, obs_dim: int,
+                 action_dim: int, env_id: str):
+        self.make_vec, self.num_envs = make_vec, num_envs
+        self.obs_dim, self.action_dim, self.env_id = obs_dim, action_dim, env_id
+        self._vecs: dict[int, Any] = {}
+        self._jit: dict[Any, Any] = {}
+        self.check_steps = 0  # environment steps spent on replay checks (not samples)
+        self._checked = False
+
+    # ---------------------------------------------------------------------------------
+    def close(self) -> None:
+        for v in self._vecs.values():
+            v.close()
+        self._vecs.clear()
+
+    def _vec(self, n: int):
+        if n not in self._vecs:
+            self._vecs[n] = self.make_vec(n)
+        return self._vecs[n]
+
+    def _compiled(self, fn, *static):
+        key = (fn, static)
+        if key not in self._jit:
+            self._jit[key] = jax.jit(fn, static_argnums=static)
+        return self._jit[key]
+
+    @staticmethod
+    def seeds(key, n: int) -> np.ndarray:
+        """n episode seeds from the environment key of one update."""
+        return np.asarray(jax.random.randint(key, (n,), 0, 2**31 - 1), np.int64)
+
+    def _episodes(self, seeds: np.ndarray, horizon: int, act: Callable,
+                  stop: Callable | None = None):
+        """Run len(seeds) episodes, ``num_envs`` at a time.
+
+        ``act(t, obs_full, chunk)`` gets the (n, d) states of every episode (zeros where
+        not in ``chunk``) and returns (n, m) actions; ``stop(t, chunk, alive, alive_all)``
+        (optional; ``alive``: this chunk's running episodes) ends the chunk at step t.
+        Returns states (H, n, d), rewards (H, n), alive (H, n) (1 while the episode
+        runs) and the first states (n, d)."""
+        n, H = len(seeds), int(horizon)
+        xs = np.zeros((H, n, self.obs_dim))
+        rs = np.zeros((H, n))
+        alive_all = np.zeros((H, n))
+        first = np.zeros((n, self.obs_dim))
+        k = min(self.num_envs, n)
+        for lo in range(0, n, k):
+            chunk = np.arange(lo, min(lo + k, n))
+            vec = self._vec(k)
+            pad = np.concatenate([seeds[chunk], np.repeat(seeds[chunk[-1:]], k - len(chunk))])
+            obs, _ = vec.reset(seed=[int(s) for s in pad])
+            obs = np.asarray(obs, np.float64)[:len(chunk)]
+            first[chunk] = obs
+            alive = np.ones(len(chunk), bool)
+            full = np.zeros((n, self.obs_dim))
+            for t in range(H):
+                if stop is not None and stop(t, chunk, alive, alive_all):
+                    break
+                full[:] = 0.0
+                full[chunk] = obs
+                xs[t, chunk] = obs
+                alive_all[t, chunk] = alive
+                a = np.asarray(act(t, full, chunk), np.float64)[chunk]
+                a = np.concatenate([a, np.zeros((k - len(chunk),) + a.shape[1:])])
+                space = vec.single_action_space
+                obs, r, term, trunc, _ = vec.step(a.reshape((k,) + space.shape).astype(space.dtype))
+                obs = np.asarray(obs, np.float64)[:len(chunk)]
+                rs[t, chunk] = np.where(alive, np.asarray(r, np.float64)[:len(chunk)], 0.0)
+                alive = alive & ~(np.asarray(term)[:len(chunk)] | np.asarray(trunc)[:len(chunk)])
+                if not alive.any():
+                    break
+        return xs, rs, alive_all, first
+
+    # parameter level -------------------------------------------------------------------
+    def returns(self, policy, thetas, pstate, key, horizon, visited: bool = False) -> Returns:
+        """One episode of each deterministic policy ``policy(thetas, x, pstate)``."""
+        n = jax.tree_util.tree_leaves(thetas)[0].shape[0]
+        f = self._compiled(policy)
+        xs, rs, alive, _ = self._episodes(
+            self.seeds(key, n), horizon, lambda t, full, chunk: f(thetas, full, pstate))
+        vis = (jnp.asarray(xs.reshape(-1, self.obs_dim)), jnp.asarray(alive.reshape(-1))) \
+            if visited else None
+        return Returns(jnp.asarray(rs.sum(0)), vis, int(alive.sum()))
+
+    # action level ---------------------------------------------------------------------
+    def rollouts(self, act, observe, acc, params, key_act, key, n: int, horizon):
+        """n episodes of the learner's stochastic ``act``; ``observe`` folds the stored
+        steps afterwards, in step order (the same terms the JAX oracle streams)."""
+        f = self._compiled(act)
+        auxs: dict[int, np.ndarray] = {}
+
+        def step(t, full, chunk):
+            a, aux = f(params, key_act, t, jnp.asarray(full))
+            aux = np.asarray(aux)
+            if t not in auxs:
+                auxs[t] = np.zeros_like(aux)
+            auxs[t][chunk] = aux[chunk]
+            return a
+
+        xs, rs, alive, _ = self._episodes(self.seeds(key, n), horizon, step)
+        H = xs.shape[0]
+        aux0 = next(iter(auxs.values()))
+        aux_all = np.stack([auxs.get(t, np.zeros_like(aux0)) for t in range(H)])
+        fold = self._compiled(_fold_steps, 0)
+        acc = fold(observe, params, acc, jnp.asarray(xs), jnp.asarray(aux_all), jnp.asarray(rs),
+                   jnp.asarray(alive))
+        return acc, int(alive.sum())
+
+    # replay level ---------------------------------------------------------------------
+    def check_replay(self, base, params, key, horizon) -> None:
+        """Two episodes of ``base`` from one seed must visit the same states."""
+        seed = self.seeds(key, 1)
+        f = self._compiled(base)
+        runs = [self._episodes(seed, horizon, lambda t, full, chunk: f(params, full))
+                for _ in range(2)]
+        (x1, _, a1, _), (x2, _, a2, _) = runs
+        self.check_steps += int(a1.sum() + a2.sum())
+        if not (np.array_equal(a1, a2) and np.array_equal(x1 * a1[..., None], x2 * a2[..., None])):
+            t = int(np.argmax(np.any((x1 != x2).reshape(x1.shape[0], -1), axis=1)))
+            raise ReplayError(
+                f"{self.env_id}: two episodes from reset(seed={int(seed[0])}) with the same "
+                f"actions differ at step {t}; ExAct replays need an environment whose "
+                "reset(seed=...) fixes its start and all of its noise (use ARS or REINFORCE "
+                "here)")
+        self._checked = True
+
+    def replays(self, base, perturb, observe, acc, params, nrep: int, key, horizon,
+                common: bool) -> Replays:
+        """A base episode of ``base(params, x)`` and ``nrep`` replays from its seed
+        (``common``) or their own; replays end when the base episode ends."""
+        if not self._checked:
+            self.check_replay(base, params, key, horizon)
+        seeds = self.seeds(key, nrep + 1)
+        if common:
+            seeds = np.full(nrep + 1, seeds[0])
+        fb, fp = self._compiled(base), self._compiled(perturb)
+        H = int(horizon)
+        base_x = np.zeros((H, 1, self.obs_dim))
+        base_a = np.zeros((H, 1, self.action_dim))
+
+        def act(t, full, chunk):
+            if chunk[0] == 0:  # the base runs in the first chunk, in step with its replays
+                x = full[:1]
+                a = np.asarray(fb(params, jnp.asarray(x)))
+                base_x[t], base_a[t] = x, a
+            else:
+                x, a = base_x[t], base_a[t]
+            out = np.zeros((nrep + 1, self.action_dim))
+            out[0] = a[0]
+            out[1:] = np.asarray(fp(params, t, jnp.asarray(x), jnp.asarray(a),
+                                    jnp.asarray(full[1:])))
+            return out
+
+        def stop(t, chunk, alive_chunk, alive_all):  # the replays end with the base
+            if chunk[0] == 0:
+                return not alive_chunk[0]
+            return t >= alive_all[:, 0].sum()
+
+        xs, rs, alive, first = self._episodes(seeds, H, act, stop)
+        if common and not np.array_equal(first[1:], np.broadcast_to(first[0], first[1:].shape)):
+            bad = int(np.argmax(np.any(first[1:] != first[0], axis=1))) + 1
+            raise ReplayError(
+                f"{self.env_id}: replay {bad} from reset(seed={int(seeds[0])}) started at a "
+                "different state than its base rollout; ExAct needs a deterministic reset")
+        T = int(alive[:, 0].sum())
+        alive[T:] = 0.0
+        rs = rs * alive
+        fold = self._compiled(_fold_base, 0)
+        acc = fold(observe, params, acc, jnp.asarray(base_x), jnp.asarray(base_a), T)
+        return Replays(jnp.asarray(rs[:, 0].sum()), jnp.asarray(rs[:, 1:].sum(0)), acc,
+                       int(alive.sum()))
+
+
+def _fold_steps(observe, params, acc, xs, auxs, rs, alive):
+    """acc <- observe(params, acc, t, x_t, aux_t, r_t, alive_t) for t = 0, 1, ..."""
+    def body(t, a):
+        return observe(params, a, t, xs[t], auxs[t], rs[t], alive[t])
+
+    return lax.fori_loop(0, xs.shape[0], body, acc)
+
+
+def _fold_base(observe, params, acc, xs, acts, T):
+    def body(t, a):
+        return observe(params, a, t, xs[t], acts[t])
+
+    return lax.fori_loop(0, T, body, acc)

@@ -1,0 +1,190 @@
+"""The gymnasium path: the host oracles count every step, results do not depend on how
+episodes are batched, ExAct's replays are checked, the LQR environment agrees with the
+compiled system, the environments load without JAX and run in a spawned vector env."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+from actionspace.config import ARSParams, ConfigError, ExActParams, LQRReinforceParams
+from actionspace.envs.lqr import LQREnv
+from actionspace.estimators.episodic import LinearPolicy
+from actionspace.gymrun import gym_config, load_policy, run_gym, run_one
+from actionspace.methods import build_episodic
+from actionspace.problems.gym import GymOracle, ReplayError
+from actionspace.problems.lqr import LQR, policy_cost
+
+ROOT = Path(__file__).resolve().parents[1]
+D, H = 4, 6
+
+
+class Falls(gym.Env):
+    """A 1-D walker that falls (terminates) once |x| > 1: episodes of varying length."""
+
+    observation_space = spaces.Box(-np.inf, np.inf, (1,), np.float64)
+    action_space = spaces.Box(-np.inf, np.inf, (1,), np.float64)
+
+    def __init__(self, noisy_reset: bool = False):
+        self.noisy_reset = noisy_reset
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        # noisy_reset: a start that ignores the seed (breaks ExAct's replays)
+        u = np.random.uniform(-0.5, 0.5) if self.noisy_reset else \
+            self.np_random.uniform(-0.5, 0.5)
+        self._x = np.array([u])
+        return self._x.copy(), {}
+
+    def step(self, a):
+        self._x = self._x + 0.3 + float(np.asarray(a).ravel()[0])
+        return self._x.copy(), 1.0, bool(abs(self._x[0]) > 1.0), False, {}
+
+
+def _oracle(make, n, d=D, m=1, name="test-env"):
+    return GymOracle(lambda k: gym.vector.SyncVectorEnv([make] * k), n, d, m, name)
+
+
+@pytest.fixture(scope="module")
+def lqr_env():
+    return LQREnv(dim=D, horizon=H, seed=77402712)
+
+
+METHODS = {"ars_v1t": ARSParams(num_directions=3, num_top_directions=2),
+           "ars_v2t": ARSParams(num_directions=3, num_top_directions=2),
+           "ars_v1t_onepoint": ARSParams(num_directions=3, num_top_directions=2),
+           "reinforce": LQRReinforceParams(trajectories=3),
+           "exact": ExActParams(num_directions=3, num_top_directions=2),
+           "exact_onepoint": ExActParams(num_directions=3, num_top_directions=2)}
+
+
+@pytest.mark.parametrize("name", list(METHODS))
+def test_gym_oracle_counts_every_step(lqr_env, name):
+    """No episode of the LQR env ends early: the count is samples_per_update.  On an env
+    whose episodes end, it is the steps actually taken, and never more."""
+    from actionspace.config import EpisodicProtocol
+
+    arrs = lqr_env.system_arrays()
+    orc = _oracle(lambda: LQREnv(dim=D, horizon=H, system=arrs), 7)
+    est = build_episodic(name, METHODS[name], EpisodicProtocol(), compiled=False)
+    st = est.init(jnp.asarray(lqr_env.K0))
+    _, n = est.update(st, orc, jax.random.key(0), jax.random.key(1), H)
+    assert n == est.samples_per_update(H)
+    falls = _oracle(Falls, 7, d=1)
+    est = build_episodic(name, METHODS[name], EpisodicProtocol(), compiled=False)
+    _, n = est.update(est.init(jnp.zeros((1, 1))), falls, jax.random.key(0),
+                      jax.random.key(1), 20)
+    # K = 0: x_t = x_1 + 0.3 t ends at |x| > 1 within 2..5 steps, not 20
+    assert 0 < n < est.samples_per_update(20) / 3
+
+
+def test_results_do_not_depend_on_num_envs(tmp_path):
+    recs = []
+    for n in (None, 2):
+        cfg = gym_config("actionspace/LQR-v0", {"dim": D, "horizon": H}, methods=["reinforce"],
+                         seeds=[3], budget=600, num_envs=n, sets=["run.bias=false"])
+        recs.append(run_one(cfg, "reinforce", 3))
+    assert recs[0]["values"] == recs[1]["values"]
+    assert recs[0]["policy"] == recs[1]["policy"]
+
+
+def test_exact_refuses_an_environment_whose_replays_differ():
+    est = build_episodic("exact", METHODS["exact"], _protocol(), compiled=False)
+    orc = _oracle(lambda: Falls(noisy_reset=True), 7, d=1, name="Falls-noisy")
+    with pytest.raises(ReplayError, match="Falls-noisy"):
+        est.update(est.init(jnp.zeros((1, 1))), orc, jax.random.key(0), jax.random.key(1), 5)
+    ok = _oracle(Falls, 7, d=1)
+    est.update(est.init(jnp.zeros((1, 1))), ok, jax.random.key(0), jax.random.key(1), 5)
+    assert ok.check_steps > 0  # the one-time check ran, and it is not counted as samples
+
+
+def _protocol():
+    from actionspace.config import EpisodicProtocol
+
+    return EpisodicProtocol()
+
+
+def test_lqr_env_exact_costs_and_steps_match_the_compiled_system(lqr_env):
+    """Same J(K) and J* as the experiment's system; a step of the env is the JAX step."""
+    from actionspace.config import LQRProtocol, load_preset, replace_fields
+    from actionspace.lqr.experiment import KEY_SYSTEM
+    from actionspace.problems.lqr import make_system, optimal_costs
+
+    p = replace_fields(LQRProtocol(), load_preset("lqr")["protocol"]["faithful"], "protocol")
+    sys_ = make_system(jax.random.fold_in(jax.random.key(77402712), KEY_SYSTEM), D, 1, p)
+    K = 0.1 * np.arange(D)[None, :]
+    j = float(policy_cost(sys_, jnp.asarray(K), H, False, False))
+    assert lqr_env.policy_cost(K) == pytest.approx(j, rel=1e-9)
+    assert lqr_env.optimal_cost == pytest.approx(float(optimal_costs(sys_, H, False)[-1]),
+                                                 rel=1e-9)
+    x, _ = lqr_env.reset(seed=1)
+    x1, r, _, _, info = lqr_env.step(np.array([0.3]))
+    xj, rj = LQR.step(sys_, jnp.asarray(x)[None], jnp.asarray([[0.3]]),
+                      jnp.asarray(info["noise"])[None])
+    np.testing.assert_allclose(x1, np.asarray(xj)[0], rtol=1e-12, atol=1e-12)
+    assert r == pytest.approx(float(rj[0]), rel=1e-12)
+
+
+def test_run_gym_writes_runs_tables_figure_and_a_loadable_policy(tmp_path):
+    cfg = gym_config(f"{ROOT / 'examples' / 'point_mass.py'}:PointMass", {"horizon": 10},
+                     methods=["ars_v2t", "exact"], seeds=2, budget=900,
+                     sets=["run.eval_every=300", "run.eval_episodes=2"])
+    summary = run_gym(cfg, tmp_path)
+    assert len(summary) == 4 and set(summary.status) == {"finished"}
+    assert (summary.samples_used <= 900).all()
+    for f in ("summary.csv", "curves.csv", "runs.csv", "gym.png"):
+        assert (tmp_path / f).exists()
+    run = next((tmp_path / "runs").rglob("ars_v2t/*.json"))
+    rec = json.loads(run.read_text())
+    assert rec["policy"]["filter"] is not None and rec["metric"] == "return"
+    act = load_policy(run)
+    assert np.shape(act(np.zeros(2))) == (1,)
+    logs = []
+    run_gym(cfg, tmp_path, log=logs.append)  # a rerun skips what is finished
+    assert sum("already finished" in m for m in logs) == 4
+
+
+def test_gym_config_refuses_bad_input():
+    with pytest.raises(ConfigError, match="env"):
+        gym_config("NoSuchEnv-v9")
+    with pytest.raises(ConfigError, match="Box"):
+        gym_config("CartPole-v1")  # discrete actions: no linear Gaussian policy
+    with pytest.raises(ConfigError, match="methods"):
+        gym_config("actionspace/LQR-v0", {"dim": 3}, methods=["sgd"])
+    with pytest.raises(ConfigError, match="env-kwargs"):
+        gym_config("actionspace/LQR-v0", "{not json")
+    with pytest.raises(ConfigError, match="run.bias"):
+        gym_config("actionspace/LQR-v0", {"dim": 3}, sets=["run.bias=3"])
+
+
+def test_envs_import_without_jax_and_run_in_a_spawned_vector_env():
+    code = ("import sys, actionspace.envs, gymnasium as gym\n"
+            "assert 'jax' not in sys.modules, 'actionspace.envs imported JAX'\n"
+            "v = gym.make_vec('actionspace.envs:actionspace/LQR-v0', num_envs=2, "
+            "vectorization_mode='async', vector_kwargs={'context': 'spawn'}, dim=3, "
+            "horizon=2, system=dict(A=[[0.5,0,0],[0,0.5,0],[0,0,0.5]], B=[[1],[1],[1]], "
+            "Q=[[1,0,0],[0,1,0],[0,0,1]], R=[[0.01]], K0=[[0.01,0.01,0.01]], "
+            "m0=[0.5,0.5,0.5], noise_std=0.1, s0_std=0.5))\n"
+            "x, _ = v.reset(seed=[1, 1])\n"
+            "assert (x[0] == x[1]).all()\n"
+            "x, r, term, trunc, _ = v.step([[0.0], [0.0]])\n"
+            "assert x.shape == (2, 3) and 'jax' not in sys.modules\n"
+            "v.close()\n")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_linear_policy_features():
+    pol = LinearPolicy(bias=True)
+    K = jnp.asarray([[1.0, 2.0, 3.0]])
+    x = jnp.asarray([[1.0, 1.0], [0.0, 2.0]])
+    np.testing.assert_allclose(pol.apply(K, x), [[6.0], [7.0]])
+    np.testing.assert_allclose(pol.apply(K, x, (jnp.ones(2), 2 * jnp.ones(2))), [[3.0], [3.5]])

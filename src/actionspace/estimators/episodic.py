@@ -153,11 +153,15 @@ class Reinforce:
     def gain(self, state):
         return state.K
 
-    def act(self, params, key_alg, t, x):
-        """a_t = K phi(x_t) + s eps_t; eps_t is the aux the oracle hands to observe."""
+    def draw(self, params, key_alg, t, n: int):
+        """eps_t, the action noise of step t for the n trajectories."""
+        K = params[0]
+        return rng.normal(jax.random.fold_in(key_alg, t), (n, K.shape[0]), K.dtype)
+
+    def act(self, params, x, eps):
+        """a_t = K phi(x_t) + s eps_t."""
         K, std = params
-        eps = rng.normal(jax.random.fold_in(key_alg, t), (x.shape[0], K.shape[0]), x.dtype)
-        return self.policy.apply(K, x) + std * eps, eps
+        return self.policy.apply(K, x) + std * eps
 
     def observe(self, params, c, t, x, eps, r, alive):
         """One step's terms: returns so far G, scores sK, ss and (reward to go) their
@@ -186,8 +190,8 @@ class Reinforce:
         m, d = K.shape
         z = jnp.zeros
         acc0 = (z((n,)), z((n,)), z((n, m, d)), z((n, m)), z((n, m, d)), z((n, m)))
-        acc, samples = oracle.rollouts(self.act, self.observe, acc0, (K, jnp.exp(log_std)),
-                                       key_alg, key_env, n, H)
+        acc, samples = oracle.rollouts(self.draw, self.act, self.observe, acc0,
+                                       (K, jnp.exp(log_std)), key_alg, key_env, n, H)
         G, _, sK, ss, cK, cs = acc
         to_go = p.reinforce_return == "to_go"
         w = G - jnp.mean(G) if p.reinforce_baseline == "batch_mean" else G
@@ -237,35 +241,34 @@ class ExAct:
     def gain(self, state):
         return state
 
-    def delta(self, key_alg, t, K):
+    def draw(self, params, t):
         """The perturbations of step t, delta_kt, for the N directions."""
+        K, key_alg = params
         return rng.normal(jax.random.fold_in(key_alg, t), (self.hp.num_directions, K.shape[0]),
                           K.dtype)
 
     def base(self, params, x):
         return self.policy.apply(params[0], x)
 
-    def perturb(self, params, t, x, a, y):
-        K, key_alg = params
-        delta = self.delta(key_alg, t, K)
+    def perturb(self, params, delta, x, a, y):
+        K = params[0]
         n = delta.shape[0]
         signs = jnp.ones((n,), K.dtype) if self.one_point else jnp.concatenate(
             [jnp.ones((n,), K.dtype), -jnp.ones((n,), K.dtype)])
         dlt = jnp.concatenate([delta, delta])[:signs.shape[0]] * signs[:, None]  # (nrep, m)
         return (self.policy.apply(K, y) if self.closed else a) + self.hp.perturbation * dlt
 
-    def observe(self, params, Z, t, x, a):
-        K, key_alg = params
+    def observe(self, params, Z, delta, x):
         phi = self.policy.features(x)
-        return Z + self.delta(key_alg, t, K)[:, :, None] * phi[0][None, None, :]  # sum_t d x'
+        return Z + delta[:, :, None] * phi[0][None, None, :]  # sum_t delta_t phi(x_t)'
 
     def update(self, K, oracle, key_alg, key_env, H):
         hp = self.hp
         N = hp.num_directions
         nrep = N if self.one_point else 2 * N
         Z0 = jnp.zeros((N,) + K.shape, K.dtype)
-        fb = oracle.replays(self.base, self.perturb, self.observe, Z0, (K, key_alg), nrep,
-                            key_env, H, self.common)
+        fb = oracle.replays(self.base, self.draw, self.perturb, self.observe, Z0, (K, key_alg),
+                            nrep, key_env, H, self.common)
         rr, r0 = fb.rr, fb.r0
         r_plus, r_minus = (rr, r0) if self.one_point else (rr[:N], rr[N:])
         step = top_b_step(r_plus, r_minus, fb.acc, hp.num_top_directions, True,

@@ -108,11 +108,12 @@ class JaxOracle:
         _, ret = lax.fori_loop(0, horizon, body, (x, jnp.zeros((n,), x.dtype)))
         return Returns(ret, None, n * horizon)
 
-    def rollouts(self, act, observe, acc, params, key_act, key, n: int, horizon):
+    def rollouts(self, draw, act, observe, acc, params, key_act, key, n: int, horizon):
         """n trajectories of the learner's own stochastic policy, streamed.
 
-        At step t: ``(a, aux) = act(params, key_act, t, x)``, the environment steps, and
-        ``acc = observe(params, acc, t, x, aux, r, alive)`` (``alive`` is None: no JAX
+        At step t: the learner's noise ``eps = draw(params, key_act, t, n)``, its action
+        ``a = act(params, x, eps)``, the environment steps, and
+        ``acc = observe(params, acc, t, x, eps, r, alive)`` (``alive`` is None: no JAX
         episode ends early).  Returns the accumulator and the n H samples taken."""
         p, inst = self.problem, self.inst
         k_x1, k_xi = jax.random.split(key)
@@ -120,21 +121,23 @@ class JaxOracle:
 
         def body(t, c):
             x, acc = c
-            a, aux = act(params, key_act, t, x)
+            eps = draw(params, key_act, t, n)
+            a = act(params, x, eps)
             x_next, r = p.step(inst, x, a, p.noise(inst, k_xi, t, n))
-            return x_next, observe(params, acc, t, x, aux, r, None)
+            return x_next, observe(params, acc, t, x, eps, r, None)
 
         _, acc = lax.fori_loop(0, horizon, body, (x, acc))
         return acc, n * horizon
 
-    def replays(self, base, perturb, observe, acc, params, nrep: int, key, horizon,
+    def replays(self, base, draw, perturb, observe, acc, params, nrep: int, key, horizon,
                 common: bool) -> Replays:
         """A base rollout of ``base(params, x) -> a`` and ``nrep`` replays from its start.
 
-        At step t the replays act ``perturb(params, t, x, a, y)`` (x, a: the base's
-        state and action; y: the replays' states), with the base's process noise
-        (``common``) or their own; ``observe(params, acc, t, x, a)`` accumulates over
-        the base's steps.  (nrep + 1) H samples."""
+        At step t the learner draws ``delta = draw(params, t)``, the replays act
+        ``perturb(params, delta, x, a, y)`` (x, a: the base's state and action; y: the
+        replays' states), with the base's process noise (``common``) or their own, and
+        ``observe(params, acc, delta, x)`` accumulates over the base's steps.
+        (nrep + 1) H samples."""
         p, inst = self.problem, self.inst
         k_x1, k_xi, k_rep = jax.random.split(key, 3)
         x = p.reset(inst, k_x1, 1)  # (1, d)
@@ -143,12 +146,13 @@ class JaxOracle:
         def body(t, c):
             x, y, r0, rr, acc = c
             a = base(params, x)
-            a_rep = perturb(params, t, x, a, y)
+            delta = draw(params, t)
+            a_rep = perturb(params, delta, x, a, y)
             xi = p.noise(inst, k_xi, t, 1)
             xi_rep = xi if common else p.noise(inst, k_rep, t, nrep)
             x_next, r = p.step(inst, x, a, xi)
             y, r_rep = p.step(inst, y, a_rep, xi_rep)
-            return x_next, y, r0 + r[0], rr + r_rep, observe(params, acc, t, x, a)
+            return x_next, y, r0 + r[0], rr + r_rep, observe(params, acc, delta, x)
 
         init = (x, y, jnp.zeros((), x.dtype), jnp.zeros((nrep,), x.dtype), acc)
         _, _, r0, rr, acc = lax.fori_loop(0, horizon, body, init)

@@ -132,26 +132,28 @@ class GymOracle:
         return Returns(jnp.asarray(rs.sum(0)), vis, int(alive.sum()))
 
     # action level ---------------------------------------------------------------------
-    def rollouts(self, act, observe, acc, params, key_act, key, n: int, horizon):
-        """n episodes of the learner's stochastic ``act``; ``observe`` folds the stored
-        steps afterwards, in step order (the same terms the JAX oracle streams)."""
+    def _draws(self, draw, args: tuple, static: tuple, horizon: int) -> np.ndarray:
+        """``draw(*args, t, *static)`` for t = 0 .. H-1 in one compiled call (the draws
+        are pure functions of (key, t), so these are exactly the per-step values)."""
+        key = ("draws", draw, static, horizon)
+        if key not in self._jit:
+            def all_steps(*a):
+                return jax.vmap(lambda t: draw(*a, t, *static))(jnp.arange(horizon))
+
+            self._jit[key] = jax.jit(all_steps)
+        return np.asarray(self._jit[key](*args))
+
+    def rollouts(self, draw, act, observe, acc, params, key_act, key, n: int, horizon):
+        """n episodes of the learner's stochastic policy; ``observe`` folds the stored
+        steps afterwards, in step order (the same terms the JAX oracle streams).  The
+        learner's noise for every step is drawn up front, in one call."""
+        H = int(horizon)
+        eps = self._draws(draw, (params, key_act), (n,), H)  # (H, n, m)
         f = self._compiled(act)
-        auxs: dict[int, np.ndarray] = {}
-
-        def step(t, full, chunk):
-            a, aux = f(params, key_act, t, jnp.asarray(full))
-            aux = np.asarray(aux)
-            if t not in auxs:
-                auxs[t] = np.zeros_like(aux)
-            auxs[t][chunk] = aux[chunk]
-            return a
-
-        xs, rs, alive, _ = self._episodes(self.seeds(key, n), horizon, step)
-        H = xs.shape[0]
-        aux0 = next(iter(auxs.values()))
-        aux_all = np.stack([auxs.get(t, np.zeros_like(aux0)) for t in range(H)])
+        xs, rs, alive, _ = self._episodes(self.seeds(key, n), H,
+                                          lambda t, full, chunk: f(params, full, eps[t]))
         fold = self._compiled(_fold_steps, 0)
-        acc = fold(observe, params, acc, jnp.asarray(xs), jnp.asarray(aux_all), jnp.asarray(rs),
+        acc = fold(observe, params, acc, jnp.asarray(xs), jnp.asarray(eps), jnp.asarray(rs),
                    jnp.asarray(alive))
         return acc, int(alive.sum())
 
@@ -173,7 +175,7 @@ class GymOracle:
                 "here)")
         self._checked = True
 
-    def replays(self, base, perturb, observe, acc, params, nrep: int, key, horizon,
+    def replays(self, base, draw, perturb, observe, acc, params, nrep: int, key, horizon,
                 common: bool) -> Replays:
         """A base episode of ``base(params, x)`` and ``nrep`` replays from its seed
         (``common``) or their own; replays end when the base episode ends."""
@@ -184,20 +186,20 @@ class GymOracle:
             seeds = np.full(nrep + 1, seeds[0])
         fb, fp = self._compiled(base), self._compiled(perturb)
         H = int(horizon)
+        deltas = self._draws(draw, (params,), (), H)  # (H, N, m)
         base_x = np.zeros((H, 1, self.obs_dim))
         base_a = np.zeros((H, 1, self.action_dim))
 
         def act(t, full, chunk):
             if chunk[0] == 0:  # the base runs in the first chunk, in step with its replays
                 x = full[:1]
-                a = np.asarray(fb(params, jnp.asarray(x)))
+                a = np.asarray(fb(params, x))
                 base_x[t], base_a[t] = x, a
             else:
                 x, a = base_x[t], base_a[t]
             out = np.zeros((nrep + 1, self.action_dim))
             out[0] = a[0]
-            out[1:] = np.asarray(fp(params, t, jnp.asarray(x), jnp.asarray(a),
-                                    jnp.asarray(full[1:])))
+            out[1:] = np.asarray(fp(params, deltas[t], x, a, full[1:]))
             return out
 
         def stop(t, chunk, alive_chunk, alive_all):  # the replays end with the base
@@ -215,7 +217,7 @@ class GymOracle:
         alive[T:] = 0.0
         rs = rs * alive
         fold = self._compiled(_fold_base, 0)
-        acc = fold(observe, params, acc, jnp.asarray(base_x), jnp.asarray(base_a), T)
+        acc = fold(observe, params, acc, jnp.asarray(deltas), jnp.asarray(base_x), T)
         return Replays(jnp.asarray(rs[:, 0].sum()), jnp.asarray(rs[:, 1:].sum(0)), acc,
                        int(alive.sum()))
 
@@ -228,8 +230,8 @@ def _fold_steps(observe, params, acc, xs, auxs, rs, alive):
     return lax.fori_loop(0, xs.shape[0], body, acc)
 
 
-def _fold_base(observe, params, acc, xs, acts, T):
+def _fold_base(observe, params, acc, deltas, xs, T):
     def body(t, a):
-        return observe(params, a, t, xs[t], acts[t])
+        return observe(params, a, deltas[t], xs[t])
 
     return lax.fori_loop(0, T, body, acc)

@@ -10,7 +10,8 @@ that, and actionspace checks it.
 Run it through the API (this file) or the command line, from the repository root:
 
     python examples/point_mass.py
-    actionspace run gym --env examples/point_mass.py:PointMass --budget 20000 --seeds 2
+    actionspace run gym --env examples/point_mass.py:PointMass --budget 30000 --seeds 3 \
+        --set ars_v1t.perturbation=0.5 --set ars_v1t.step_size=0.05 --set exact.step_size=0.01
 
 Both write ``summary.csv``, ``curves.csv``, one JSON file per run (with the trained
 policy) and ``gym.png`` into their output folder.  Nothing under ``src/`` is touched.
@@ -58,12 +59,15 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results/point-mass")
-    ap.add_argument("--budget", type=int, default=20_000)
-    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--budget", type=int, default=30_000)
+    ap.add_argument("--seeds", type=int, default=3)
     args = ap.parse_args(argv)
     cfg = gym_config(f"{Path(__file__).resolve()}:PointMass",
                      methods=["ars_v1t", "reinforce", "exact"], seeds=args.seeds,
-                     budget=args.budget, sets=["ars_v1t.step_size=0.1",
+                     budget=args.budget, sets=["run.eval_every=1000",
+                                               # nu large against the start states' spread
+                                               "ars_v1t.perturbation=0.5",
+                                               "ars_v1t.step_size=0.05",
                                                "exact.step_size=0.01"])
     summary = run_gym(cfg, args.out, log=print)
     print(summary[["method", "seed", "status", "final", "samples_used"]].to_string(index=False))

@@ -491,7 +491,8 @@ def plot_gym(root: str | Path) -> Path | None:
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)
     for i, (method, g) in enumerate(df.groupby("method", sort=False)):
         color = f"C{i}"
-        grid = np.linspace(0, g["samples"].max(), 200)
+        # the samples every seed reached: beyond, a mean would drop seeds silently
+        grid = np.linspace(0, g.groupby("seed")["samples"].max().min(), 200)
         curves = []
         for _, s in g.groupby("seed"):
             s = s.dropna(subset=["value"]).sort_values("samples")
@@ -505,7 +506,9 @@ def plot_gym(root: str | Path) -> Path | None:
     metric = df["metric"].iloc[0]
     ax.set_xlabel("environment steps")
     ax.set_ylabel("J(K)" if metric == "cost" else "mean evaluation return")
-    ax.set_title(f"{df['env'].iloc[0]}, H = {int(df['horizon'].iloc[0])} "
+    env = str(df["env"].iloc[0])
+    env = Path(env.split(":")[0]).name + ":" + env.split(":")[-1] if ".py:" in env else env
+    ax.set_title(f"{env}, H = {int(df['horizon'].iloc[0])} "
                  f"({df['protocol'].iloc[0]})")
     if metric == "cost":
         ax.set_yscale("log")

@@ -23,7 +23,7 @@ from actionspace.config import (
     LQRReinforceParams,
     lqr_seeds,
 )
-from actionspace.estimators.episodic import ARS, ExAct, LinearPolicy, Reinforce
+from actionspace.estimators.episodic import ARS, ExAct, ExActCoordinate, LinearPolicy, Reinforce
 from actionspace.lqr import aggregate, lqr_config, run_lqr
 from actionspace.lqr.experiment import LQR_METHODS, build_learner
 from actionspace.problems.lqr import (
@@ -169,7 +169,8 @@ def test_every_sample_is_counted_by_the_rollouts(system, name):
         _, n = _update(learner)(state, system, jax.random.key(0), jax.random.key(1), H)
         assert int(n) == learner.samples_per_update(H)
     expected = {"ars_v1": 8 * 7, "ars_v1t": 8 * 7, "ars_v1t_onepoint": 4 * 7 + 7,
-                "reinforce": 3 * 7, "exact": 8 * 7 + 7, "exact_onepoint": 4 * 7 + 7}
+                "reinforce": 3 * 7, "exact": 8 * 7 + 7, "exact_onepoint": 4 * 7 + 7,
+                "exact_coord": 8 * 7 + 7}
     assert learner.samples_per_update(7) == expected[name]
 
 
@@ -224,15 +225,18 @@ def _cos(a, b):
     return float(a @ b / np.linalg.norm(a) / np.linalg.norm(b))
 
 
-@pytest.mark.parametrize("replay", ["closed_loop", "open_loop"])
-def test_exact_step_points_along_its_target_gradient(system, replay):
+@pytest.mark.parametrize("replay,coordinate", [("closed_loop", False), ("open_loop", False),
+                                               ("closed_loop", True)])
+def test_exact_step_points_along_its_target_gradient(system, replay, coordinate):
     """With common noise and b = N, ExAct's step -> the gradient of the return that its
     replay differentiates: closed loop = the true policy gradient dJ/dK; open loop = the
-    paper's X grad_a J_open (the open-loop action gradient chained through the states)."""
+    paper's X grad_a J_open (the open-loop action gradient chained through the states).
+    The one-step ("coordinate") variant replays closed loop: the true gradient."""
     H, N = 4, 3000
     p = LQRProtocol(exact_replay=replay, exact_noise="common")
-    learner = ExAct(ExActParams(step_size=1.0, num_directions=N, num_top_directions=N,
-                                perturbation=1e-3), p, one_point=False)
+    cls = ExActCoordinate if coordinate else ExAct
+    learner = cls(ExActParams(step_size=1.0, num_directions=N, num_top_directions=N,
+                              perturbation=1e-3), p, one_point=False)
     K = 0.5 * jax.random.normal(jax.random.key(6), (M, D))  # strong feedback
     ka, ke = jax.random.key(21), jax.random.key(22)
     K1, _ = learner.update(K, LQR.oracle(system), ka, ke, H)

@@ -134,11 +134,12 @@ def _ep_reinforce(hp, protocol, policy):
     return EpisodicReinforce(hp, protocol, policy)
 
 
-def _ep_exact(one_point: bool):
+def _ep_exact(one_point: bool, coordinate: bool = False):
     def build(hp, protocol, policy):
-        from .estimators.episodic import ExAct
+        from .estimators.episodic import ExAct, ExActCoordinate
 
-        return ExAct(hp, protocol, one_point=one_point, policy=policy)
+        cls = ExActCoordinate if coordinate else ExAct
+        return cls(hp, protocol, one_point=one_point, policy=policy)
 
     return build
 
@@ -165,6 +166,9 @@ EPISODIC_METHODS: dict[str, EpisodicSpec] = {
                      "two-point"),
         EpisodicSpec("exact_onepoint", ExActParams, "exact", _ep_exact(True),
                      "ExAct, one-point: a + nu delta against the base rollout"),
+        EpisodicSpec("exact_coord", ExActParams, "exact", _ep_exact(False, True),
+                     "ExAct perturbing one random time step, closed loop (the follow-up's "
+                     "MuJoCo variant), two-point"),
     ]
 }
 

@@ -263,14 +263,45 @@ class ExAct:
         return Z + delta[:, :, None] * phi[0][None, None, :]  # sum_t delta_t phi(x_t)'
 
     def update(self, K, oracle, key_alg, key_env, H):
+        return self._step(K, oracle, (K, key_alg), key_env, H, self.common)
+
+    def _step(self, K, oracle, params, key_env, H, common: bool):
         hp = self.hp
         N = hp.num_directions
         nrep = N if self.one_point else 2 * N
         Z0 = jnp.zeros((N,) + K.shape, K.dtype)
-        fb = oracle.replays(self.base, self.draw, self.perturb, self.observe, Z0, (K, key_alg),
-                            nrep, key_env, H, self.common)
+        fb = oracle.replays(self.base, self.draw, self.perturb, self.observe, Z0, params,
+                            nrep, key_env, H, common)
         rr, r0 = fb.rr, fb.r0
         r_plus, r_minus = (rr, r0) if self.one_point else (rr[:N], rr[N:])
         step = top_b_step(r_plus, r_minus, fb.acc, hp.num_top_directions, True,
                           one_point=self.one_point)
         return K + hp.step_size * step, fb.samples
+
+
+class ExActCoordinate(ExAct):
+    """ExAct perturbing one time step (the authors' follow-up on MuJoCo, "coordinate"):
+    direction k perturbs only the action at a step t_k drawn uniformly from 0..H-1, by
+    +/- nu delta_k (delta_k in R^m Gaussian), and the policy acts on the replayed states
+    before and after it (closed loop).  The chain rule then needs only the state at t_k:
+        K <- K + alpha / (b sigma_R) sum_top (r+_k - r-_k) delta_k phi(x_t_k)'.
+    The replays start from the base rollout's seed, so up to t_k they retrace it, and
+    phi(x_t_k) is the base's.  Samples as ExAct: 2NH + H (one-point NH + H).
+    """
+
+    def __init__(self, hp: ExActParams, protocol, one_point: bool,
+                 policy: LinearPolicy = STATE_POLICY):
+        super().__init__(hp, protocol, one_point, policy)
+        self.closed = True  # the follow-up's replays act with the policy after t_k
+
+    def draw(self, params, t):
+        """delta_k at t = t_k, zero at every other step."""
+        K, key_alg, H = params
+        N = self.hp.num_directions
+        k_t, k_d = jax.random.split(key_alg)
+        t_k = jax.random.randint(k_t, (N,), 0, H)
+        delta = rng.normal(k_d, (N, K.shape[0]), K.dtype)
+        return jnp.where((t_k == t)[:, None], delta, jnp.zeros_like(delta))
+
+    def update(self, K, oracle, key_alg, key_env, H):
+        return self._step(K, oracle, (K, key_alg, H), key_env, H, True)

@@ -13,6 +13,7 @@ import gymnasium as gym
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pandas as pd
 import pytest
 from gymnasium import spaces
 
@@ -189,3 +190,12 @@ def test_linear_policy_features():
     x = jnp.asarray([[1.0, 1.0], [0.0, 2.0]])
     np.testing.assert_allclose(pol.apply(K, x), [[6.0], [7.0]])
     np.testing.assert_allclose(pol.apply(K, x, (jnp.ones(2), 2 * jnp.ones(2))), [[3.0], [3.5]])
+
+
+def test_gym_runs_in_a_process_pool_give_the_same_numbers(tmp_path):
+    cfg = gym_config(f"{ROOT / 'examples' / 'point_mass.py'}:PointMass", {"horizon": 8},
+                     methods=["ars_v1t", "reinforce"], seeds=1, budget=700,
+                     sets=["run.eval_every=350", "run.eval_episodes=1"])
+    a = run_gym(cfg, tmp_path / "inline")
+    b = run_gym(cfg, tmp_path / "pool", executor="processes", workers=2)
+    pd.testing.assert_frame_equal(a.drop(columns="wall_s"), b.drop(columns="wall_s"))

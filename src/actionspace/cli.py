@@ -466,20 +466,18 @@ def _run_gym_cmd(args) -> int:
     from .gymrun import gym_config, run_gym
 
     _unused(args, "gym", ("--mnist-dir", "--grid", "--grid-points", "--xscale", "--yscale",
-                          "--dim", "--workers", "--ray-address"))
+                          "--dim"))
     if args.env is None:
         raise ConfigError("--env", None, "run gym needs --env ID (a gymnasium id or "
                                          "module:Class)")
-    if args.executor != "inline":
-        raise ConfigError("--executor", args.executor, "gym runs in this process; use "
-                                                       "--vector async for processes")
     cfg = gym_config(args.env, args.env_kwargs, args.horizon, args.methods, args.seeds,
                      args.budget, args.protocol or "faithful", args.sets,
                      preset=args.preset or "gym", num_envs=args.num_envs,
                      vector=args.vector or "sync")
     out = args.out or "results/gym"
     log = _log(args.quiet)
-    summary = run_gym(cfg, out, log=log)
+    summary = run_gym(cfg, out, log=log, executor=args.executor, workers=args.workers,
+                      ray_address=args.ray_address)
     cols = ["method", "seed", "status", "metric", "final", "samples_used",
             "samples_to_threshold"]
     print(summary[cols].to_string(index=False))

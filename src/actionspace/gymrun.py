@@ -419,28 +419,50 @@ def load_policy(path: str | Path) -> Callable[[np.ndarray], np.ndarray]:
 # The sweep
 
 
-def run_gym(cfg: GymConfig, out: str | Path, log: Callable[[str], None] | None = None
-            ) -> pd.DataFrame:
-    """Every (method, seed) not yet finished in ``out``; tables and the figure; summary."""
+def _gym_job(payload: dict) -> dict:
+    """Worker: one (method, seed) run."""
+    return run_one(payload["cfg"], payload["method"], payload["seed"])
+
+
+def run_gym(cfg: GymConfig, out: str | Path, log: Callable[[str], None] | None = None,
+            executor: str = "inline", workers: int | None = None,
+            ray_address: str | None = None) -> pd.DataFrame:
+    """Every (method, seed) not yet finished in ``out``; tables and the figure; summary.
+
+    Each (method, seed) is one job of the sweep engine (``executor``: inline, processes,
+    ray); a run is written as soon as it returns, so an interruption loses at most the
+    runs in flight, and rerunning the same command resumes."""
+    import os
+
+    from .sweep import Job, check_executor, execute
+
     cfg.validate()
+    check_executor(executor, workers, ray_address)
     out = check_out_dir(out)
     say = log or (lambda s: None)
     store = Store(out)
     fd = store.acquire(f"gym-{config_hash([cfg.env, cfg.env_kwargs, cfg.horizon])}", say)
-    import os
-
     try:
+        jobs = []
         for method in cfg.methods:
             chash = config_hash(cfg.method_config(method))
             for seed in cfg.seeds:
                 if store.has_run(cfg.experiment_id, cfg.protocol_name, method, seed, chash):
                     say(f"{method} seed {seed}: already finished, skipped")
                     continue
-                rec = run_one(cfg, method, seed)
-                store.write_run(rec)
-                last = next((v for v in reversed(rec["values"]) if v is not None), math.nan)
-                say(f"{method} seed {seed}: {rec['status']}, {rec['samples_used']:,} samples, "
-                    f"{rec['metric']} {last:.4g}, {rec['wall_s']:.1f}s")
+                jobs.append(Job(f"gym-{method}-{seed}-{chash}", "actionspace.gymrun:_gym_job",
+                                {"cfg": cfg, "method": method, "seed": seed},
+                                samples=cfg.budget))
+
+        def write(job, rec):
+            store.write_run(rec)
+            last = next((v for v in reversed(rec["values"]) if v is not None), math.nan)
+            say(f"{rec['method']} seed {rec['seed']}: {rec['status']}, "
+                f"{rec['samples_used']:,} samples, {rec['metric']} {last:.4g}, "
+                f"{rec['wall_s']:.1f}s")
+
+        execute(jobs, write, "inline" if len(jobs) <= 1 else executor, workers, ray_address,
+                progress=False, title="gym")
         store.write_tables()
         summary = summary_table(store)
         atomic_write_text(out / "summary.csv", summary.to_csv(index=False))

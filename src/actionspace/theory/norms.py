@@ -36,7 +36,9 @@ import pandas as pd
 from jax import lax
 
 from .. import rng
-from ..config import ConfigError
+from ..config import ConfigError, EpisodicProtocol, ExActParams
+from ..estimators.episodic import STATE_POLICY, ExAct
+from ..problems.episodic import Episodic
 from ..store import atomic_write_text, check_out_dir
 
 GRID = (5, 10, 20, 50, 100, 200, 500)
@@ -77,24 +79,25 @@ def make_system(key, d: int, m: int, rho: float):
     return rho * Qo, B, x1 / jnp.linalg.norm(x1)
 
 
-def cost_closed(A, B, x1, w, H):
-    """J(w) of the policy a = w x (w: (m, d)) over H steps; H may be traced."""
-    def body(_, c):
-        x, J = c
-        a = w @ x
-        return A @ x + B @ a, J + x @ x + a @ a
+class LinearSystem(Episodic):
+    """x_{t+1} = A x_t + B a_t from the fixed x_1, no noise, reward -(x'x + a'a): the
+    appendix's deterministic system as an episodic problem (instance (A, B, x_1)), so
+    both estimators below get their rollouts from the shared oracles."""
 
-    return lax.fori_loop(0, H, body, (x1, jnp.zeros(())))[1]
+    name = "linear-system"
+
+    def reset(self, inst, key, n: int):
+        return jnp.broadcast_to(inst[2], (n,) + inst[2].shape)
+
+    def noise(self, inst, key, t, n: int):
+        return jnp.zeros((n,) + inst[2].shape, inst[2].dtype)
+
+    def step(self, inst, x, a, xi):
+        A, B, _ = inst
+        return x @ A.T + a @ B.T + xi, -(jnp.sum(x * x, -1) + jnp.sum(a * a, -1))
 
 
-def cost_open(A, B, x1, acts, H):
-    """J of the open-loop action sequence acts (Hmax, m), first H used."""
-    def body(t, c):
-        x, J = c
-        a = acts[t]
-        return A @ x + B @ a, J + x @ x + a @ a
-
-    return lax.fori_loop(0, H, body, (x1, jnp.zeros(())))[1]
+SYSTEM = LinearSystem()
 
 
 def _sphere_masked(key, n, h_max, m, H):
@@ -108,25 +111,27 @@ def cell(key, d: int, m: int, h_max: int, draws: int, H, rho, delta):
     """The statistics of both estimators at one (d, H) (H traced, up to h_max)."""
     A, B, x1 = make_system(jax.random.fold_in(key, 0), d, m, 1.0)
     A = rho * A
+    oracle = SYSTEM.oracle((A, B, x1))
+    unused = jax.random.key(0)  # the system has no randomness of its own
     w = jnp.zeros((m, d))
     grad = jax.grad(lambda w_: _cost_scan(A, B, x1, w_, H, h_max))(w)
-    J0 = cost_closed(A, B, x1, w, H)
-    # parameter space
+    J0 = -oracle.returns(STATE_POLICY.apply_each, w[None], None, unused, H).returns[0]
+    # parameter space: J(w + delta u) of each direction, one rollout each (its oracle)
     U = rng.normal(jax.random.fold_in(key, 1), (draws, m, d), jnp.float64)
     U = U / jnp.sqrt(jnp.sum(U**2, axis=(1, 2), keepdims=True))
-    Jp = jax.vmap(lambda u: cost_closed(A, B, x1, w + delta * u, H))(U)
+    Jp = -oracle.returns(STATE_POLICY.apply_each, w + delta * U, None, unused, H).returns
     Gp = (m * d) * (Jp / delta)[:, None, None] * U
-    # action space: the base trajectory's states and actions (a = w x = 0 here)
-
-    def base(t, c):
-        x, X = c
-        return A @ x + B @ (w @ x), X.at[t].set(x)
-
-    _, X = lax.fori_loop(0, H, base, (x1, jnp.zeros((h_max, d))))
-    acts = jnp.einsum("md,td->tm", w, X)
+    # action space: the base rollout of w, its action sequence perturbed by delta v and
+    # replayed open loop (ExAct's one-point replay, eq. action_space_rl), and
+    # X u_H = sum_t v_t x_t' accumulated over the base's states (the replay oracle)
     V = _sphere_masked(jax.random.fold_in(key, 2), draws, h_max, m, H)
-    Ja = jax.vmap(lambda v: cost_open(A, B, x1, acts + delta * v, H))(V)
-    Ga = (H * m) * (Ja / delta)[:, None, None] * jnp.einsum("nhm,hd->nmd", V, X)
+    ex = ExAct(ExActParams(perturbation=delta, num_directions=draws,
+                           num_top_directions=draws),
+               EpisodicProtocol(exact_replay="open_loop"), one_point=True)
+    fb = oracle.replays(ex.base, lambda params, t: params[1][:, t], ex.perturb, ex.observe,
+                        jnp.zeros((draws, m, d)), (w, V), draws, unused, H, True)
+    Ja = -fb.rr
+    Ga = (H * m) * (Ja / delta)[:, None, None] * fb.acc
 
     def stats(G):
         err = G - grad
@@ -134,12 +139,13 @@ def cell(key, d: int, m: int, h_max: int, draws: int, H, rho, delta):
                 jnp.sqrt(jnp.sum((jnp.mean(G, 0) - grad) ** 2)),
                 jnp.mean(jnp.sum(err**2, axis=(1, 2))))
 
-    x_norm = jnp.sqrt(jnp.sum(X**2))
+    x_norm = jnp.sqrt(J0)  # at w = 0 the actions are 0: J0 = sum_t ||x_t||^2 = ||X||^2
     return stats(Gp), stats(Ga), jnp.sqrt(jnp.sum(grad**2)), J0, x_norm
 
 
 def _cost_scan(A, B, x1, w, H, h_max):
-    """cost_closed with a static-length scan (reverse-mode differentiable), masked at H."""
+    """J(w) over H steps with a static-length scan (reverse-mode differentiable, masked at
+    H): the exact gradient the estimators are measured against."""
     def body(c, t):
         x, J = c
         a = w @ x

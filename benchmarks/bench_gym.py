@@ -5,8 +5,8 @@ trajectories) updates through ``problems/gym.GymOracle``: the policy and the est
 terms are compiled JAX functions, called once per step for the whole batch.
 ``reference``: the same vector environment stepped by a plain loop with a NumPy linear
 policy (a_i = W_i x_i), the same number of episodes and steps, and no learning.  Same
-process, same environment instances, so the ratio is the cost of our oracle's
-bookkeeping and its JAX calls per step.
+process, same environment instances, alternated and best of three, so the ratio is the
+cost of our oracle's bookkeeping and its JAX calls per step.
 
     python benchmarks/bench_gym.py --out benchmarks/gym_latest.csv [--quick]
 """
@@ -93,7 +93,8 @@ def reference(env: str, kwargs: dict, n: int, H: int, updates: int, vector: str)
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="benchmarks/gym_latest.csv")
-    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="sync rows only")
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many (sync rows)")
     args = ap.parse_args(argv)
     envs = [("actionspace/LQR-v0", {"dim": 100, "horizon": 40}, 40),
             ("Pendulum-v1", {}, 200)]
@@ -103,8 +104,12 @@ def main(argv=None) -> int:
             for method in ("ars_v1t", "reinforce"):
                 n = 40 if method == "ars_v1t" else 10
                 updates = 3 if args.quick or vector == "async" else 10
-                sps = ours(env, kwargs, method, H, updates, vector)
-                ref = reference(env, kwargs, n, H, updates, vector)
+                # alternated, best of `repeat`: this machine's speed drifts by up to 2x
+                repeat = 1 if vector == "async" else args.repeat
+                sps = ref = 0.0
+                for _ in range(repeat):
+                    sps = max(sps, ours(env, kwargs, method, H, updates, vector))
+                    ref = max(ref, reference(env, kwargs, n, H, updates, vector))
                 setting = f"H = {H}, {n} episodes per update, {vector}"
                 rows.append({"benchmark": "steps", "env": env, "method": method,
                              "setting": setting, "samples_per_s": sps,

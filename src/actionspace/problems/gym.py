@@ -101,18 +101,22 @@ class GymOracle:
             obs = np.asarray(obs, np.float64)[:len(chunk)]
             first[chunk] = obs
             alive = np.ones(len(chunk), bool)
-            full = np.zeros((n, self.obs_dim))
+            whole = len(chunk) == n  # every episode in this chunk: no copies, no padding
+            full = None if whole else np.zeros((n, self.obs_dim))
+            space = vec.single_action_space
+            shape = (k,) + space.shape
             for t in range(H):
                 if stop is not None and stop(t, chunk, alive, alive_all):
                     break
-                full[:] = 0.0
-                full[chunk] = obs
+                if not whole:
+                    full[:] = 0.0
+                    full[chunk] = obs
                 xs[t, chunk] = obs
                 alive_all[t, chunk] = alive
-                a = np.asarray(act(t, full, chunk), np.float64)[chunk]
-                a = np.concatenate([a, np.zeros((k - len(chunk),) + a.shape[1:])])
-                space = vec.single_action_space
-                obs, r, term, trunc, _ = vec.step(a.reshape((k,) + space.shape).astype(space.dtype))
+                a = np.asarray(act(t, obs if whole else full, chunk), np.float64)
+                if not whole:
+                    a = np.concatenate([a[chunk], np.zeros((k - len(chunk),) + a.shape[1:])])
+                obs, r, term, trunc, _ = vec.step(a.reshape(shape).astype(space.dtype))
                 obs = np.asarray(obs, np.float64)[:len(chunk)]
                 rs[t, chunk] = np.where(alive, np.asarray(r, np.float64)[:len(chunk)], 0.0)
                 alive = alive & ~(np.asarray(term)[:len(chunk)] | np.asarray(trunc)[:len(chunk)])

@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 setup: $(STAMP)
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks scripts
+	$(BIN)/ruff check src tests benchmarks scripts examples
 
 test: lint
 	$(BIN)/python -m pytest -n auto
@@ -50,6 +50,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_mnist.py --out benchmarks/mnist_latest.csv
 	$(BIN)/python benchmarks/bench_lqr.py --out benchmarks/lqr_latest.csv
 	$(BIN)/python benchmarks/bench_tune.py --out benchmarks/tune_latest.csv
+	$(BIN)/python benchmarks/bench_gym.py --out benchmarks/gym_latest.csv
 
 clean:
 	rm -rf results .pytest_cache .ruff_cache .cache

@@ -625,11 +625,11 @@ def cmd_methods(args) -> int:
     print("\nlevels: full = sees x and y; action = sees x and its own action's reward; "
           "parameter = sees only the return of proposed parameters")
     from .lqr import LQR_METHODS
+    from .methods import EPISODIC_METHODS
 
-    print(f"\n{'lqr method':<19} summary")
-    for name, spec in LQR_METHODS.items():
-        summary = spec.summary
-        print(f"{name:<19} {summary}")
+    print(f"\n{'lqr / gym method':<19} summary")
+    for name, spec in EPISODIC_METHODS.items():
+        print(f"{name:<19} {spec.summary}")
     if args.lqr:
         from .lqr import lqr_config
 

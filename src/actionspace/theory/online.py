@@ -38,15 +38,18 @@ import numpy as np
 from jax import lax
 
 from .. import rng
+from ..estimators.online import ONLINE_LEARNERS
 
-LEARNERS = ("ogd", "bgd", "rsas")
+LEARNERS = tuple(ONLINE_LEARNERS)
 # the theorems' exponents: regret ~ T^a; regret at fixed T ~ d^b; rounds to reach an
 # average regret eps ~ d^c (PROTOCOL 3: O(d^2 / eps^4) for BGD, O(1 / eps^4) for RSAS)
-THEORY = {
-    "ogd": {"T": 0.5, "d": 0.0, "rounds": 0.0},
-    "bgd": {"T": 0.75, "d": 0.5, "rounds": 2.0},
-    "rsas": {"T": 0.75, "d": 0.0, "rounds": 0.0},
-}
+THEORY = {m: learner.exponents for m, learner in ONLINE_LEARNERS.items()}
+
+
+def _learner(name: str):
+    if name not in ONLINE_LEARNERS:
+        raise ValueError(f"unknown learner {name!r}; allowed: {', '.join(LEARNERS)}")
+    return ONLINE_LEARNERS[name]
 
 
 @dataclass(frozen=True)
@@ -77,26 +80,12 @@ class StreamParams:
 
 def schedule(learner: str, p: StreamParams, d: int, T: int) -> tuple[float, float]:
     """(mu, delta) of the theorem for horizon T (OGD: mu_1 = W / (C X); delta 0)."""
-    W, X, C, L = p.radius, p.feature_norm, p.C, p.L
-    if learner == "ogd":
-        return W / (C * X), 0.0
-    if learner == "bgd":
-        delta = T ** -0.25 * math.sqrt(W * d * (C**2 + X**2) / (2 * L))
-        return W * delta / (d * (C**2 + X**2) * math.sqrt(T)), delta
-    if learner == "rsas":
-        delta = T ** -0.25 * math.sqrt(W * (C**2 + 1) * X / (2 * C))
-        return W * delta / ((C**2 + 1) * X * math.sqrt(T)), delta
-    raise ValueError(f"unknown learner {learner!r}; allowed: {', '.join(LEARNERS)}")
+    return _learner(learner).schedule(p, d, T)
 
 
 def bound(learner: str, p: StreamParams, d: int, T: int) -> float:
     """The theorem's regret bound at T."""
-    W, X, C, L = p.radius, p.feature_norm, p.C, p.L
-    if learner == "ogd":
-        return W * C * X * math.sqrt(T)
-    if learner == "bgd":
-        return math.sqrt(W * d * (C**2 + X**2) * L) * T**0.75
-    return math.sqrt(W * (C**2 + 1) * X * C) * T**0.75
+    return _learner(learner).bound(p, d, T)
 
 
 def project(w: jax.Array, radius: float) -> jax.Array:
@@ -143,21 +132,10 @@ def stream_chunk(stream: Stream, p: StreamParams, c, size: int):
 
 
 def step(learner: str, w, x, y, draw, t, mu, delta, radius: float):
-    """One round of one learner: (new w, loss of the played point, loss of the centre).
-
-    ``draw`` is the learner's randomness for the round: u on the unit sphere (BGD), a
-    sign e (RSAS), unused (OGD); ``t`` counts rounds from 0."""
-    d = w.shape[-1]
-    r = w @ x - y
-    centre = r**2
-    if learner == "ogd":  # PROTOCOL 3 item 1: w - mu_t (w'x - y) x, mu_t = mu / sqrt(t)
-        return project(w - mu / jnp.sqrt(t + 1.0) * r * x, radius), centre, centre
-    if learner == "bgd":  # item 2: play w + delta u; w - mu (d l / delta) u
-        played = (r + delta * (draw @ x)) ** 2
-        return project(w - mu * (d * played / delta) * draw, radius), played, centre
-    # item 3: play w'x + delta e; w - mu (l e / delta) x
-    played = (r + delta * draw) ** 2
-    return project(w - mu * (played * draw / delta) * x, radius), played, centre
+    """One round of one learner (``estimators/online.py``), projected onto the ball:
+    (new w, loss of the played point, loss of the centre)."""
+    w2, played, centre = _learner(learner).update(w, x, y, draw, t, mu, delta)
+    return project(w2, radius), played, centre
 
 
 def run_all(stream: Stream, key, pt: tuple, d: int, learners: tuple[str, ...],
@@ -182,7 +160,8 @@ def run_all(stream: Stream, key, pt: tuple, d: int, learners: tuple[str, ...],
             ws, lp, lc, S, b, cc = carry
             x, y = stream_chunk(stream, p, c, chunk)
             ku, ke = jax.random.split(jax.random.fold_in(key, c))
-            U = unit_sphere(ku, (chunk, d)) if "bgd" in learners else jnp.zeros((chunk, 1))
+            sphere = any(ONLINE_LEARNERS[m].draw == "sphere" for m in learners)
+            U = unit_sphere(ku, (chunk, d)) if sphere else jnp.zeros((chunk, 1))
             E = jnp.where(jax.random.bernoulli(ke, shape=(chunk,)), 1.0, -1.0)
 
             def body(i, carry):
@@ -190,7 +169,7 @@ def run_all(stream: Stream, key, pt: tuple, d: int, learners: tuple[str, ...],
                 t = c * chunk + i
                 out = ({}, {}, {})
                 for m in learners:
-                    draw = U[i] if m == "bgd" else E[i]
+                    draw = U[i] if ONLINE_LEARNERS[m].draw == "sphere" else E[i]
                     w2, played, centre = vstep(m, ws[m], x[i], y[i], draw, t,
                                                sched[m][j:, 0], sched[m][j:, 1], p.radius)
                     out[0][m], out[1][m], out[2][m] = w2, lp[m] + played, lc[m] + centre

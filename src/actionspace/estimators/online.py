@@ -1,0 +1,79 @@
+"""The appendix's online learners (PROTOCOL 3), one per information level: one round's
+update each, with its theorem's step sizes and regret bound.
+
+Loss l_t(w) = (w'x_t - y_t)^2 on a bounded stream (||w|| <= W, ||x|| <= X, |w'x - y| <=
+C, Lipschitz constant L); ``p`` is the stream's bounds (``theory.online.StreamParams``).
+``update(w, x, y, draw, t, mu, delta) -> (w before projection, loss of the played point,
+loss of the centre)``; ``draw`` is the round's randomness of the learner's kind (a unit
+vector, a sign, or nothing); ``t`` counts rounds from 0.  The caller projects onto the
+ball.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+
+class OnlineLearner(NamedTuple):
+    name: str
+    level: str  # the information it sees: "full", "parameter" or "action"
+    draw: str  # its randomness per round: "none", "sphere" (u in R^d) or "sign" (e = +-1)
+    update: Callable
+    schedule: Callable  # (p, d, T) -> (mu, delta) for horizon T
+    bound: Callable  # (p, d, T) -> the theorem's regret bound at T
+    exponents: dict  # regret ~ T^a, regret at fixed T ~ d^b, rounds to eps ~ d^c
+
+
+def _ogd(w, x, y, draw, t, mu, delta):
+    # PROTOCOL 3 item 1: w - mu_t (w'x - y) x, mu_t = mu / sqrt(t)
+    r = w @ x - y
+    return w - mu / jnp.sqrt(t + 1.0) * r * x, r**2, r**2
+
+
+def _bgd(w, x, y, draw, t, mu, delta):
+    # item 2 (Flaxman et al.): play w + delta u; w - mu (d l / delta) u
+    r = w @ x - y
+    played = (r + delta * (draw @ x)) ** 2
+    return w - mu * (w.shape[-1] * played / delta) * draw, played, r**2
+
+
+def _rsas(w, x, y, draw, t, mu, delta):
+    # item 3 (random search in action space): play w'x + delta e; w - mu (l e / delta) x
+    r = w @ x - y
+    played = (r + delta * draw) ** 2
+    return w - mu * (played * draw / delta) * x, played, r**2
+
+
+def _bgd_schedule(p, d, T):
+    delta = T ** -0.25 * math.sqrt(p.radius * d * (p.C**2 + p.feature_norm**2) / (2 * p.L))
+    return p.radius * delta / (d * (p.C**2 + p.feature_norm**2) * math.sqrt(T)), delta
+
+
+def _rsas_schedule(p, d, T):
+    delta = T ** -0.25 * math.sqrt(p.radius * (p.C**2 + 1) * p.feature_norm / (2 * p.C))
+    return p.radius * delta / ((p.C**2 + 1) * p.feature_norm * math.sqrt(T)), delta
+
+
+ONLINE_LEARNERS: dict[str, OnlineLearner] = {
+    m.name: m for m in [
+        # regret <= W C X sqrt(T); mu_1 = W / (C X), no exploration
+        OnlineLearner("ogd", "full", "none", _ogd,
+                      lambda p, d, T: (p.radius / (p.C * p.feature_norm), 0.0),
+                      lambda p, d, T: p.radius * p.C * p.feature_norm * math.sqrt(T),
+                      {"T": 0.5, "d": 0.0, "rounds": 0.0}),
+        # regret <= sqrt(W d (C^2 + X^2) L) T^(3/4): O(d^2 / eps^4) rounds to eps
+        OnlineLearner("bgd", "parameter", "sphere", _bgd, _bgd_schedule,
+                      lambda p, d, T: math.sqrt(p.radius * d * (p.C**2 + p.feature_norm**2)
+                                                * p.L) * T**0.75,
+                      {"T": 0.75, "d": 0.5, "rounds": 2.0}),
+        # regret <= sqrt(W (C^2 + 1) X C) T^(3/4), with no d: O(1 / eps^4) rounds
+        OnlineLearner("rsas", "action", "sign", _rsas, _rsas_schedule,
+                      lambda p, d, T: math.sqrt(p.radius * (p.C**2 + 1) * p.feature_norm
+                                                * p.C) * T**0.75,
+                      {"T": 0.75, "d": 0.0, "rounds": 0.0}),
+    ]
+}

@@ -616,11 +616,15 @@ _TUNING_KEYS = {"seeds", "grid", "criterion", "threshold", "protocol", "tuning_s
 
 def _method_classes(experiment: str) -> dict[str, type]:
     """Preset table name -> hyperparameter class: every method and every shared table."""
-    if experiment in ("lqr", "gym"):
+    from .experiments import experiment as spec_of
+
+    spec = spec_of(experiment)
+    if spec.kind == "episodic":
         from .lqr import LQR_METHODS
         from .methods import EPISODIC_METHODS
 
-        specs = LQR_METHODS if experiment == "lqr" else EPISODIC_METHODS
+        # the compiled threshold loop runs the methods that need no visited states
+        specs = LQR_METHODS if spec.stop == "threshold" else EPISODIC_METHODS
         out = {name: s.params_cls for name, s in specs.items()}
         out.update({s.preset_key: s.params_cls for s in specs.values()})
         return out
@@ -634,6 +638,9 @@ def _method_classes(experiment: str) -> dict[str, type]:
 def load_run_preset(name: str, experiment: str, protocol_cls: type) -> dict[str, Any]:
     """A run preset (shipped or a file), checked whole before any work: unknown tables or
     keys and mistyped values are refused like unknown ``--set`` keys, not ignored."""
+    from .experiments import experiment as spec_of
+
+    per_dim = spec_of(experiment).per_dim_presets
     p = load_preset(name)
     where = "preset" if not name.endswith(".toml") else f"preset {name}"
 
@@ -661,11 +668,11 @@ def load_run_preset(name: str, experiment: str, protocol_cls: type) -> dict[str,
 
     dims = [k for k in p if k.startswith("d") and k[1:].isdigit()]
     allowed = {"experiment", "protocol", "protocol_overrides", "tuning", "figure"}
-    allowed |= set(dims) if experiment == "linreg" else {"methods"}
+    allowed |= set(dims) if per_dim else {"methods"}
     for k in p:
         if k not in allowed:
             bad(k, k, "unknown table; allowed: " + ", ".join(
-                sorted(allowed - set(dims)) + (["dN (e.g. d100)"] if experiment == "linreg"
+                sorted(allowed - set(dims)) + (["dN (e.g. d100)"] if per_dim
                                                else [])))
     if "protocol" not in p:
         bad("protocol", None, "the preset has no [protocol.faithful] / [protocol.corrected] "
@@ -677,7 +684,7 @@ def load_run_preset(name: str, experiment: str, protocol_cls: type) -> dict[str,
                        f"{where} [protocol.{pname}]")
     keys("experiment", p.get("experiment", {}), _EXPERIMENT_KEYS[experiment])
     keys("tuning", p.get("tuning", {}), _TUNING_KEYS)
-    if experiment == "linreg":
+    if per_dim:
         if not dims:
             bad("d100", None, "the preset has no [dN.METHOD] tables (e.g. [d100.sgd])")
         for d in dims:
@@ -697,7 +704,7 @@ def load_run_preset(name: str, experiment: str, protocol_cls: type) -> dict[str,
         if pname not in ("faithful", "corrected"):
             bad(f"protocol_overrides.{pname}", pname,
                 "unknown protocol; allowed: faithful, corrected")
-        if experiment == "linreg":
+        if per_dim:
             for d, t in table_of(tables, f"protocol_overrides.{pname}").items():
                 if d not in dims:
                     bad(f"protocol_overrides.{pname}.{d}", d, "no [dN] tables for this d; "

@@ -28,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from .config import load_preset
+from .experiments import EXPERIMENTS
 from .stats import bootstrap_ci, diff_ci
 
 # which protocol fields the headline methods read (the others touch other methods only)
@@ -63,7 +64,7 @@ def quirks(experiment: str, dim: int | None = None) -> list[tuple[str, object, o
 
 def _override_quirks(pre: dict, experiment: str, dim: int | None) -> list:
     tables = pre.get("protocol_overrides", {})
-    if experiment == "linreg":  # per preset dimension: [protocol_overrides.P.dD.method]
+    if EXPERIMENTS[experiment].per_dim_presets:  # [protocol_overrides.P.dD.method]
         if dim is None:
             return []
         from .api import _nearest_preset_dim
@@ -114,17 +115,17 @@ def _log_ratio(num: dict, den: dict) -> np.ndarray:
 def headline(experiment: str, values: dict[str, dict[int, float]]) -> np.ndarray:
     """Per-seed headline terms from {method: {seed: final value}} (log ratio, or
     accuracy difference for MNIST)."""
-    if experiment == "linreg":
-        return _log_ratio(values["ars_v2t"], values["reinforce"])
-    if experiment == "lqr":
-        return _log_ratio(values["ars_v1t"], values["reinforce"])
-    seeds = sorted(set(values["reinforce"]) & set(values["ars_v2t"]))
-    return np.array([values["reinforce"][s] - values["ars_v2t"][s] for s in seeds])
+    e = EXPERIMENTS[experiment]
+    param, act = e.headline
+    if not e.higher_is_better:
+        return _log_ratio(values[param], values[act])
+    seeds = sorted(set(values[act]) & set(values[param]))
+    return np.array([values[act][s] - values[param][s] for s in seeds])
 
 
 def effect_row(experiment: str, field: str, faithful, corrected, base: np.ndarray,
                flipped: np.ndarray) -> dict:
-    ratio = experiment != "mnist"
+    ratio = not EXPERIMENTS[experiment].higher_is_better
     ok = np.isfinite(base) & np.isfinite(flipped)
     b, f = base[ok], flipped[ok]
     hb = bootstrap_ci(b)

@@ -22,6 +22,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from .experiments import EXPERIMENTS  # noqa: E402
+
 # the authors' colours: ars red, reinforce blue, sgd green, n_reinforce black, newton magenta
 COLORS = {"ars_v2t": "tab:red", "ars_v2": "salmon", "ars_v1t": "darkred", "ars_v1": "orange",
           "reinforce": "tab:blue", "sgd": "tab:green", "natural_reinforce": "black",
@@ -200,15 +202,24 @@ def plot_store(root: str | Path, xscale: str | None = None, yscale: str | None =
     written: list[Path] = []
     if df.empty:
         return written
-    if (df["experiment"] == "lqr").any():
+    to_threshold = df["experiment"].map(lambda e: EXPERIMENTS[e].stop == "threshold")
+    if to_threshold.any():
         written += plot_lqr(root, out)
-        df = df[df["experiment"] != "lqr"]
+        df = df[~to_threshold]
+    episodic = df["experiment"].map(lambda e: EXPERIMENTS[e].kind == "episodic")
+    if episodic.any():  # a gymnasium run: return against environment steps
+        from .gymrun import plot_gym
+
+        written += [p for p in [plot_gym(root)] if p is not None]
+        df = df[~episodic]
+    if df.empty:
+        return written
     protocols = df["protocol"].unique()
     jobs = []
     for (exp, dim, protocol), g in df.groupby(["experiment", "dim", "protocol"]):
         suffix = "" if len(protocols) == 1 else f"-{protocol}"
         n_seeds = g["seed"].nunique()
-        if exp == "mnist":
+        if EXPERIMENTS[exp].metric == "accuracy":
             title = f"MNIST contextual bandit ({protocol}, {n_seeds} seeds)"
             jobs.append((f"mnist{suffix}", g, dict(title=title, xscale=xscale or "linear",
                                                    ylim=(0.0, 1.0), yscale=yscale)))
@@ -318,7 +329,7 @@ def plot_lqr(root: str | Path, out: str | Path | None = None) -> list[Path]:
     if summary.empty:
         return []
     curves = store.curves()
-    curves = curves[curves["experiment"] == "lqr"]
+    curves = curves[curves["experiment"].map(lambda e: EXPERIMENTS[e].stop == "threshold")]
     figs = []  # (name, draw(path))
     protocols = summary["protocol"].unique()
     for (protocol, dim, m), g in summary.groupby(["protocol", "dim", "action_dim"]):

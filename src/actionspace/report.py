@@ -20,6 +20,7 @@ import pandas as pd
 from . import claims
 from .api import linreg_config, mnist_config, versions
 from .config import load_preset
+from .experiments import EXPERIMENTS
 from .plots import LABELS, band_stats, plot_curves
 from .stats import diff_ci
 from .stats import summary as stat_summary
@@ -204,8 +205,9 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
         if mnist[0] > 0 else []
     if log:
         for c in lin_cfgs + mn_cfgs:
-            log(f"== {c.experiment} " + (f"d = {c.dim} " if c.experiment == "linreg" else
-                                         "(built-in data) ")
+            log(f"== {c.experiment} " + (f"d = {c.dim} "
+                                         if EXPERIMENTS[c.experiment].per_dim_presets
+                                         else "(built-in data) ")
                 + f"{c.protocol_name}: {len(c.seeds)} seeds, budget {c.budget:,}")
     _sweep_bandits(lin_cfgs, store_dir, mn_cfgs, mnist_dir, progress, log, ex)
     df = Store(store_dir).curves()
@@ -1131,7 +1133,8 @@ def run_effects(out: Path, spec: dict, log=None, only: dict | None = None,
     for exp in ("linreg", "mnist", "lqr"):
         if exp not in spec:
             continue
-        fields = effects.quirks(exp, spec[exp][0] if exp == "linreg" else None)
+        e = EXPERIMENTS[exp]
+        fields = effects.quirks(exp, spec[exp][0] if e.per_dim_presets else None)
         skip = effects.unused(exp, fields)
         unused += [(exp, f, skip[f]) for f, _, _ in fields if f in skip]
         todo = [(f, a, b) for f, a, b in fields if f not in skip
@@ -1141,11 +1144,11 @@ def run_effects(out: Path, spec: dict, log=None, only: dict | None = None,
             log(f"== protocol effects, {exp}: {len(todo)} fields flipped alone")
 
         sets_of = {None: []} | {f: [effects.setting(f, _toml(b))] for f, _, b in todo}
-        if exp in ("linreg", "mnist"):
+        if e.kind == "bandit":
             cfgs = {}
             for f, sets in sets_of.items():
                 methods = effects.flipped_methods(exp, f)
-                if exp == "linreg":
+                if e.per_dim_presets:
                     dim, seeds, budget = spec[exp]
                     cfgs[f] = linreg_config(dim, methods, seeds, budget, "faithful", sets)
                 else:

@@ -51,15 +51,22 @@ from .config import (
     replace_fields,
     with_values,
 )
+from .experiments import EXPERIMENTS
 from .store import atomic_write_text, check_out_dir
 from .sweep import Job, check_executor, execute
 
 TUNE_EXPERIMENTS = ("linreg", "mnist", "lqr")
 GRID_SOURCES = ("paper", "code")
 DEFAULT_METHODS = {"linreg": ["ars_v2t"], "mnist": ["ars_v2t"], "lqr": ["ars_v1t"]}
-DEFAULT_TUNING_SEEDS = {"linreg": 3, "mnist": 3, "lqr": 2}  # PROTOCOL 1.7, 2.8; Table V
+# PROTOCOL 1.7, 2.8; Table V
+DEFAULT_TUNING_SEEDS = {n: e.tuning_seeds for n, e in EXPERIMENTS.items() if e.tuning_seeds}
 DEFAULT_THRESHOLD = 100_000
 JOB_MEMORY = 1 << 30  # bytes of perturbed parameters one job may hold (sets points per job)
+
+
+def _threshold(experiment: str) -> bool:
+    """The experiment's runs stop at a threshold (samples to 5% of J*), not a budget."""
+    return EXPERIMENTS[experiment].stop == "threshold"
 
 
 # --------------------------------------------------------------------------------------
@@ -71,7 +78,7 @@ def tuning_seeds(experiment: str, seeds: int | Sequence[int] | None) -> tuple[in
     the evaluation seeds), or an explicit list, checked disjoint from them (Q30)."""
     if seeds is None:
         seeds = DEFAULT_TUNING_SEEDS[experiment]
-    lqr = experiment == "lqr"
+    lqr = _threshold(experiment)
     if isinstance(seeds, int) and not isinstance(seeds, bool):
         if seeds < 1:
             raise ConfigError("tuning_seeds", seeds, "must be a positive count or a list")
@@ -353,7 +360,7 @@ def _plans(experiment, dim, horizon, methods, grid, seeds, threshold, protocol, 
     from .lqr.experiment import lqr_config
     from .methods import METHODS
 
-    if experiment == "lqr":
+    if _threshold(experiment):
         methods = methods or DEFAULT_METHODS["lqr"]  # lqr_config splits a comma string
         cfg = lqr_config([horizon], dim, None, methods, seeds, threshold, protocol, sets,
                          preset=preset or "lqr")
@@ -362,7 +369,7 @@ def _plans(experiment, dim, horizon, methods, grid, seeds, threshold, protocol, 
             return LQR_METHODS[m].preset_key if m in LQR_METHODS else m
     else:
         methods = _method_list(methods, DEFAULT_METHODS[experiment])
-        if experiment == "mnist":
+        if not EXPERIMENTS[experiment].per_dim_presets:
             cfg = mnist_config(methods, seeds, threshold, protocol, sets,
                                preset=preset or "mnist")
         else:
@@ -407,7 +414,7 @@ def _jobs(plan: _Plan, threshold: int, horizon: int, points_per_job: int | None)
                        "points": [{k: getattr(plan.points[i], k) for k in hp0.traced}
                                   for i in idx],
                        "structure": dict(structure(hp0))}
-            fn = "actionspace.tune:_lqr_job" if plan.experiment == "lqr" \
+            fn = "actionspace.tune:_lqr_job" if _threshold(plan.experiment) \
                 else "actionspace.tune:_bandit_job"
             key = f"{plan.method}-{config_hash(_job_identity(plan, payload))}"
             jobs.append(Job(key, fn, payload, runs=len(idx) * n_seeds,
@@ -418,7 +425,7 @@ def _jobs(plan: _Plan, threshold: int, horizon: int, points_per_job: int | None)
 def _job_identity(plan: _Plan, payload: dict) -> dict:
     """Everything that determines a job's numbers (its store key hashes this)."""
     cfg = plan.cfg
-    if plan.experiment == "lqr":
+    if _threshold(plan.experiment):
         base = cfg.method_config(plan.method, payload["horizon"])
     else:
         base = cfg.method_config(plan.method)
@@ -429,7 +436,7 @@ def _job_identity(plan: _Plan, payload: dict) -> dict:
 
 def _points_per_job(plan: _Plan, hp, n_seeds: int) -> int:
     width = getattr(hp, "num_directions", None) or getattr(hp, "batch_size", 1)
-    if plan.experiment == "lqr":
+    if _threshold(plan.experiment):
         n_params = plan.cfg.dim * plan.cfg.action_dim * 4
     else:
         from .api import n_params as model_params
@@ -462,10 +469,10 @@ def tune(experiment: str, out: str | Path, *, dim: int | None = None, horizon: i
     if points_per_job is not None and (not isinstance(points_per_job, int)
                                        or points_per_job < 1):
         raise ConfigError("points_per_job", points_per_job, "must be a positive integer")
-    if experiment == "lqr":
+    if _threshold(experiment):
         if not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 1:
             raise ConfigError("horizon", horizon, "must be a positive integer")
-    elif experiment == "linreg":
+    elif EXPERIMENTS[experiment].per_dim_presets:
         dim = 100 if dim is None else dim
     seeds = _resolve_seeds(experiment, tuning_seeds)
     plans = _plans(experiment, dim, horizon, methods, grid, seeds, threshold, protocol, sets,
@@ -529,7 +536,7 @@ def _plan_table(plan: _Plan, results: dict, threshold: int) -> pd.DataFrame:
     diverged = np.zeros((n, len(seeds)), bool)
     censored = np.zeros((n, len(seeds)), bool)
     per = np.zeros(n, np.int64)
-    lqr = plan.experiment == "lqr"
+    lqr = _threshold(plan.experiment)
     for rec in results.values():
         r = rec["result"]
         for j, i in enumerate(rec["indices"]):
@@ -557,22 +564,23 @@ def _plan_table(plan: _Plan, results: dict, threshold: int) -> pd.DataFrame:
         row["samples_used"] = int(used[i].sum())
         rows.append(row)
     t = pd.DataFrame(rows)
-    higher = plan.experiment == "mnist"
+    higher = EXPERIMENTS[plan.experiment].higher_is_better
     return select(t, [f"seed_{s}" for s in seeds], higher,
                   lower_bound_col="n_censored" if lqr else None)
 
 
 def _criterion(experiment: str, threshold: int, horizon: int) -> str:
-    if experiment == "lqr":
+    if _threshold(experiment):
         return (f"mean over tuning seeds of the samples to within 5% of J* at H = {horizon} "
                 f"(budget {threshold:,}; a run that does not reach it counts at the budget)")
-    what = "test accuracy (higher wins)" if experiment == "mnist" else "test loss (lower wins)"
+    what = "test accuracy (higher wins)" if EXPERIMENTS[experiment].higher_is_better \
+        else "test loss (lower wins)"
     return f"mean over tuning seeds of the {what} after {threshold:,} samples"
 
 
 def _summary(plans, table, seeds, threshold, grid, experiment, dim, horizon, protocol,
              command, wall) -> dict:
-    out = {"experiment": experiment, "dim": dim, "horizon": horizon if experiment == "lqr"
+    out = {"experiment": experiment, "dim": dim, "horizon": horizon if _threshold(experiment)
            else None, "protocol": protocol, "grid": grid, "tuning_seeds": list(seeds),
            "threshold": threshold, "criterion": _criterion(experiment, threshold, horizon),
            "tie_rule": "any diverged seed ranks last; equal scores: smaller std, then grid "
@@ -656,7 +664,7 @@ def write_tuned_preset(path: Path, summary: dict, plans: list[_Plan],
     p = copy.deepcopy(load_preset(preset or exp))
     for plan in plans:
         chosen = summary["methods"][plan.method]["chosen"]
-        if exp == "linreg":
+        if EXPERIMENTS[exp].per_dim_presets:
             from .api import _nearest_preset_dim
 
             d = plan.cfg.dim

@@ -1,0 +1,41 @@
+"""The experiments by name, and what shared code needs to know about each.
+
+Tuning, the protocol effects, the presets, the plots and the report ask these
+properties instead of comparing experiment names; a new experiment is one row here
+(plus its runner and preset).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .config import ConfigError
+
+
+@dataclass(frozen=True)
+class Experiment:
+    name: str
+    kind: str  # "bandit" (problems/base.py) or "episodic" (problems/episodic.py)
+    # "grid": the metric on a grid of sample counts up to the budget; "threshold": the
+    # samples until the policy is within a threshold of the optimum J* (a budget censors)
+    stop: str
+    metric: str  # what a run records: "loss", "accuracy", "cost" or "return"
+    higher_is_better: bool
+    per_dim_presets: bool  # preset tables per input dimension ([d100.sgd])
+    headline: tuple[str, str] | None  # (parameter-space, action-space) methods compared
+    tuning_seeds: int | None  # default count of tuning seeds (None: not tunable)
+
+
+EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
+    Experiment("linreg", "bandit", "grid", "loss", False, True, ("ars_v2t", "reinforce"), 3),
+    Experiment("mnist", "bandit", "grid", "accuracy", True, False, ("ars_v2t", "reinforce"), 3),
+    Experiment("lqr", "episodic", "threshold", "cost", False, False, ("ars_v1t", "reinforce"),
+               2),
+    Experiment("gym", "episodic", "grid", "return", True, False, None, None),
+]}
+
+
+def experiment(name: str) -> Experiment:
+    if name not in EXPERIMENTS:
+        raise ConfigError("experiment", name, "allowed: " + ", ".join(EXPERIMENTS))
+    return EXPERIMENTS[name]

@@ -9,7 +9,7 @@ damaged stores.  Each case runs ``actionspace.cli.main`` in this process and is 
 - ``silent``: exit 0 without a word, or still running after 60 s (started work, or
   hung), for input that should have been refused.
 
-    python scripts/bad_inputs.py [--out bad_inputs.csv]
+    python scripts/bad_inputs.py [--out bad_inputs.csv] [--group "run gym"]
 
 It prints the table of counts per group and writes one row per case.
 """
@@ -32,6 +32,9 @@ LIN = ["run", "linreg", "--dim", "6", "--seeds", "1", "--budget", "2000", "--gri
        "--methods", "sgd", "--quiet"]
 LQR = ["run", "lqr", "--horizons", "5", "--seeds", "1", "--methods", "ars_v1t", "--budget",
        "2000", "--quiet"]
+GYM = ["run", "gym", "--env", "actionspace/LQR-v0", "--seeds", "1", "--methods", "ars_v1t",
+       "--budget", "2000", "--quiet"]
+SMALL_LQR = '{"dim": 3, "horizon": 4}'
 PRESET = (Path(__file__).resolve().parent.parent / "src" / "actionspace" / "presets"
           / "linreg.toml").read_text()
 
@@ -186,6 +189,34 @@ def cases(tmp: Path):
             add(("run lqr", name, argv, setup, "clean"))
             continue
         add(("run lqr", name, argv, None, "clean"))
+    # gym
+    for name, extra in [("no --env", None), ("--env NoSuchEnv-v9", ["--env", "NoSuchEnv-v9"]),
+                        ("--env CartPole-v1 (discrete actions)", ["--env", "CartPole-v1"]),
+                        ("--env missing file", ["--env", "nofile.py:Env"]),
+                        ("--env os.path:join (not an Env)", ["--env", "os.path:join"]),
+                        ("--env-kwargs not JSON", ["--env-kwargs", "{bad"]),
+                        ("--env-kwargs a list", ["--env-kwargs", "[1]"]),
+                        ("--env-kwargs dim 0", ["--env-kwargs", '{"dim": 0}']),
+                        ("--env-kwargs unknown key", ["--env-kwargs", '{"nonsense": 1}']),
+                        ("--horizon 0", ["--horizon", "0"]),
+                        ("--horizon abc", ["--horizon", "abc"]),
+                        ("--num-envs 0", ["--num-envs", "0"]), ("--vector x", ["--vector", "x"]),
+                        ("--methods sgd", ["--methods", "sgd"]),
+                        ("--budget 10", ["--budget", "10"]),
+                        ("--set run.bias=3", ["--set", "run.bias=3"]),
+                        ("--set run.eval_every=0", ["--set", "run.eval_every=0"]),
+                        ("--set run.nonsense=1", ["--set", "run.nonsense=1"]),
+                        ("--set protocol.exact_replay=x", ["--set", "protocol.exact_replay=x"]),
+                        ("--dim 5 (not for gym)", ["--dim", "5"]),
+                        ("--horizons 5 (not for gym)", ["--horizons", "5"])]:
+        if extra is None:
+            argv = [a for a in GYM if a not in ("--env", "actionspace/LQR-v0")]
+        else:
+            own = "--env-kwargs" in extra or "--env" in extra  # the LQR env's kwargs else
+            argv = GYM + ([] if own else ["--env-kwargs", SMALL_LQR]) + extra
+        add(("run gym", name, argv + ["--out", out], None, "clean"))
+    add(("run lqr", "--horizon 5 (gym only)", LQR + ["--horizon", "5", "--out", out], None,
+         "clean"))
     # theory experiments
     th = [("regret", ["--rounds", "1000"]), ("regret", ["--rounds", "abc"]),
           ("regret", ["--rounds", "1500,3000"]), ("regret", ["--dims", "0"]),
@@ -403,6 +434,7 @@ def main() -> int:
     ap.add_argument("--out", default="bad_inputs.csv")
     ap.add_argument("--subprocess", action="store_true",
                     help="run every case in a fresh process (slower; survives a crash)")
+    ap.add_argument("--group", default=None, help="only the cases of this group (e.g. 'run gym')")
     args = ap.parse_args()
     global SUBPROCESS
     SUBPROCESS = args.subprocess
@@ -412,12 +444,15 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bad-inputs-"))
     rows = []
     for i, (group, name, argv, setup, expect) in enumerate(cases(tmp)):
+        if args.group is not None and group != args.group:
+            continue
         print(f"{i:4d} {group}: {name}", file=sys.stderr, flush=True)
         shutil.rmtree(tmp / "out", ignore_errors=True)
         code, err = run_case(argv, setup, tmp)
         rows.append((group, name, argv, classify(code, err, expect),
                      err.strip().splitlines()[-1:]))
-    rows += damaged_store_cases(tmp)
+    if args.group is None:
+        rows += damaged_store_cases(tmp)
     df = pd.DataFrame(rows, columns=["group", "case", "argv", "outcome", "last_line"])
     df["argv"] = df["argv"].map(" ".join)
     df["last_line"] = df["last_line"].map(lambda x: x[0] if x else "")

@@ -292,7 +292,8 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
     policy = LinearPolicy(bias=cfg.bias)
     est = build_episodic(method, cfg.methods[method], cfg.protocol, policy, compiled=False)
     per = est.samples_per_update(cfg.horizon)
-    if oracle is None:
+    own_oracle = oracle is None
+    if own_oracle:
         if hasattr(env.unwrapped, "system_arrays"):  # workers rebuild it without JAX
             factory = EnvFactory(cfg.env, {**cfg.env_kwargs,
                                            "system": env.unwrapped.system_arrays()})
@@ -350,7 +351,9 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
             samples.append(used)  # the final policy
             v = evaluate(state)
             values.append(v if math.isfinite(v) else None)
-    finally:
+    finally:  # an error or Ctrl-C also ends the vector env's worker processes
+        if own_oracle:
+            oracle.close()
         if own_env:
             env.close()
     K = np.asarray(est.gain(state))

@@ -22,6 +22,7 @@ from actionspace.envs.lqr import LQREnv
 from actionspace.estimators.episodic import LinearPolicy
 from actionspace.gymrun import gym_config, load_policy, run_gym, run_one
 from actionspace.methods import build_episodic
+from actionspace.problems.episodic import Episodic
 from actionspace.problems.gym import GymOracle, ReplayError
 from actionspace.problems.lqr import LQR, policy_cost
 
@@ -199,3 +200,36 @@ def test_gym_runs_in_a_process_pool_give_the_same_numbers(tmp_path):
     a = run_gym(cfg, tmp_path / "inline")
     b = run_gym(cfg, tmp_path / "pool", executor="processes", workers=2)
     pd.testing.assert_frame_equal(a.drop(columns="wall_s"), b.drop(columns="wall_s"))
+
+
+class Drift(Episodic):
+    """A JAX episodic problem: a noisy stable 2-D system pushed by one action."""
+
+    obs_dim, action_dim, horizon = 2, 1, 10
+
+    def make_instance(self, key):
+        return jnp.asarray([[0.9, 0.1], [0.0, 0.9]])
+
+    def reset(self, inst, key, n):
+        return jax.random.normal(key, (n, 2))
+
+    def noise(self, inst, key, t, n):
+        return 0.01 * jax.random.normal(jax.random.fold_in(key, t), (n, 2))
+
+    def step(self, inst, x, a, xi):
+        push = jnp.concatenate([a, jnp.zeros_like(a)], axis=-1)
+        return x @ inst.T + push + xi, -(jnp.sum(x * x, -1) + 0.1 * jnp.sum(a * a, -1))
+
+
+def test_a_jax_episodic_problem_runs_compiled_through_the_same_runner(tmp_path):
+    spec = f"{Path(__file__).resolve()}:Drift"
+    cfg = gym_config(spec, methods=["ars_v1t", "reinforce", "exact_coord"], seeds=1,
+                     budget=2000, sets=["run.eval_every=500", "run.eval_episodes=4"])
+    summary = run_gym(cfg, tmp_path)
+    assert set(summary.status) == {"finished"} and summary.final.notna().all()
+    for _, r in summary.iterrows():  # no episode ends early: whole updates only
+        per = build_episodic(r.method, cfg.methods[r.method], cfg.protocol,
+                             compiled=False).samples_per_update(10)
+        assert r.samples_used % per == 0 and 2000 - per < r.samples_used <= 2000
+    with pytest.raises(ConfigError, match="visited states"):
+        gym_config(spec, methods=["ars_v2t"])

@@ -4,7 +4,11 @@
 
 The environment is a registered gymnasium id, ``package.module:Class`` or
 ``path/to/file.py:Class`` (a ``gymnasium.Env`` subclass); it needs 1-D Box observation
-and action spaces.  The policy is
+and action spaces.  The class may instead be a JAX episodic problem
+(``problems.episodic.Episodic`` with ``obs_dim``, ``action_dim``, ``horizon`` and
+``make_instance``): then each update and evaluation runs compiled, through its
+``JaxOracle`` (every method but the filtered ARS V2 / V2-t, which need the visited
+states).  The policy is
 linear, a = K [(x - mean) / std, 1] (the filter for ARS V2 / V2-t, the 1 unless
 ``run.bias=false``), and the estimators are those of ``estimators/episodic.py``, the
 same code the compiled LQR loop runs; the environment steps on the host
@@ -51,7 +55,7 @@ from .config import (
 from .store import Store, atomic_write_text, check_out_dir
 
 # purposes of the keys derived from a seed: as in ``run lqr`` (Q27), plus evaluation
-KEY_ENV, KEY_ALG, KEY_EVAL = 1, 2, 3
+KEY_INSTANCE, KEY_ENV, KEY_ALG, KEY_EVAL = 0, 1, 2, 3
 RUN_KEYS = ("bias", "eval_every", "eval_episodes", "threshold")
 
 
@@ -70,8 +74,33 @@ class EnvFactory:
             importlib.import_module("actionspace.envs")
         cls = env_class(self.spec)
         if cls is not None:
-            return cls(**self.kwargs)
+            obj = cls(**self.kwargs)
+            return JaxEpisodicEnv(obj) if not isinstance(obj, gym.Env) else obj
         return gym.make(self.spec, **self.kwargs)
+
+
+class JaxEpisodicEnv:
+    """A JAX episodic problem (``problems.episodic.Episodic`` with ``obs_dim``,
+    ``action_dim``, ``horizon`` and ``make_instance(key)``) as the runner sees it: its
+    spaces and sizes.  Its updates and evaluations run compiled, through its
+    ``JaxOracle``, not on the host."""
+
+    spec = None
+
+    def __init__(self, problem):
+        from gymnasium import spaces
+
+        for attr in ("obs_dim", "action_dim", "make_instance"):
+            if not hasattr(problem, attr):
+                raise ConfigError("env", type(problem).__name__,
+                                  f"a JAX episodic problem needs {attr}")
+        self.problem, self.unwrapped = problem, self
+        self.horizon = getattr(problem, "horizon", None)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (problem.obs_dim,), np.float64)
+        self.action_space = spaces.Box(-np.inf, np.inf, (problem.action_dim,), np.float64)
+
+    def close(self) -> None:
+        pass
 
 
 def env_class(spec: str):
@@ -90,9 +119,12 @@ def env_class(spec: str):
             module = importlib.import_module(mod)
         except ImportError as e:
             raise ConfigError("env", spec, f"cannot import {mod}: {e}") from None
+    from .problems.episodic import Episodic
+
     cls = getattr(module, name, None)
-    if not (isinstance(cls, type) and issubclass(cls, gym.Env)):
-        raise ConfigError("env", spec, f"{mod}.{name} is not a gymnasium.Env subclass")
+    if not (isinstance(cls, type) and issubclass(cls, (gym.Env, Episodic))):
+        raise ConfigError("env", spec, f"{mod}.{name} is not a gymnasium.Env subclass (nor "
+                          "an actionspace Episodic problem)")
     return cls
 
 
@@ -228,6 +260,14 @@ def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | No
         if h is None:
             raise ConfigError("horizon", None, f"{env} has no episode limit: give --horizon")
         _check_spaces(env, e)
+        if isinstance(e, JaxEpisodicEnv):
+            from .methods import EPISODIC_METHODS
+
+            for m in hps:
+                if not EPISODIC_METHODS[m].compiled:
+                    raise ConfigError("methods", m, "needs the visited states (a gymnasium "
+                                      "env); a JAX episodic problem runs: " + ", ".join(
+                                          n for n, s in EPISODIC_METHODS.items() if s.compiled))
     finally:
         e.close()
     cfg = GymConfig(env=env, env_kwargs=dict(env_kwargs or {}),
@@ -292,7 +332,8 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
     policy = LinearPolicy(bias=cfg.bias)
     est = build_episodic(method, cfg.methods[method], cfg.protocol, policy, compiled=False)
     per = est.samples_per_update(cfg.horizon)
-    own_oracle = oracle is None
+    jax_problem = isinstance(env, JaxEpisodicEnv)
+    own_oracle = oracle is None and not jax_problem
     if own_oracle:
         if hasattr(env.unwrapped, "system_arrays"):  # workers rebuild it without JAX
             factory = EnvFactory(cfg.env, {**cfg.env_kwargs,
@@ -309,8 +350,17 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
     eval_seeds = GymOracle.seeds(jax.random.fold_in(key, KEY_EVAL), cfg.eval_episodes)
     state = est.init(jnp.asarray(K0))
 
+    if jax_problem:  # compiled updates and evaluations through the problem's JaxOracle
+        step, evaluate_jax = _compiled_runner(env.problem, est, policy, cfg,
+                                              jax.random.fold_in(key, KEY_INSTANCE))
+    else:
+        def step(state, ka, ke):
+            return est.update(state, oracle, ka, ke, cfg.horizon)
+
     def evaluate(state) -> float:
         K = np.asarray(est.gain(state))
+        if jax_problem:
+            return float(evaluate_jax(est.gain(state), jax.random.fold_in(key, KEY_EVAL)))
         if exact is not None:
             return float(exact[0](K))
         ps = est.pstate(state) if hasattr(est, "pstate") else None
@@ -337,8 +387,7 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
             if used + per > cfg.budget:
                 status = "censored" if exact is not None else "finished"
                 break
-            state, n = est.update(state, oracle, jax.random.fold_in(k_alg, e),
-                                  jax.random.fold_in(k_env, e), cfg.horizon)
+            state, n = step(state, jax.random.fold_in(k_alg, e), jax.random.fold_in(k_env, e))
             used += int(n)
             e += 1
             if not all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(state)
@@ -352,7 +401,7 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
             v = evaluate(state)
             values.append(v if math.isfinite(v) else None)
     finally:  # an error or Ctrl-C also ends the vector env's worker processes
-        if own_oracle:
+        if own_oracle and oracle is not None:
             oracle.close()
         if own_env:
             env.close()
@@ -371,8 +420,33 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
         "optimal_cost": exact[1] if exact is not None else None,
         "policy": {"gain": K.tolist(), "bias": cfg.bias,
                    "filter": None if ps is None else [np.asarray(v).tolist() for v in ps]},
-        "check_steps": oracle.check_steps, "wall_s": time.time() - t0,
+        "check_steps": 0 if oracle is None else oracle.check_steps,
+        "wall_s": time.time() - t0,
     }
+
+
+def _compiled_runner(problem, est, policy, cfg: GymConfig, key_instance):
+    """(update, evaluate) of a JAX episodic problem: one compiled update from the
+    problem's oracle, and the mean return of ``eval_episodes`` episodes of the
+    deterministic policy (not counted)."""
+    import jax
+    import jax.numpy as jnp
+
+    inst = problem.make_instance(key_instance)
+    H, E = cfg.horizon, cfg.eval_episodes
+
+    @jax.jit
+    def update(state, inst, ka, ke):
+        return est.update(state, problem.oracle(inst), ka, ke, H)
+
+    @jax.jit
+    def evaluate(K, inst, key):
+        gains = jnp.broadcast_to(K, (E,) + K.shape)
+        return jnp.mean(problem.oracle(inst).returns(policy.apply_each, gains, None, key,
+                                                     H).returns)
+
+    return (lambda state, ka, ke: update(state, inst, ka, ke),
+            lambda K, key: evaluate(K, inst, key))
 
 
 def _batch(est, method: str) -> int:

@@ -39,3 +39,15 @@ def test_example_through_the_cli(tmp_path):
                     "--set", "run.eval_every=500", "--out", str(tmp_path), "--quiet"],
                    check=True, cwd=ROOT, env=_env(), timeout=300, capture_output=True)
     _check(tmp_path, {"ars_v1t", "reinforce", "exact"})
+
+
+def test_jax_example_main(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("jax_drift_example",
+                                                  ROOT / "examples" / "jax_drift.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.main(["--budget", "1000", "--seeds", "1", "--out", str(tmp_path)]) == 0
+    s = pd.read_csv(tmp_path / "summary.csv")
+    assert set(s.method) == {"ars_v1t", "reinforce", "exact"} and s.final.notna().all()

@@ -22,7 +22,6 @@ from actionspace.envs.lqr import LQREnv
 from actionspace.estimators.episodic import LinearPolicy
 from actionspace.gymrun import gym_config, load_policy, run_gym, run_one
 from actionspace.methods import build_episodic
-from actionspace.problems.episodic import Episodic
 from actionspace.problems.gym import GymOracle, ReplayError
 from actionspace.problems.lqr import LQR, policy_cost
 
@@ -202,27 +201,8 @@ def test_gym_runs_in_a_process_pool_give_the_same_numbers(tmp_path):
     pd.testing.assert_frame_equal(a.drop(columns="wall_s"), b.drop(columns="wall_s"))
 
 
-class Drift(Episodic):
-    """A JAX episodic problem: a noisy stable 2-D system pushed by one action."""
-
-    obs_dim, action_dim, horizon = 2, 1, 10
-
-    def make_instance(self, key):
-        return jnp.asarray([[0.9, 0.1], [0.0, 0.9]])
-
-    def reset(self, inst, key, n):
-        return jax.random.normal(key, (n, 2))
-
-    def noise(self, inst, key, t, n):
-        return 0.01 * jax.random.normal(jax.random.fold_in(key, t), (n, 2))
-
-    def step(self, inst, x, a, xi):
-        push = jnp.concatenate([a, jnp.zeros_like(a)], axis=-1)
-        return x @ inst.T + push + xi, -(jnp.sum(x * x, -1) + 0.1 * jnp.sum(a * a, -1))
-
-
 def test_a_jax_episodic_problem_runs_compiled_through_the_same_runner(tmp_path):
-    spec = f"{Path(__file__).resolve()}:Drift"
+    spec = f"{ROOT / 'examples' / 'jax_drift.py'}:Drift"
     cfg = gym_config(spec, methods=["ars_v1t", "reinforce", "exact_coord"], seeds=1,
                      budget=2000, sets=["run.eval_every=500", "run.eval_episodes=4"])
     summary = run_gym(cfg, tmp_path)

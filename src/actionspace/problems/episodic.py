@@ -97,7 +97,8 @@ class JaxOracle:
         k_x1, k_xi = jax.random.split(key)
         x = p.reset(inst, k_x1, n)
         if visited:
-            raise NotImplementedError("the JAX oracle does not collect visited states")
+            raise ValueError("the compiled oracle returns no visited states: ARS V2 / V2-t "
+                             "(the running state filter) run on gymnasium environments")
 
         def body(t, carry):
             x, ret = carry

@@ -38,10 +38,10 @@ from actionspace.lqr.experiment import (
     KEY_ALG,
     KEY_ENV,
     _key,
-    build_learner,
     build_systems,
     seed_keys,
 )
+from actionspace.methods import build_episodic as build_learner
 from actionspace.problems.lqr import LQR, policy_cost
 
 COLUMNS = ["benchmark", "method", "setting", "seconds", "samples_per_s",

@@ -25,7 +25,8 @@ from actionspace.config import (
 )
 from actionspace.estimators.episodic import ARS, ExAct, ExActCoordinate, LinearPolicy, Reinforce
 from actionspace.lqr import aggregate, lqr_config, run_lqr
-from actionspace.lqr.experiment import LQR_METHODS, build_learner
+from actionspace.lqr.experiment import LQR_METHODS
+from actionspace.methods import build_episodic as build_learner
 from actionspace.problems.lqr import (
     LQR,
     initial_states,

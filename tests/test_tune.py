@@ -191,13 +191,8 @@ def test_points_runner_equals_separate_runs():
 
 
 def test_lqr_points_loop_equals_separate_loops():
-    from actionspace.lqr.experiment import (
-        build_learner,
-        build_systems,
-        lqr_config,
-        make_loop,
-        seed_keys,
-    )
+    from actionspace.lqr.experiment import build_systems, lqr_config, make_loop, seed_keys
+    from actionspace.methods import build_episodic as build_learner
 
     cfg = lqr_config([5], 4, None, ["ars_v1t"], [1, 2], 4_000)
     kds = seed_keys(cfg.seeds)

@@ -338,7 +338,7 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
         if hasattr(env.unwrapped, "system_arrays"):  # workers rebuild it without JAX
             factory = EnvFactory(cfg.env, {**cfg.env_kwargs,
                                            "system": env.unwrapped.system_arrays()})
-        width = cfg.num_envs or _batch(est, method)
+        width = cfg.num_envs or est.samples_per_update(1)  # one update's episodes
         oracle = GymOracle(_vector_maker(cfg, factory), width, d, m, cfg.env)
     K0 = np.zeros((m, d + int(cfg.bias)))
     k0 = getattr(env.unwrapped, "K0", None)
@@ -358,9 +358,9 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
             return est.update(state, oracle, ka, ke, cfg.horizon)
 
     def evaluate(state) -> float:
-        K = np.asarray(est.gain(state))
         if jax_problem:
             return float(evaluate_jax(est.gain(state), jax.random.fold_in(key, KEY_EVAL)))
+        K = np.asarray(est.gain(state))
         if exact is not None:
             return float(exact[0](K))
         ps = est.pstate(state) if hasattr(est, "pstate") else None
@@ -390,8 +390,9 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
             state, n = step(state, jax.random.fold_in(k_alg, e), jax.random.fold_in(k_env, e))
             used += int(n)
             e += 1
-            if not all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(state)
-                       if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)):
+            leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(state)]
+            if not all(np.isfinite(x).all() for x in leaves
+                       if np.issubdtype(x.dtype, np.floating)):
                 samples.append(used)
                 values.append(None)
                 status = "diverged"
@@ -447,16 +448,6 @@ def _compiled_runner(problem, est, policy, cfg: GymConfig, key_instance):
 
     return (lambda state, ka, ke: update(state, inst, ka, ke),
             lambda K, key: evaluate(K, inst, key))
-
-
-def _batch(est, method: str) -> int:
-    hp = est.hp
-    if method.startswith("ars"):
-        return 2 * hp.num_directions if not getattr(est, "one_point", False) \
-            else hp.num_directions + 1
-    if method == "reinforce":
-        return hp.trajectories
-    return (hp.num_directions if est.one_point else 2 * hp.num_directions) + 1
 
 
 def _episode_returns(env, K, pstate, policy, seeds, horizon) -> list[float]:

@@ -265,7 +265,8 @@ def _lqr_job(p: dict) -> dict:
     """Samples to the threshold for every point of one group x every tuning seed."""
     import jax
 
-    from .lqr.experiment import build_learner, build_systems, make_loop, seed_keys
+    from .lqr.experiment import build_systems, make_loop, seed_keys
+    from .methods import build_episodic as build_learner
 
     cfg, method, h = p["cfg"], p["method"], p["horizon"]
     t0 = time.time()

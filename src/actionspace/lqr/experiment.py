@@ -59,10 +59,6 @@ STATUSES = ("reached", "censored", "diverged")
 LQR_METHODS = {n: s for n, s in EPISODIC_METHODS.items() if s.compiled}
 
 
-def build_learner(name: str, hp, protocol):
-    return build_episodic(name, hp, protocol)
-
-
 @dataclass(frozen=True)
 class LQRConfig:
     dim: int
@@ -103,7 +99,7 @@ class LQRConfig:
         check_memory(8 * (6 * d * d + 2 * d * m + trajectories * h * (d + 2 * m)), 0,
                      len(self.seeds), "dim", self.dim)
         for name, hp in self.methods.items():
-            learner = build_learner(name, hp, self.protocol)
+            learner = build_episodic(name, hp, self.protocol)
             for h in self.horizons:
                 if learner.samples_per_update(h) > self.budget:
                     raise ConfigError("budget", self.budget,
@@ -319,7 +315,7 @@ def _method_job(payload: dict) -> dict:
     cfg, method, todo = payload["cfg"], payload["method"], payload["todo"]
     with rng.use(cfg.rng):
         kds, systems, j_star_all, _, _ = _systems(cfg)
-        learner = build_learner(method, cfg.methods[method], cfg.protocol)
+        learner = build_episodic(method, cfg.methods[method], cfg.protocol)
         max_checks = max(cfg.budget // learner.samples_per_update(h) for h in cfg.horizons) + 1
         loop = make_loop(learner, cfg.protocol, max_checks, cfg.divergence_factor)
         out = {}

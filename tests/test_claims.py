@@ -184,6 +184,28 @@ def test_published_check_near_far_and_reasons():
     assert "2 of 3 published points" in text and "linreg d = 1000, ARS V2-t" in text
 
 
+def test_published_check_heavy_tails():
+    """A published 10-seed mean that a few heavy-tailed seeds carry is near ours, though
+    the symmetric normal rule (2 sqrt(2) standard errors) would call it far; a number
+    outside every resampled mean is still far."""
+    import numpy as np
+
+    from actionspace.report import published_rows
+    from actionspace.stats import mean_spread
+
+    finals = [0.1] * 8 + [4.0, 14.0]
+    mean, se = np.mean(finals), np.std(finals, ddof=1) / np.sqrt(len(finals))
+    assert abs(6.5 - mean) > 0.3 + 2 * np.sqrt(2) * se  # the normal rule: far
+    lo, hi = mean_spread(finals, 10)
+    assert lo <= 0.1 + 1e-12 and 6.5 < hi + 0.3 and hi < 14.0
+    df = pd.DataFrame([{"method": "ars_v2t", "seed": s, "samples": x, "value": v}
+                       for s, f in enumerate(finals) for x, v in ((0, 20.0), (1000, f))])
+    rows = published_rows(df, {"samples": [1000], "ars_v2t": [6.5]}, "linreg", 10)
+    assert rows[0]["near"] == "yes" and rows[0]["spread_hi"] == hi
+    far = published_rows(df, {"samples": [1000], "ars_v2t": [14.5]}, "linreg", 10)
+    assert far[0]["near"] == "no: unexplained"
+
+
 def test_a_failing_claim_says_why():
     import pandas as pd
 

@@ -313,3 +313,34 @@ def test_run_on_idx_files_keeps_its_own_run_ids(tmp_path):
     curves = pd.read_csv(out / "curves.csv")
     assert curves.value.between(0, 1).all() and len(curves) == 2 * 3
     assert main(["run", "linreg", "--mnist-dir", str(tmp_path), "--quiet"]) == 2
+
+
+def test_reproduce_on_full_data_checks_it_first_and_says_which(tmp_path, capsys):
+    """`reproduce --mnist-dir`: a bad folder or seed count is refused before any work;
+    the MNIST section, claim and published check name the data the runs used."""
+    import pandas as pd
+
+    from actionspace.cli import main
+    from actionspace.report import _mnist_md, mnist_claims, published_rows
+
+    assert main(["reproduce", "--out", str(tmp_path / "o"), "--mnist-dir",
+                 str(tmp_path / "none")]) == 2
+    assert "mnist" in capsys.readouterr().err.lower()
+    assert main(["reproduce", "--out", str(tmp_path / "o"), "--mnist-seeds", "0"]) == 2
+    assert "--mnist-seeds = 0" in capsys.readouterr().err
+    assert not (tmp_path / "o" / "linreg").exists()
+    small_mnist(tmp_path / "idx")
+    df = pd.DataFrame([{"experiment": "mnist", "protocol": "faithful", "method": m,
+                        "seed": s, "samples": x, "value": v}
+                       for m, v in (("sgd", 0.9), ("reinforce", 0.8), ("ars_v2t", 0.3))
+                       for s in (0, 1) for x, v in ((0, 0.1), (5000, v))])
+    text = _mnist_md(df, [], ["faithful"], tmp_path / "idx")
+    assert f"IDX files in {tmp_path / 'idx'}, idx-" in text and "30 train / 20 test" in text
+    assert "built-in data have" not in text
+    assert "built-in 5,000-image subset" in _mnist_md(df, [], ["faithful"], None)
+    pub = {"samples": [5000], "sgd": [0.5]}
+    (far,) = published_rows(df, pub, "mnist", None, builtin=False)
+    assert far["near"] == "no: unexplained"
+    (gap,) = published_rows(df, pub, "mnist", None, builtin=True)
+    assert gap["near"].startswith("no: the built-in data")
+    assert mnist_claims(df, "faithful", builtin=False)[0]["verdict"] == "holds"

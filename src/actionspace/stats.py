@@ -83,3 +83,20 @@ def summary(x) -> dict:
     q, qlo, qhi = bootstrap_ci(x, stat=iqm)
     return {"n": int(x.size), "mean": m, "std": float(np.std(x)) if x.size else float("nan"),
             "ci_lo": lo, "ci_hi": hi, "iqm": q, "iqm_lo": qlo, "iqm_hi": qhi}
+
+
+def mean_spread(x, k: int, n_boot: int = N_BOOT, level: float = LEVEL,
+                seed: int = 0) -> tuple[float, float]:
+    """The central ``level`` interval of the mean of ``k`` runs drawn from a population
+    like ``x``: a two-stage bootstrap that first resamples ``x`` itself (our own runs
+    are a sample too) and then draws ``k`` runs from that resample.  Its spread is about
+    sqrt(var/k + var/len(x)) for light tails, and it keeps the skew of heavy-tailed runs,
+    where a few seeds carry the mean (the normal rule "within 2 sqrt(2) standard
+    errors" is symmetric and calls such a mean far)."""
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return float("nan"), float("nan")
+    r = np.random.default_rng(seed)
+    pop = x[r.integers(0, x.size, size=(n_boot, x.size))]
+    draws = np.take_along_axis(pop, r.integers(0, x.size, size=(n_boot, k)), axis=1)
+    return _interval(draws.mean(axis=1), level)

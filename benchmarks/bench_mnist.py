@@ -3,8 +3,9 @@ and the ratio against a plain loop, in one process.
 
 For SGD, REINFORCE and ARS V2-t on the built-in data (faithful protocol) this measures
 
-* ours: the jitted, vmapped training run of ``actionspace run mnist`` (1 seed and 10
-  seeds; compile excluded by a warm-up run of the same shapes; 2 evaluation points);
+* ours: the compiled training run of ``actionspace run mnist`` (1 seed and 10 seeds;
+  compile excluded by a warm-up run of the same shapes), with the seeds vmapped (the
+  program before) and mapped one after another (the default now), in the same run;
 * reference: a plain loop doing what the authors' scripts do, with the same model
   code jitted: one compiled call per update from Python for SGD and REINFORCE, and for
   ARS a Python loop over the 2N perturbed networks, each run on its one image (the
@@ -17,11 +18,13 @@ worth (forward, and backward through activations and weights), an ARS sample one
 forward pass.  The peak is a 2048x2048 float32 matmul measured in the same run.
 
     python benchmarks/bench_mnist.py --out benchmarks/mnist_latest.csv [--quick]
+        [--mnist-dir DIR] [--skip-reference]
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -73,20 +76,23 @@ def batched_matmul() -> tuple[float, float]:
     return out[0], out[1]
 
 
-def ours(method: str, n_seeds: int, budget: int) -> tuple[float, float]:
+def ours(method: str, n_seeds: int, budget: int, batching: str = "map",
+         mnist_dir=None) -> tuple[float, float]:
     """(training samples/s, seconds per evaluation of all seeds) of the compiled run.
 
     Two runs with the same 10 evaluation points, of ``budget`` and ``2 * budget``
     samples: the difference of their times is pure training (compile, evaluation and
-    fixed costs cancel); the shorter run's remainder gives the evaluation cost."""
-    cfg = mnist_config([method], n_seeds, budget, "faithful")
+    fixed costs cancel).  The evaluation is timed alone: a run of the evaluation at 0
+    samples only (its start-up included, so an upper bound).  ``batching``: the seeds
+    vmapped (the program before) or mapped one after another (the default now)."""
+    cfg = mnist_config([method], n_seeds, budget, "faithful", mnist_dir=mnist_dir)
     with rng.use(cfg.rng):
         prob = make_problem(cfg)
         est, opt = get_method(method).build(prob, cfg.methods[method], cfg.protocol)
         insts = stack_instances([()] * n_seeds)
         keys = np.stack([np.asarray(jax.random.key_data(seed_key(s))) for s in cfg.seeds])
         per = samples_per_update(prob, est, (), prob.init_params(jax.random.key(0), None))
-        runner = Runner(prob, est, opt, cfg.divergence_factor)
+        runner = Runner(prob, est, opt, cfg.divergence_factor, seed_batching=batching)
         times, used = [], []
         for b in (budget, 2 * budget):
             grid = sample_grid(b, 9, "linear")  # 0 + 9 points: one chunk, no padding
@@ -95,8 +101,10 @@ def ours(method: str, n_seeds: int, budget: int) -> tuple[float, float]:
             _, samples, _ = runner.run(insts, keys, grid, per)
             times.append(time.perf_counter() - t)
             used.append(float(samples[:, -1].sum()))
+        t = time.perf_counter()
+        runner.run(insts, keys, grid[:1], per)
+        eval_s = time.perf_counter() - t
     rate = (used[1] - used[0]) / (times[1] - times[0])
-    eval_s = max(times[0] - used[0] / rate, 0.0) / 10
     return rate, eval_s
 
 
@@ -163,7 +171,12 @@ def main(argv=None) -> int:
     ap.add_argument("--reference-seconds", type=float, default=8.0)
     ap.add_argument("--matmul-only", action="store_true",
                     help="only the matmul peak and the plain vs batched matmul rows")
+    ap.add_argument("--mnist-dir", default=None,
+                    help="full MNIST IDX files (default: the built-in subset)")
+    ap.add_argument("--skip-reference", action="store_true",
+                    help="no plain-loop reference (its column is left empty)")
     args = ap.parse_args(argv)
+    data = "built-in data" if args.mnist_dir is None else "full MNIST"
     t_all = time.time()
     peak = matmul_peak()
     print(f"float32 matmul peak (2048^3): {peak:.1f} GFLOP/s", file=sys.stderr)
@@ -179,29 +192,35 @@ def main(argv=None) -> int:
     budget = 5_000 if args.quick else 20_000
     rows = []
     for method in ("sgd", "reinforce", "ars_v2t"):
-        ref = reference(method, args.reference_seconds)
+        ref = math.nan if args.skip_reference else reference(method, args.reference_seconds)
         for n_seeds in (1, 10):
-            rate, eval_s = ours(method, n_seeds, budget)
-            gflops = rate * FWD_FLOPS * TRAIN_FACTOR[method] / 1e9
-            rows.append({"benchmark": "throughput", "method": method,
-                         "setting": f"{n_seeds} seed(s), faithful, built-in data",
-                         "samples_per_s": rate, "gflop_s": gflops, "peak_gflop_s": peak,
-                         "fraction_of_peak": gflops / peak, "reference_samples_per_s": ref,
-                         "ratio": rate / ref, "eval_s": eval_s})
-            print(f"{method:<10} {n_seeds:>2} seed(s): {rate:>9,.0f} samples/s, "
-                  f"{gflops:5.1f} GFLOP/s ({gflops / peak:5.1%} of peak); reference "
-                  f"{ref:,.0f}/s -> {rate / ref:.1f}x; one evaluation of all seeds "
-                  f"{eval_s:.2f} s", file=sys.stderr)
+            for batching in ("vmap", "map"):
+                rate, eval_s = ours(method, n_seeds, budget, batching, args.mnist_dir)
+                gflops = rate * FWD_FLOPS * TRAIN_FACTOR[method] / 1e9
+                rows.append({"benchmark": "throughput", "method": method,
+                             "setting": f"{n_seeds} seed(s), seeds {batching}ped, faithful, "
+                                        f"{data}",
+                             "samples_per_s": rate, "gflop_s": gflops, "peak_gflop_s": peak,
+                             "fraction_of_peak": gflops / peak,
+                             "reference_samples_per_s": ref, "ratio": rate / ref,
+                             "eval_s": eval_s})
+                print(f"{method:<10} {n_seeds:>2} seed(s), {batching:<4}: {rate:>9,.0f} "
+                      f"samples/s, {gflops:5.1f} GFLOP/s ({gflops / peak:5.1%} of peak); "
+                      f"reference {ref:,.0f}/s -> {rate / ref:.1f}x; one evaluation of all "
+                      f"seeds {eval_s:.2f} s", file=sys.stderr)
     df = pd.DataFrame(rows + mm_rows, columns=COLUMNS)
     # the paper-scale figure: 3 methods x 10 seeds x 1e6 samples at the 10-seed rates,
-    # with 100 evaluation points (110 evaluations, in chunks of 10) per method
-    ten = df[(df.benchmark == "throughput") & df.setting.str.startswith("10")]
-    est_min = sum(1e7 / r + 110 * e for r, e in zip(ten.samples_per_s, ten.eval_s)) / 60
-    df.loc[len(df)] = {"benchmark": "paper_scale_estimate_min", "method": "all",
-                       "setting": "3 methods x 10 seeds x 1e6 samples",
-                       "samples_per_s": 3e7 / (est_min * 60)}
-    print(f"paper-scale figure at these rates: {est_min:.0f} min "
-          f"(whole benchmark {time.time() - t_all:.0f} s)", file=sys.stderr)
+    # with 100 evaluation points and the one at 0 per method
+    for batching in ("vmap", "map"):
+        ten = df[(df.benchmark == "throughput") & df.setting.str.startswith("10")
+                 & df.setting.str.contains(f"seeds {batching}ped")]
+        est_min = sum(1e7 / r + 101 * e for r, e in zip(ten.samples_per_s, ten.eval_s)) / 60
+        df.loc[len(df)] = {"benchmark": "paper_scale_estimate_min", "method": "all",
+                           "setting": f"3 methods x 10 seeds x 1e6 samples, seeds "
+                                      f"{batching}ped, {data}",
+                           "samples_per_s": 3e7 / (est_min * 60)}
+        print(f"paper-scale figure, seeds {batching}ped: {est_min:.0f} min", file=sys.stderr)
+    print(f"whole benchmark {time.time() - t_all:.0f} s", file=sys.stderr)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     df.to_csv(args.out, index=False)
     print(df.to_string(index=False))

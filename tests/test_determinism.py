@@ -33,3 +33,25 @@ def test_alone_equals_vmapped(tmp_path):
         np.testing.assert_allclose(alone[(m, 12)], batch[(m, 12)], rtol=ROUND_OFF)
     # and different seeds really differ
     assert not np.allclose(batch[("sgd", 11)], batch[("sgd", 12)])
+
+
+def test_seeds_mapped_equal_seeds_vmapped(monkeypatch, tmp_path):
+    """``seed_batching = "map"`` (seeds one after another, MNIST's default) draws the same
+    random numbers as the vmapped program: the same curves to round-off; a mapped seed
+    is the same program alone or in a batch, so there it is bit-identical."""
+    import pytest
+
+    from actionspace.problems.linreg import LinReg
+    from actionspace.train import Runner
+
+    vm = curves(tmp_path / "vmap", [11, 12])
+    monkeypatch.setattr(LinReg, "seed_batching", "map")
+    mapped = curves(tmp_path / "map", [11, 12])
+    alone = curves(tmp_path / "map-alone", [12])
+    for m in METHODS:
+        for s in (11, 12):
+            np.testing.assert_allclose(mapped[(m, s)], vm[(m, s)], rtol=ROUND_OFF)
+        np.testing.assert_array_equal(alone[(m, 12)], mapped[(m, 12)])
+    with pytest.raises(ValueError, match="seed_batching = 'pmap'"):
+        Runner(LinReg.__new__(LinReg), None, None, 1.0,
+               seed_batching="pmap")

@@ -79,12 +79,18 @@ class Runner:
     """
 
     def __init__(self, problem, estimator, optimizer: optax.GradientTransformation | None,
-                 divergence_factor: float, chunk: int = 10, build: Callable | None = None):
+                 divergence_factor: float, chunk: int = 10, build: Callable | None = None,
+                 seed_batching: str | None = None):
         """``build(hpv) -> (estimator, optimizer)``, if given, makes the method inside the
         compiled function from ``hpv``, a dict of traced hyperparameters (step sizes,
         perturbation lengths, learning rates: the fields that change no shape).  Then
         ``run(..., points=HPV)`` runs every grid point of HPV (one value per point along
-        the leading axis) for every seed, in one compiled program."""
+        the leading axis) for every seed, in one compiled program.  ``seed_batching``
+        ("vmap" or "map"; default: the problem's) is how the seeds share the program:
+        the same random streams either way, and the same numbers up to round-off."""
+        self.seed_batching = seed_batching or problem.seed_batching
+        if self.seed_batching not in ("vmap", "map"):
+            raise ValueError(f"seed_batching = {self.seed_batching!r}: 'vmap' or 'map'")
         self.problem, self.est, self.opt = problem, estimator, optimizer
         self.build = build
         self.divergence_factor = divergence_factor
@@ -100,7 +106,12 @@ class Runner:
         if build is not None:  # grid points: a leading axis of each seed's carry
             init = jax.vmap(init, in_axes=(None, 0))
         init = jax.vmap(init, in_axes=(0, None))
-        chunk_ = jax.vmap(self._chunk_one, in_axes=(None, 0, 0, 0, None, None, None))
+        if self.seed_batching == "map":
+            def chunk_(shared, insts, kds, carry, seg_iters, seg_index, hpv):
+                return lax.map(lambda a: self._chunk_one(shared, *a, seg_iters, seg_index, hpv),
+                               (insts, kds, carry))
+        else:
+            chunk_ = jax.vmap(self._chunk_one, in_axes=(None, 0, 0, 0, None, None, None))
         self._init_jit, self._chunk_jit = jax.jit(init), jax.jit(chunk_)
         self._hpv: dict = {}
 

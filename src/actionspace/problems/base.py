@@ -70,6 +70,10 @@ class Problem:
     discrete_actions: bool = False  # REINFORCE: categorical (True) or Gaussian policy
     unsupported: tuple[str, ...] = ()  # methods that make no sense here
     obs_skip: int = 0  # leading policy inputs ARS's filter leaves alone (a bias feature)
+    # how the runner batches seeds: "vmap" (one batched program) or "map" (one seed after
+    # another, each unbatched; faster where a vmapped matmul is slower than several plain
+    # ones, as for MNIST's LeNet on XLA:CPU)
+    seed_batching: str = "vmap"
 
     def coords(self) -> dict[str, Any]:
         return {}

@@ -113,7 +113,12 @@ class MNIST(Problem):
     discrete_actions = True
     unsupported = ("newton", "natural_reinforce")
     obs_skip = 0  # ARS normalises every pixel
-    eval_chunk = 500
+    # test images per evaluation step: small enough that a step's activations stay in
+    # cache (10,000 test images: 0.34 s at 100 or 200 a step, 0.46 s at 500)
+    eval_chunk = 100
+    # seeds one after another (BENCHMARKS.md: a LeNet update vmapped over even one seed
+    # takes 1.6-2x as long as the plain update on XLA:CPU)
+    seed_batching = "map"
 
     def __init__(self, protocol: MNISTProtocol, data: MNISTData):
         self.protocol = protocol

@@ -83,7 +83,8 @@ def ours(method: str, n_seeds: int, budget: int, batching: str = "map",
     Two runs with the same 10 evaluation points, of ``budget`` and ``2 * budget``
     samples: the difference of their times is pure training (compile, evaluation and
     fixed costs cancel).  The evaluation is timed alone: a run of the evaluation at 0
-    samples only (its start-up included, so an upper bound).  ``batching``: the seeds
+    samples only, one chunk of ``runner.chunk`` evaluations (the padding points are
+    evaluated too), its start-up included, so an upper bound.  ``batching``: the seeds
     vmapped (the program before) or mapped one after another (the default now)."""
     cfg = mnist_config([method], n_seeds, budget, "faithful", mnist_dir=mnist_dir)
     with rng.use(cfg.rng):
@@ -102,8 +103,8 @@ def ours(method: str, n_seeds: int, budget: int, batching: str = "map",
             times.append(time.perf_counter() - t)
             used.append(float(samples[:, -1].sum()))
         t = time.perf_counter()
-        runner.run(insts, keys, grid[:1], per)
-        eval_s = time.perf_counter() - t
+        runner.run(insts, keys, grid[:1], per)  # one chunk: its padded points evaluate too
+        eval_s = (time.perf_counter() - t) / runner.chunk
     rate = (used[1] - used[0]) / (times[1] - times[0])
     return rate, eval_s
 

@@ -37,8 +37,9 @@ QUICK_EFFECTS = ("linreg",)
 PAPER = {10: (10, 300_000), 100: (10, 300_000), 1000: (10, 300_000)}
 # MNIST (seeds, budget) on the built-in data: quick shows the ordering, paper is 1e6
 QUICK_MNIST = (2, 10_000)
-# 10 seeds x 1e6 samples x 3 methods is ~107 min per protocol on 2 cores (BENCHMARKS.md,
-# 10-seed rates 4,100-5,048 samples/s): over the 90-minute --paper budget, so 2 seeds
+# 10 seeds x 1e6 samples x 3 methods is ~73 min per protocol on 2 cores (BENCHMARKS.md,
+# 10-seed rates 6,400-7,600 samples/s, seeds mapped): two protocols are over the
+# 90-minute --paper budget, so 2 seeds (--mnist-seeds 10 for the paper's count)
 PAPER_MNIST = (2, 1_000_000)
 PAPER_MNIST_EFFECTS = (2, 100_000, 50)  # the MNIST quirks flipped at a tenth of the budget
 # evaluation points of the quick MNIST runs (`run mnist` and --paper: the preset's 100):

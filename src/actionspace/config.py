@@ -516,27 +516,17 @@ class RunConfig:
         self.check_memory()
 
     def check_memory(self) -> None:
-        """Refuse sizes whose largest arrays (estimated) cannot fit in memory."""
+        """Refuse sizes whose largest arrays (estimated by the problem class) cannot fit
+        in memory."""
+        from .experiments import EXPERIMENTS
+
         item = 4 if self.dtype == "float32" else 8
         hps = list(self.methods.values())
         batch = max([getattr(h, "batch_size", 1) for h in hps] + [1])
         dirs = max([getattr(h, "num_directions", 0) for h in hps] + [0])
-        if self.experiment == "mnist":
-            from .problems.mnist import N_PARAMS
-
-            test = max(getattr(self.protocol, "test_draws", 0), 10_000)
-            # evaluation activations (conv1: 10 x 24 x 24 per image) and 2N perturbations
-            per_seed = test * 5760 * 4 * 2 + 2 * dirs * N_PARAMS * 4 + batch * 5760 * 4 * 3
-            check_memory(per_seed, 0, len(self.seeds), "seeds", len(self.seeds))
-            return
-        d = self.dim + 1
-        test = getattr(self.protocol, "test_size", 0) \
-            if getattr(self.protocol, "test_set", "") == "heldout" else 0
-        # per seed: the Cholesky factor in float64 and float32, a held-out set, the
-        # contexts of a batch and ARS's perturbed parameters; once: the covariance's
-        # eigendecomposition (about six d x d float64 arrays)
-        per_seed = d * d * 12 + test * d * item + 3 * batch * d * 8 + 2 * dirs * d * item
-        check_memory(per_seed, 6 * d * d * 8, len(self.seeds), "dim", self.dim)
+        per_seed, once, setting, value = EXPERIMENTS[self.experiment].problem_class().memory(
+            self, batch, dirs, item)
+        check_memory(per_seed, once, len(self.seeds), setting, value)
 
     def method_config(self, method: str) -> dict[str, Any]:
         """Everything that determines one method's curves (hashed into run ids).

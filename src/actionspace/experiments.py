@@ -24,11 +24,25 @@ class Experiment:
     per_dim_presets: bool  # preset tables per input dimension ([d100.sgd])
     headline: tuple[str, str] | None  # (parameter-space, action-space) methods compared
     tuning_seeds: int | None  # default count of tuning seeds (None: not tunable)
+    # "module:Class" of a bandit experiment's Problem: it builds itself from a RunConfig
+    # (``from_config``) and says its run id, its parameter count and its memory needs
+    problem: str | None = None
+
+    def problem_class(self):
+        """The experiment's Problem class (imported now: JAX comes with it)."""
+        import importlib
+
+        if self.problem is None:
+            raise ConfigError("experiment", self.name, "has no bandit problem class")
+        module, _, cls = self.problem.partition(":")
+        return getattr(importlib.import_module(module), cls)
 
 
 EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
-    Experiment("linreg", "bandit", "grid", "loss", False, True, ("ars_v2t", "reinforce"), 3),
-    Experiment("mnist", "bandit", "grid", "accuracy", True, False, ("ars_v2t", "reinforce"), 3),
+    Experiment("linreg", "bandit", "grid", "loss", False, True, ("ars_v2t", "reinforce"), 3,
+               "actionspace.problems.linreg:LinReg"),
+    Experiment("mnist", "bandit", "grid", "accuracy", True, False, ("ars_v2t", "reinforce"), 3,
+               "actionspace.problems.mnist:MNIST"),
     Experiment("lqr", "episodic", "threshold", "cost", False, False, ("ars_v1t", "reinforce"),
                2),
     Experiment("gym", "episodic", "grid", "return", True, False, None, None),

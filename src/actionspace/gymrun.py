@@ -57,6 +57,7 @@ from .store import Store, atomic_write_text, check_out_dir
 # purposes of the keys derived from a seed: as in ``run lqr`` (Q27), plus evaluation
 KEY_INSTANCE, KEY_ENV, KEY_ALG, KEY_EVAL = 0, 1, 2, 3
 RUN_KEYS = ("bias", "eval_every", "eval_episodes", "threshold")
+EXPERIMENT = "gym"  # its name in the registry (experiments.py) and in stored runs
 
 
 class EnvFactory:
@@ -204,7 +205,7 @@ class GymConfig:
     def method_config(self, method: str) -> dict[str, Any]:
         from . import __version__
 
-        return {"actionspace_version": __version__, "experiment": "gym", "env": self.env,
+        return {"actionspace_version": __version__, "experiment": EXPERIMENT, "env": self.env,
                 "env_kwargs": self.env_kwargs, "horizon": self.horizon,
                 "protocol_name": self.protocol_name,
                 "protocol": dataclasses.asdict(self.protocol), "method": method,
@@ -236,7 +237,7 @@ def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | No
             raise ConfigError("env-kwargs", env_kwargs, f"not JSON: {e}") from None
     if env_kwargs is not None and not isinstance(env_kwargs, dict):
         raise ConfigError("env-kwargs", env_kwargs, "a JSON object of keyword arguments")
-    p, hps, proto, sets_run = resolve_episodic(preset, "gym", EpisodicProtocol, protocol,
+    p, hps, proto, sets_run = resolve_episodic(preset, EXPERIMENT, EpisodicProtocol, protocol,
                                                methods, EPISODIC_METHODS, sets, RUN_KEYS)
     exp = p.get("experiment", {})
     run = {**{k: exp[k] for k in RUN_KEYS if k in exp}, **sets_run}
@@ -410,7 +411,7 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
     ps = est.pstate(state) if hasattr(est, "pstate") else None
     mcfg = cfg.method_config(method)
     return {
-        "experiment": "gym", "experiment_id": cfg.experiment_id,
+        "experiment": EXPERIMENT, "experiment_id": cfg.experiment_id,
         "coords": {"env": cfg.env, "horizon": cfg.horizon},
         "protocol": cfg.protocol_name, "method": method, "seed": int(seed),
         "config_hash": config_hash(mcfg), "config": mcfg, "status": status,
@@ -543,7 +544,7 @@ def run_gym(cfg: GymConfig, out: str | Path, log: Callable[[str], None] | None =
 def summary_table(store: Store, cfg: GymConfig | None = None) -> pd.DataFrame:
     rows = []
     for r in store.read_runs():
-        if r.get("experiment") != "gym":
+        if r.get("experiment") != EXPERIMENT:
             continue
         c = r["config"]
         if cfg is not None and (r["experiment_id"] != cfg.experiment_id
@@ -575,7 +576,7 @@ def plot_gym(root: str | Path) -> Path | None:
 
     root = Path(root)
     df = Store(root).curves()
-    df = df[df["experiment"] == "gym"] if not df.empty else df
+    df = df[df["experiment"] == EXPERIMENT] if not df.empty else df
     if df.empty:
         return None
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)

@@ -1168,9 +1168,7 @@ def run_effects(out: Path, spec: dict, log=None, only: dict | None = None,
     from .lqr.experiment import summary_table
 
     rows, unused = [], []
-    for exp in ("linreg", "mnist", "lqr"):
-        if exp not in spec:
-            continue
+    for exp in [e for e in EXPERIMENTS if e in spec]:  # the registry's order
         e = EXPERIMENTS[exp]
         fields = effects.quirks(exp, spec[exp][0] if e.per_dim_presets else None)
         skip = effects.unused(exp, fields)

@@ -55,6 +55,7 @@ from ..store import Store, atomic_write_text, check_out_dir
 # randomness (start states, process noise), the learner's (directions, action noise)
 KEY_SYSTEM, KEY_ENV, KEY_ALG = 0, 1, 2
 STATUSES = ("reached", "censored", "diverged")
+EXPERIMENT = "lqr"  # its name in the registry (experiments.py) and in stored runs
 # the episodic methods the compiled loop runs (the registry is methods.EPISODIC_METHODS)
 LQR_METHODS = {n: s for n, s in EPISODIC_METHODS.items() if s.compiled}
 
@@ -110,7 +111,7 @@ class LQRConfig:
         from .. import __version__
 
         return {
-            "actionspace_version": __version__, "experiment": "lqr", "dim": self.dim,
+            "actionspace_version": __version__, "experiment": EXPERIMENT, "dim": self.dim,
             "action_dim": self.action_dim, "horizon": horizon,
             "protocol_name": self.protocol_name,
             "protocol": dataclasses.asdict(self.protocol), "method": method,
@@ -135,7 +136,7 @@ def lqr_config(horizons: Sequence[int] | str | None = None, dim: int | None = No
                protocol: str = "faithful", sets: Sequence[str] = (),
                preset: str = "lqr") -> LQRConfig:
     """Resolve the LQR preset (plus ``--set`` overrides) into a validated LQRConfig."""
-    p, hps, proto, top = resolve_episodic(preset, "lqr", LQRProtocol, protocol, methods,
+    p, hps, proto, top = resolve_episodic(preset, EXPERIMENT, LQRProtocol, protocol, methods,
                                           LQR_METHODS, sets,
                                           ("divergence_factor", "rng", "curve_horizon"))
     exp = p.get("experiment", {})
@@ -370,7 +371,7 @@ def _run_lqr(cfg: LQRConfig, out: Path, say, executor, workers, ray_address) -> 
                 n_checks = int(e[j]) + 1
                 vals = [float(v) if np.isfinite(v) else None for v in costs[j, :n_checks]]
                 store.write_run({
-                    "experiment": "lqr", "experiment_id": experiment_id(cfg, h),
+                    "experiment": EXPERIMENT, "experiment_id": experiment_id(cfg, h),
                     "coords": {"dim": cfg.dim, "action_dim": cfg.action_dim, "horizon": h},
                     "columns": {"optimal_cost": float(js[j])},
                     "protocol": cfg.protocol_name, "method": method,
@@ -421,7 +422,7 @@ def summary_table(store: Store, cfg: LQRConfig | None = None) -> pd.DataFrame:
     """One row per (method, horizon, seed) run in the store (filtered to ``cfg``'s)."""
     rows = []
     for r in store.read_runs():
-        if r.get("experiment") != "lqr":
+        if r.get("experiment") != EXPERIMENT:
             continue
         c = r["config"]
         if cfg is not None and (c["dim"] != cfg.dim or c["action_dim"] != cfg.action_dim

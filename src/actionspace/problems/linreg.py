@@ -65,6 +65,31 @@ class LinReg(Problem):
         self.dtype = jnp.dtype(dtype)
         self.scale = protocol.loss_scale
 
+    # what the runner and the config ask of a bandit experiment's problem class -----------
+    @classmethod
+    def from_config(cls, cfg) -> LinReg:
+        return cls(cfg.dim, cfg.protocol, cfg.dtype)
+
+    @staticmethod
+    def run_id(cfg) -> str:
+        return f"{cfg.experiment}-d{cfg.dim}"
+
+    @staticmethod
+    def params_of(cfg) -> int:
+        return cfg.dim + 1
+
+    @staticmethod
+    def memory(cfg, batch: int, dirs: int, item: int) -> tuple[int, int, str, int]:
+        """(bytes per seed, bytes once, the setting that sets them, its value)."""
+        d = cfg.dim + 1
+        test = getattr(cfg.protocol, "test_size", 0) \
+            if getattr(cfg.protocol, "test_set", "") == "heldout" else 0
+        # per seed: the Cholesky factor in float64 and float32, a held-out set, the
+        # contexts of a batch and ARS's perturbed parameters; once: the covariance's
+        # eigendecomposition (about six d x d float64 arrays)
+        per_seed = d * d * 12 + test * d * item + 3 * batch * d * 8 + 2 * dirs * d * item
+        return per_seed, 6 * d * d * 8, "dim", cfg.dim
+
     def coords(self) -> dict:
         return {"dim": self.dim}
 

@@ -153,6 +153,34 @@ def test_run_gym_writes_runs_tables_figure_and_a_loadable_policy(tmp_path):
     logs = []
     run_gym(cfg, tmp_path, log=logs.append)  # a rerun skips what is finished
     assert sum("already finished" in m for m in logs) == 4
+    # every run keeps its final and best policy in an .npz that NumPy alone reads
+    import actionspace
+
+    files = sorted((tmp_path / "policies").glob("*.npz"))
+    assert len(files) == 4
+    f = next(p for p in files if p.name.startswith("ars_v2t-seed") and
+             p.name.endswith(f"{rec['config_hash']}.npz") and f"seed{rec['seed']}-" in p.name)
+    with np.load(f, allow_pickle=False) as z:
+        np.testing.assert_array_equal(z["final_gain"], np.asarray(rec["policy"]["gain"]))
+        np.testing.assert_array_equal(z["final_obs_mean"], rec["policy"]["filter"][0])
+        assert str(z["env_id"]).endswith("point_mass.py:PointMass") and int(z["horizon"]) == 10
+        vals = [v for v in rec["values"] if v is not None]
+        assert float(z["best_value"]) == max(vals)
+        assert int(z["best_samples"]) == rec["samples"][rec["values"].index(max(vals))]
+    final, best = actionspace.load_policy(f), actionspace.load_policy(f, "best")
+    x = np.array([0.3, -0.2])
+    np.testing.assert_array_equal(final.act(x), act(x))
+    np.testing.assert_array_equal(best.gain, np.asarray(rec["best_policy"]["gain"]))
+    with pytest.raises(ConfigError, match="which = 'worst'"):
+        actionspace.load_policy(f, "worst")
+    from actionspace.cli import main
+
+    assert main(["eval", str(tmp_path), "--video", str(tmp_path / "v.mp4")]) == 2
+    assert main(["eval", str(tmp_path / "nothing")]) == 2
+    assert main(["eval", str(f), "--episodes", "0"]) == 2
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    with pytest.raises(ConfigError, match="is not a policy file"):
+        actionspace.load_policy(tmp_path / "bad.npz")
 
 
 def test_gym_config_refuses_bad_input():

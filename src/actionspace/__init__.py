@@ -21,17 +21,17 @@ else:
 
 __version__ = "0.1.0"
 
-__all__ = ["METHODS", "ConfigError", "linreg_config", "mnist_config", "run", "run_config",
-           "__version__"]
+__all__ = ["METHODS", "ConfigError", "linreg_config", "load_policy", "mnist_config", "run",
+           "run_config", "__version__"]
 
 _ATTRS = {"linreg_config": "api", "mnist_config": "api", "run": "api", "run_config": "api",
-          "ConfigError": "config", "METHODS": "methods"}
+          "ConfigError": "config", "METHODS": "methods", "load_policy": "policy"}
 
 # the subpackages load on first use, so ``actionspace.tune.tune(...)``,
 # ``actionspace.report.reproduce(...)`` and ``actionspace.lqr.lqr_config(...)`` work after a
 # plain ``import actionspace`` without importing everything up front
 _SUBMODULES = ("api", "claims", "cli", "config", "data", "effects", "envs", "estimators",
-               "gymrun", "lqr", "methods", "plots", "problems", "report", "rng", "stats",
+               "gymrun", "lqr", "methods", "plots", "policy", "problems", "report", "rng", "stats",
                "store", "sweep", "theory", "train", "tune")
 
 

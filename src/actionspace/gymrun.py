@@ -52,7 +52,7 @@ from .config import (
     config_hash,
     validate_run_parts,
 )
-from .store import Store, atomic_write_text, check_out_dir
+from .store import Store, atomic_write_bytes, atomic_write_text, check_out_dir
 
 # purposes of the keys derived from a seed: as in ``run lqr`` (Q27), plus evaluation
 KEY_INSTANCE, KEY_ENV, KEY_ALG, KEY_EVAL = 0, 1, 2, 3
@@ -369,6 +369,16 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
         return float(np.mean(_episode_returns(env, K, ps, policy, eval_seeds, cfg.horizon)))
 
     samples, values = [], []
+    lower = exact is not None  # an exact cost: lower is better; a return: higher
+    best = {"value": math.nan, "samples": 0, "K": None, "ps": None}
+
+    def keep_best(v: float) -> None:
+        if math.isfinite(v) and (best["K"] is None or (v < best["value"] if lower
+                                                       else v > best["value"])):
+            ps_ = est.pstate(state) if hasattr(est, "pstate") else None
+            best.update(value=v, samples=used, K=np.asarray(est.gain(state)),
+                        ps=None if ps_ is None else tuple(np.asarray(x) for x in ps_))
+
     used, e, status, reached_at = 0, 0, "finished", None
     next_eval = 0
     t0 = time.time()
@@ -378,6 +388,7 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
                 v = evaluate(state)
                 samples.append(used)
                 values.append(v if math.isfinite(v) else None)
+                keep_best(v)
                 next_eval = (used // cfg.eval_every + 1) * cfg.eval_every
                 if not math.isfinite(v):
                     status = "diverged"
@@ -402,6 +413,7 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
             samples.append(used)  # the final policy
             v = evaluate(state)
             values.append(v if math.isfinite(v) else None)
+            keep_best(v)
     finally:  # an error or Ctrl-C also ends the vector env's worker processes
         if own_oracle and oracle is not None:
             oracle.close()
@@ -422,6 +434,9 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
         "optimal_cost": exact[1] if exact is not None else None,
         "policy": {"gain": K.tolist(), "bias": cfg.bias,
                    "filter": None if ps is None else [np.asarray(v).tolist() for v in ps]},
+        "best_policy": None if best["K"] is None else {
+            "gain": best["K"].tolist(), "value": best["value"], "samples": best["samples"],
+            "filter": None if best["ps"] is None else [v.tolist() for v in best["ps"]]},
         "check_steps": 0 if oracle is None else oracle.check_steps,
         "wall_s": time.time() - t0,
     }
@@ -475,6 +490,34 @@ def _act_np(K, x, pstate, bias: bool):
     return K @ x
 
 
+def policy_path(out: str | Path, rec: dict) -> Path:
+    """Where ``run gym`` keeps a run's policies: OUT/policies/METHOD-seedSEED-HASH.npz."""
+    return Path(out) / "policies" / f"{rec['method']}-seed{rec['seed']}-{rec['config_hash']}.npz"
+
+
+def write_policy(out: str | Path, cfg: GymConfig, rec: dict) -> Path:
+    """The run's final and best policies as one ``.npz`` (``actionspace.policy``)."""
+    from .policy import policy_bytes
+
+    pol, bp = rec["policy"], rec.get("best_policy") or rec["policy"]
+    values = [v for v in rec["values"] if v is not None]
+
+    def pair(p):
+        return np.asarray(p["gain"]), None if p["filter"] is None else tuple(p["filter"])
+
+    data = policy_bytes(
+        final=pair(pol), best=pair(bp), bias=bool(pol["bias"]), metric=rec["metric"],
+        env_id=cfg.env, env_kwargs=cfg.env_kwargs, horizon=cfg.horizon,
+        method=rec["method"], seed=rec["seed"], config=rec["config"],
+        final_value=rec["values"][-1] if rec["values"] and rec["values"][-1] is not None
+        else math.nan, final_samples=rec["samples_used"],
+        best_value=bp.get("value", values[-1] if values else math.nan),
+        best_samples=bp.get("samples", rec["samples_used"]))
+    path = policy_path(out, rec)
+    atomic_write_bytes(path, data)
+    return path
+
+
 def load_policy(path: str | Path) -> Callable[[np.ndarray], np.ndarray]:
     """The trained policy of a run file: ``act(obs) -> action`` (NumPy), as evaluated."""
     rec = json.loads(Path(path).read_text())
@@ -516,8 +559,12 @@ def run_gym(cfg: GymConfig, out: str | Path, log: Callable[[str], None] | None =
         for method in cfg.methods:
             chash = config_hash(cfg.method_config(method))
             for seed in cfg.seeds:
-                if store.has_run(cfg.experiment_id, cfg.protocol_name, method, seed, chash):
+                key = (cfg.experiment_id, cfg.protocol_name, method, seed, chash)
+                if store.has_run(*key):
                     say(f"{method} seed {seed}: already finished, skipped")
+                    rec = json.loads(store.run_path(*key).read_text())
+                    if not policy_path(out, rec).exists():  # a run from before policy files
+                        write_policy(out, cfg, rec)
                     continue
                 jobs.append(Job(f"gym-{method}-{seed}-{chash}", "actionspace.gymrun:_gym_job",
                                 {"cfg": cfg, "method": method, "seed": seed},
@@ -525,6 +572,7 @@ def run_gym(cfg: GymConfig, out: str | Path, log: Callable[[str], None] | None =
 
         def write(job, rec):
             store.write_run(rec)
+            write_policy(out, cfg, rec)
             last = next((v for v in reversed(rec["values"]) if v is not None), math.nan)
             say(f"{rec['method']} seed {rec['seed']}: {rec['status']}, "
                 f"{rec['samples_used']:,} samples, {rec['metric']} {last:.4g}, "

@@ -1,0 +1,239 @@
+"""Trained policies as files a user keeps: one ``.npz`` per run, NumPy alone reads it.
+
+``run gym`` writes ``OUT/policies/METHOD-seedSEED-HASH.npz`` beside each run file, with
+the run's final policy and its best one (the highest evaluation return, or the lowest
+exact cost, among the run's evaluations; the evaluation episodes are the run's own, so
+"best" is chosen on them).  The policy is linear, as trained:
+
+    a = K [(x - mean) / std, 1]        (the 1 only with a bias; mean / std only with
+                                        ARS V2's observation filter)
+
+Keys of the file (``numpy.load(path)`` needs no pickle; strings are 0-d unicode
+arrays, JSON where they hold a structure):
+
+=====================  ==============================================================
+``format``             1
+``final_gain``         K of the final policy, (action_dim, obs_dim [+ 1])
+``final_obs_mean``     the filter's mean at the end, (obs_dim,), or (0,): no filter
+``final_obs_std``      the filter's std at the end, as ``final_obs_mean``
+``best_gain``, ...     the same three for the best policy
+``bias``               whether the last column of K multiplies a constant 1
+``final_value``        its evaluation (``metric``) at ``final_samples`` samples
+``best_value``         the best evaluation, at ``best_samples`` samples
+``metric``             "return" (higher is better) or "cost" (exact J(K), lower)
+``env_id``             the environment as ``run gym --env`` took it (id with version,
+                       or ``module:Class``), ``env_kwargs`` (JSON), ``horizon``
+``method``, ``seed``   the run; ``config`` (JSON) everything that determined it
+``versions``           JSON: actionspace, gymnasium and, where loaded, mujoco
+=====================  ==============================================================
+
+``load_policy(path)`` gives a :class:`Policy` (``act(obs)``), ``evaluate_policy`` runs
+it on its environment with a plain gymnasium loop, and ``actionspace eval RUN_DIR``
+does both from the command line.  This module needs NumPy only (gymnasium to evaluate).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import ConfigError
+
+FORMAT = 1
+WHICH = ("final", "best")
+
+
+@dataclass(frozen=True)
+class Policy:
+    """A trained linear policy and where it came from."""
+
+    gain: np.ndarray
+    obs_mean: np.ndarray | None
+    obs_std: np.ndarray | None
+    bias: bool
+    env_id: str
+    env_kwargs: dict = field(default_factory=dict)
+    horizon: int = 0
+    which: str = "final"
+    method: str = ""
+    seed: int = 0
+    value: float = float("nan")
+    metric: str = "return"
+
+    def act(self, obs) -> np.ndarray:
+        """The action for one observation (float64), as the run evaluated it."""
+        x = np.asarray(obs, np.float64)
+        if self.obs_mean is not None:
+            x = (x - self.obs_mean) / self.obs_std
+        if self.bias:
+            x = np.append(x, 1.0)
+        return self.gain @ x
+
+    __call__ = act
+
+
+def _versions() -> dict[str, str]:
+    from . import __version__
+
+    out = {"actionspace": __version__}
+    for mod in ("gymnasium", "mujoco"):
+        if mod in sys.modules:
+            out[mod] = getattr(sys.modules[mod], "__version__", "?")
+    return out
+
+
+def _filter_arrays(pstate) -> tuple[np.ndarray, np.ndarray]:
+    if pstate is None:
+        return np.zeros(0), np.zeros(0)
+    mean, std = pstate
+    return np.asarray(mean, np.float64), np.asarray(std, np.float64)
+
+
+def policy_bytes(*, final: tuple, best: tuple, bias: bool, metric: str, env_id: str,
+                 env_kwargs: dict, horizon: int, method: str, seed: int, config: dict,
+                 final_value: float, final_samples: int, best_value: float,
+                 best_samples: int) -> bytes:
+    """The ``.npz`` of a run; ``final`` and ``best`` are (K, filter state or None)."""
+    arrays: dict[str, Any] = {"format": np.int64(FORMAT), "bias": np.bool_(bias)}
+    for name, (gain, pstate) in (("final", final), ("best", best)):
+        mean, std = _filter_arrays(pstate)
+        arrays[f"{name}_gain"] = np.asarray(gain, np.float64)
+        arrays[f"{name}_obs_mean"], arrays[f"{name}_obs_std"] = mean, std
+    arrays.update({
+        "final_value": np.float64(final_value), "final_samples": np.int64(final_samples),
+        "best_value": np.float64(best_value), "best_samples": np.int64(best_samples),
+        "metric": np.str_(metric), "env_id": np.str_(env_id),
+        "env_kwargs": np.str_(json.dumps(env_kwargs, sort_keys=True, default=_jsonable)),
+        "horizon": np.int64(horizon), "method": np.str_(method), "seed": np.int64(seed),
+        "config": np.str_(json.dumps(config, sort_keys=True, default=_jsonable)),
+        "versions": np.str_(json.dumps(_versions(), sort_keys=True))})
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    return buf.getvalue()
+
+
+def _jsonable(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    return str(o)
+
+
+def load_policy(path: str | Path, which: str = "final") -> Policy:
+    """The ``final`` or ``best`` policy of a policy file (see the module docstring)."""
+    if which not in WHICH:
+        raise ConfigError("which", which, "allowed: " + ", ".join(WHICH))
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError("policy", str(path), "is not a file (a run's policies are in "
+                                               "OUT/policies/*.npz)")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            d = {k: z[k] for k in z.files}
+    except Exception as err:  # noqa: BLE001  (any unreadable file gets the same answer)
+        raise ConfigError("policy", str(path), f"is not a policy file ({err})") from None
+    if int(d.get("format", -1)) != FORMAT:
+        raise ConfigError("policy", str(path), f"has format {d.get('format')}, this "
+                                               f"version reads {FORMAT}")
+    mean, std = d[f"{which}_obs_mean"], d[f"{which}_obs_std"]
+    return Policy(gain=d[f"{which}_gain"], obs_mean=mean if mean.size else None,
+                  obs_std=std if std.size else None, bias=bool(d["bias"]),
+                  env_id=str(d["env_id"]), env_kwargs=json.loads(str(d["env_kwargs"])),
+                  horizon=int(d["horizon"]), which=which, method=str(d["method"]),
+                  seed=int(d["seed"]), value=float(d[f"{which}_value"]),
+                  metric=str(d["metric"]))
+
+
+def policy_files(path: str | Path) -> list[Path]:
+    """The policy files of a run folder (``OUT/policies/*.npz``), or the one file given."""
+    path = Path(path)
+    if path.is_file():
+        return [path]
+    files = sorted((path / "policies").glob("*.npz")) if path.is_dir() else []
+    if not files:
+        raise ConfigError("path", str(path), "holds no policy: give a `run gym` output "
+                                             "folder (OUT/policies/*.npz) or one .npz file")
+    return files
+
+
+def evaluate_policy(policy: Policy, episodes: int = 10, seed: int = 0,
+                    horizon: int | None = None, video: str | Path | None = None,
+                    env=None) -> list[float]:
+    """Returns of ``episodes`` episodes, episode i from ``reset(seed=seed + i)``, each at
+    most ``horizon`` steps (default: the run's); a plain gymnasium loop.  ``video``: the
+    first episode's frames written to that file (``render_mode="rgb_array"``, written
+    by gymnasium's ``save_video``, which needs moviepy)."""
+    from .gymrun import make_env
+
+    if episodes < 1:
+        raise ConfigError("episodes", episodes, "an integer of at least 1")
+    horizon = horizon or policy.horizon
+    if horizon < 1:
+        raise ConfigError("horizon", horizon, "an integer of at least 1")
+    frames: list = []
+    own = env is None
+    if own:
+        kw = dict(policy.env_kwargs)
+        if video is not None:
+            kw["render_mode"] = "rgb_array"
+        try:
+            env = make_env(policy.env_id, kw)
+        except ConfigError as err:
+            if video is None:
+                raise
+            raise ConfigError("--video", str(video), f"{policy.env_id} cannot be made with "
+                                                     f"render_mode='rgb_array' ({err})") from None
+    try:
+        out = []
+        for i in range(episodes):
+            x, _ = env.reset(seed=int(seed) + i)
+            total = 0.0
+            for _ in range(horizon):
+                if video is not None and i == 0:
+                    frames.append(_frame(env, policy.env_id, video))
+                a = policy.act(x).astype(env.action_space.dtype)
+                x, r, term, trunc, _ = env.step(a)
+                total += float(r)
+                if term or trunc:
+                    break
+            out.append(total)
+    finally:
+        if own:
+            env.close()
+    if video is not None:
+        _write_video(frames, video, env)
+    return out
+
+
+def _frame(env, env_id: str, video):
+    try:
+        frame = env.render()
+    except Exception as err:  # noqa: BLE001  (MuJoCo without an offscreen GL, and the like)
+        raise ConfigError("--video", str(video), f"{env_id} could not render offscreen "
+                                                 f"({type(err).__name__}: {err}); for MuJoCo "
+                                                 "set MUJOCO_GL=egl or osmesa") from None
+    if frame is None:
+        raise ConfigError("--video", str(video), f"{env_id} renders no rgb_array frames")
+    return frame
+
+
+def _write_video(frames: list, video, env) -> None:
+    try:
+        from gymnasium.utils.save_video import save_video
+    except ImportError as err:
+        raise ConfigError("--video", str(video), f"needs moviepy to write frames ({err}); "
+                                                 "pip install moviepy") from None
+    video = Path(video)
+    fps = (getattr(env, "metadata", None) or {}).get("render_fps", 30)
+    save_video(frames, str(video.parent), fps=fps, name_prefix=video.stem,
+               episode_trigger=lambda e: True)
+    made = video.parent / f"{video.stem}-episode-0.mp4"  # save_video's own name
+    if made != video:
+        made.replace(video)

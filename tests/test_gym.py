@@ -241,3 +241,96 @@ def test_a_jax_episodic_problem_runs_compiled_through_the_same_runner(tmp_path):
         assert r.samples_used % per == 0 and 2000 - per < r.samples_used <= 2000
     with pytest.raises(ConfigError, match="visited states"):
         gym_config(spec, methods=["ars_v2t"])
+
+
+def test_lqr_env_action_bound_clips_and_opens_it_to_sb3():
+    """``action_bound``: a bounded box, actions clipped before they act and are costed,
+    no exact-cost stop rule; SB3's checker refuses the unbounded default and passes the
+    bounded env (skipped without SB3: the `bench` extra installs it)."""
+    from actionspace.gymrun import _exact_cost
+
+    free = LQREnv(dim=3, horizon=5, seed=1)
+    arrays = free.system_arrays()
+    env = LQREnv(dim=3, horizon=5, system=arrays, action_bound=0.5)
+    assert env.action_space.high.tolist() == [0.5] and np.isinf(free.action_space.high).all()
+    for e in (free, env):
+        e.reset(seed=3)
+    _, r_free, *_ = free.step(np.array([0.5]))
+    _, r_clip, *_ = env.step(np.array([7.0]))  # clipped to 0.5: the same step and cost
+    assert r_free == r_clip
+    cfg = gym_config("actionspace.envs:actionspace/LQR-v0",
+                     {"dim": 3, "horizon": 5, "action_bound": 0.5}, methods=["ars_v1t"],
+                     seeds=1, budget=500, sets=["run.bias=false"])
+    assert _exact_cost(env, cfg) is None and _exact_cost(free, cfg) is not None
+    for bad in (0, -1.0, float("inf"), "1", True):
+        with pytest.raises(ConfigError, match="action_bound"):
+            LQREnv(dim=3, horizon=5, system=arrays, action_bound=bad)
+    env_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    import warnings
+
+    with warnings.catch_warnings():  # SB3's advice (float32, a [-1, 1] box) is not an error
+        warnings.simplefilter("ignore")
+        with pytest.raises(AssertionError, match="finite lower and upper bound"):
+            env_checker.check_env(free, warn=True)
+        env_checker.check_env(env, warn=True)
+        sb3_contrib = pytest.importorskip("sb3_contrib")
+        sb3_contrib.ARS("LinearPolicy", env, n_delta=2, seed=0).learn(100)
+
+
+def test_a_missing_mujoco_names_the_extra(monkeypatch):
+    from actionspace import gymrun
+
+    def missing(self):
+        raise gym.error.DependencyNotInstalled('MuJoCo is not installed, run `pip install '
+                                               '"gymnasium[mujoco]"`')
+
+    monkeypatch.setattr(gymrun.EnvFactory, "__call__", missing)
+    with pytest.raises(ConfigError, match=r"actionspace\[mujoco\]"):
+        gymrun.make_env("Hopper-v5")
+
+
+def test_mujoco_inverted_pendulum_runs_with_ars_and_exact(tmp_path):
+    """A MuJoCo v5 task end to end (skipped without the `mujoco` extra): ARS, and ExAct
+    whose replays MuJoCo's seeded resets reproduce; the policies evaluate."""
+    pytest.importorskip("mujoco", reason="the `mujoco` extra is not installed")
+    from actionspace.policy import evaluate_policy, load_policy as load
+
+    cfg = gym_config("InvertedPendulum-v5", None, horizon=20,
+                     methods=["ars_v1t", "exact", "exact_coord"], seeds=1, budget=1500,
+                     sets=["run.eval_every=1000", "run.eval_episodes=2"])
+    summary = run_gym(cfg, tmp_path)
+    assert set(summary.status) == {"finished"} and summary.final.notna().all()
+    for f in sorted((tmp_path / "policies").glob("*.npz")):
+        pol = load(f, "best")
+        assert pol.env_id == "InvertedPendulum-v5" and pol.horizon == 20
+        returns = evaluate_policy(pol, episodes=2, seed=0)
+        assert len(returns) == 2 and all(0 < r <= 20 for r in returns)
+
+
+def test_a_horizon_sweep_writes_the_table_the_crossover_and_the_figure(tmp_path):
+    from actionspace.cli import main
+    from actionspace.gymrun import crossover
+
+    env = f"{ROOT / 'examples' / 'point_mass.py'}:PointMass"
+    assert main(["run", "gym", "--env", env, "--horizons", "2,5", "--methods",
+                 "ars_v1t,exact", "--seeds", "2", "--set", "run.budget_per_step=60",
+                 "--set", "run.eval_episodes=3", "--out", str(tmp_path), "--quiet"]) == 0
+    t = pd.read_csv(tmp_path / "horizons.csv")
+    assert set(zip(t.method, t.horizon)) == {(m, h) for m in ("ars_v1t", "exact")
+                                             for h in (2, 5)}
+    assert (t.seeds == 2).all() and (t.ci_lo <= t["mean"]).all() and (t["mean"] <= t.ci_hi).all()
+    s = pd.read_csv(tmp_path / "summary.csv")
+    assert set(s.groupby("horizon").samples_used.max() <= s.groupby("horizon").horizon.first()
+               * 60) == {True}
+    c = pd.read_csv(tmp_path / "crossover.csv")
+    assert list(c.parameter_method) == ["ars_v1t"] and list(c.action_method) == ["exact"]
+    assert int(c.d.iloc[0]) == 3  # (2 inputs + bias) x 1 action
+    assert (tmp_path / "horizons.png").stat().st_size > 1000
+    assert len(list((tmp_path / "policies").glob("*.npz"))) == 8
+    # the rule itself: the first H where the parameter-space mean is above
+    table = pd.DataFrame({"method": ["ars_v1t"] * 3 + ["exact"] * 3,
+                          "horizon": [1, 5, 15] * 2, "mean": [1, 3, 9, 2, 2, 10]})
+    (r,) = crossover(table, 8, 2)
+    assert (r["H_star"], r["stays_ahead"], r["H_star_m"], r["d"]) == (5, False, 10, 16)
+    assert main(["run", "gym", "--env", env, "--horizons", "2,2"]) == 2
+    assert main(["run", "gym", "--env", env, "--horizons", "2", "--horizon", "3"]) == 2

@@ -112,7 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="linreg: input dimension d (default 100; presets exist for 10, 100, "
                         "1000, other d use the nearest); lqr: state dimension (default 100)")
     r.add_argument("--horizons", default=None, metavar="H1,H2,...",
-                   help="lqr: horizons (default 10,20,40,...,160); estimator-norms: "
+                   help="lqr: horizons (default 10,20,40,...,160); gym: a sweep over "
+                        "horizons (horizons.csv, crossover.csv, horizons.png); estimator-norms: "
                         "(default 5,10,...,500)")
     r.add_argument("--action-dim", type=_int, default=None,
                    help="lqr: action dimension m (default 1)")
@@ -325,7 +326,8 @@ def cmd_run(args) -> int:
     from .api import linreg_config, mnist_config, run_config
     from .plots import plot_store
 
-    only = {"--horizons": ("lqr", "estimator-norms"), "--action-dim": ("lqr", "estimator-norms"),
+    only = {"--horizons": ("lqr", "estimator-norms", "gym"),
+            "--action-dim": ("lqr", "estimator-norms"),
             "--dims": ("regret", "estimator-norms", "linreg-dims"), "--rounds": ("regret",),
             "--target": ("regret",), "--fraction": ("linreg-dims",), "--env": ("gym",),
             "--env-kwargs": ("gym",), "--horizon": ("gym",), "--num-envs": ("gym",),
@@ -494,19 +496,39 @@ def _run_regret_cmd(args) -> int:
 
 
 def _run_gym_cmd(args) -> int:
-    from .gymrun import gym_config, run_gym
+    from .gymrun import gym_config, gym_horizons, run_gym, run_gym_horizons
 
     _unused(args, "gym", ("--mnist-dir", "--grid", "--grid-points", "--xscale", "--yscale",
                           "--dim"))
     if args.env is None:
         raise ConfigError("--env", None, "run gym needs --env ID (a gymnasium id or "
                                          "module:Class)")
-    cfg = gym_config(args.env, args.env_kwargs, args.horizon, args.methods, args.seeds,
-                     args.budget, args.protocol or "faithful", args.sets,
-                     preset=args.preset or "gym", num_envs=args.num_envs,
-                     vector=args.vector or "sync")
+    preset = args.preset or "gym"
+    if args.horizons is not None and args.horizon is not None:
+        raise ConfigError("--horizons", args.horizons, "give --horizon or --horizons, not both")
+    sweep = None if args.horizon is not None else gym_horizons(
+        preset, None if args.horizons is None else _int_csv("--horizons", args.horizons))
+    kw = dict(methods=args.methods, seeds=args.seeds, budget=args.budget,
+              protocol=args.protocol or "faithful", sets=args.sets, preset=preset,
+              num_envs=args.num_envs, vector=args.vector or "sync")
     out = args.out or "results/gym"
     log = _log(args.quiet)
+    if sweep is not None:  # every config is checked before the first run starts
+        cfgs = [gym_config(args.env, args.env_kwargs, h, **kw) for h in sweep]
+        table, cross = run_gym_horizons(cfgs, out, log=log, executor=args.executor,
+                                        workers=args.workers, ray_address=args.ray_address)
+        print(table.to_string(index=False))
+        for r in cross:
+            where = (f"H* = {r['H_star']} (H* m = {r['H_star_m']}, "
+                     + ("stays ahead" if r["stays_ahead"] else "not ahead at every longer H")
+                     + ")") if r["H_star"] is not None else "never ahead in this sweep"
+            print(f"{r['parameter_method']} against {r['action_method']}: {where}; "
+                  f"d = {r['d']} parameters")
+        if log:
+            log(f"wrote {out}/horizons.csv, {out}/crossover.csv, {out}/horizons.png, "
+                f"{out}/summary.csv, {out}/runs/ and {out}/policies/")
+        return 0
+    cfg = gym_config(args.env, args.env_kwargs, args.horizon, **kw)
     summary = run_gym(cfg, out, log=log, executor=args.executor, workers=args.workers,
                       ray_address=args.ray_address)
     cols = ["method", "seed", "status", "metric", "final", "samples_used",

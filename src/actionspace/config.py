@@ -597,7 +597,7 @@ _EXPERIMENT_KEYS = {
     "mnist": {"budget", "grid", "grid_points", "seeds"},
     "lqr": {"dim", "action_dim", "horizons", "budget", "seeds", "methods", "curve_horizon"},
     "gym": {"budget", "seeds", "methods", "eval_every", "eval_episodes", "bias", "threshold",
-            "horizon"},
+            "horizon", "horizons", "budget_per_step"},
 }
 _FIGURE_KEYS = {"methods", "xscale", "grid"}
 _TUNING_KEYS = {"seeds", "grid", "criterion", "threshold", "protocol", "tuning_samples",

@@ -56,7 +56,7 @@ from .store import Store, atomic_write_bytes, atomic_write_text, check_out_dir
 
 # purposes of the keys derived from a seed: as in ``run lqr`` (Q27), plus evaluation
 KEY_INSTANCE, KEY_ENV, KEY_ALG, KEY_EVAL = 0, 1, 2, 3
-RUN_KEYS = ("bias", "eval_every", "eval_episodes", "threshold")
+RUN_KEYS = ("bias", "eval_every", "eval_episodes", "threshold", "budget_per_step")
 EXPERIMENT = "gym"  # its name in the registry (experiments.py) and in stored runs
 
 
@@ -158,6 +158,10 @@ def make_env(spec: str, kwargs: dict | None = None):
         return EnvFactory(spec, kwargs)()
     except ConfigError:
         raise
+    except gym.error.DependencyNotInstalled as e:
+        extra = " (pip install 'actionspace[mujoco]')" if "mujoco" in str(e).lower() else ""
+        raise ConfigError("env", spec, f"needs a package that is not installed{extra}: "
+                                       f"{e}") from None
     except gym.error.Error as e:
         raise ConfigError("env", spec, f"gymnasium cannot make it: {e}") from None
     except TypeError as e:
@@ -241,9 +245,14 @@ def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | No
                                                methods, EPISODIC_METHODS, sets, RUN_KEYS)
     exp = p.get("experiment", {})
     run = {**{k: exp[k] for k in RUN_KEYS if k in exp}, **sets_run}
-    types = {"bias": "bool", "eval_every": "int", "eval_episodes": "int", "threshold": "float"}
+    types = {"bias": "bool", "eval_every": "int", "eval_episodes": "int", "threshold": "float",
+             "budget_per_step": "int"}
     run = {k: (v if types[k] == "bool" else coerce(f"run.{k}", types[k], v))
            for k, v in run.items()}
+    # the follow-up's budget: so many environment steps per step of the horizon
+    per_step = run.pop("budget_per_step", None)
+    if per_step is not None:
+        _positive("run.budget_per_step", per_step, integer=True)
     n = seeds if seeds is not None else exp.get("seeds", 3)
     if isinstance(n, int) and not isinstance(n, bool):
         _positive("seeds", n, integer=True)
@@ -275,10 +284,27 @@ def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | No
                     horizon=coerce("horizon", "int", h), protocol_name=protocol,
                     protocol=proto, methods=hps, seeds=seed_list,
                     budget=coerce("budget", "int", budget if budget is not None
+                                  else per_step * int(h) if per_step is not None
                                   else exp.get("budget", 100_000)),
                     num_envs=num_envs, vector=vector, **run)
     cfg.validate()
     return cfg
+
+
+def gym_horizons(preset: str = "gym", horizons: Sequence[int] | None = None) -> list[int] | None:
+    """The horizons of a sweep: ``horizons`` if given, else the preset's
+    ``[experiment] horizons`` (None: no sweep, one run per method and seed)."""
+    from .config import load_run_preset
+
+    if horizons is None:
+        horizons = load_run_preset(preset, EXPERIMENT, EpisodicProtocol).get(
+            "experiment", {}).get("horizons")
+        if horizons is None:
+            return None
+    hs = [coerce("horizons", "int", h) for h in horizons]
+    if not hs or any(h < 1 for h in hs) or len(set(hs)) != len(hs):
+        raise ConfigError("horizons", list(horizons), "distinct positive integers")
+    return sorted(hs)
 
 
 def _check_spaces(spec: str, env) -> None:
@@ -310,7 +336,8 @@ def _exact_cost(env, cfg: GymConfig):
     """(J(K) function, J*) when the environment has exact costs and the policy is a
     plain state feedback (no bias), else None."""
     u = env.unwrapped
-    if cfg.bias or not (hasattr(u, "policy_cost") and hasattr(u, "optimal_cost")):
+    if cfg.bias or getattr(u, "action_bound", None) is not None or not (
+            hasattr(u, "policy_cost") and hasattr(u, "optimal_cost")):
         return None
     if any(m in ("ars_v2", "ars_v2t") for m in cfg.methods):
         return None
@@ -589,6 +616,109 @@ def run_gym(cfg: GymConfig, out: str | Path, log: Callable[[str], None] | None =
     return summary_table(store, cfg)
 
 
+# ---------------------------------------------------------------------------------------
+# A sweep over horizons: the follow-up paper's experiment
+
+
+def run_gym_horizons(cfgs: Sequence[GymConfig], out: str | Path,
+                     log: Callable[[str], None] | None = None, executor: str = "inline",
+                     workers: int | None = None, ray_address: str | None = None
+                     ) -> tuple[pd.DataFrame, list[dict]]:
+    """Every config (one per horizon H, same environment) into one ``out``; then
+    ``horizons.csv`` (per method and H: the final evaluation return over seeds, mean
+    and 95% bootstrap interval), ``crossover.csv`` (``crossover``) and
+    ``horizons.png``.  Returns (the table, the crossover rows)."""
+    if len({c.env for c in cfgs}) != 1:
+        raise ConfigError("env", sorted({c.env for c in cfgs}), "one environment per sweep")
+    for c in cfgs:
+        if log:
+            log(f"== H = {c.horizon}: budget {c.budget:,} steps, {len(c.seeds)} seeds")
+        run_gym(c, out, log=log, executor=executor, workers=workers, ray_address=ray_address)
+    out = Path(out)
+    store = Store(out)
+    summary = pd.concat([summary_table(store, c) for c in cfgs], ignore_index=True)
+    table = horizon_table(summary)
+    e = make_env(cfgs[0].env, cfgs[0].env_kwargs)
+    try:
+        obs, act = e.observation_space.shape[0], e.action_space.shape[0]
+    finally:
+        e.close()
+    cross = crossover(table, obs + int(cfgs[0].bias), act)
+    atomic_write_text(out / "horizons.csv", table.to_csv(index=False))
+    atomic_write_text(out / "crossover.csv", pd.DataFrame(cross).to_csv(index=False))
+    plot_horizons(table, out / "horizons.png", cfgs[0].env, cross)
+    return table, cross
+
+
+def horizon_table(summary: pd.DataFrame) -> pd.DataFrame:
+    """Per (method, H): seeds, mean final evaluation, its 95% bootstrap interval, the
+    median, and the runs that diverged (left out of the mean, counted here)."""
+    from .stats import bootstrap_ci
+
+    rows = []
+    for (m, h), g in summary.groupby(["method", "horizon"]):
+        ok = g.final[np.isfinite(g.final) & (g.status != "diverged")].to_numpy(float)
+        mean, lo, hi = bootstrap_ci(ok)
+        rows.append({"method": m, "horizon": int(h), "seeds": len(g), "mean": mean,
+                     "ci_lo": lo, "ci_hi": hi,
+                     "median": float(np.median(ok)) if ok.size else math.nan,
+                     "diverged": int(len(g) - ok.size)})
+    return pd.DataFrame(rows).sort_values(["method", "horizon"], ignore_index=True)
+
+
+def crossover(table: pd.DataFrame, inputs: int, actions: int) -> list[dict]:
+    """For each (parameter-space, action-space) pair of methods in ``table``: H*, the
+    first horizon of the sweep where the parameter-space method's mean return is above
+    the action-space one's (None: never), whether it stays above at every longer H,
+    and H* x m beside d = inputs x m, the gain's parameter count (the paper's thesis:
+    parameter space wins once H m is past d)."""
+    from .methods import EPISODIC_METHODS
+
+    methods = list(dict.fromkeys(table.method))
+    par = [m for m in methods if EPISODIC_METHODS[m].level == "parameter"]
+    actn = [m for m in methods if EPISODIC_METHODS[m].level == "action"]
+    rows = []
+    for p in par:
+        for a in actn:
+            tp = table[table.method == p].set_index("horizon")["mean"]
+            ta = table[table.method == a].set_index("horizon")["mean"]
+            hs = sorted(set(tp.index) & set(ta.index))
+            ahead = [h for h in hs if tp[h] > ta[h]]
+            h_star = ahead[0] if ahead else None
+            stays = h_star is not None and all(tp[h] > ta[h] for h in hs if h >= h_star)
+            rows.append({"parameter_method": p, "action_method": a,
+                         "horizons": " ".join(map(str, hs)), "H_star": h_star,
+                         "stays_ahead": stays, "m": actions, "H_star_m": None if h_star is None
+                         else h_star * actions, "d": inputs * actions})
+    return rows
+
+
+def plot_horizons(table: pd.DataFrame, path: Path, env: str, cross: list[dict]) -> Path:
+    """Final return against H, per method: mean over seeds and its 95% interval."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)
+    for i, (m, g) in enumerate(table.groupby("method", sort=False)):
+        ax.plot(g.horizon, g["mean"], "o-", color=f"C{i}",
+                label=f"{m} ({int(g.seeds.max())} seeds)")
+        ax.fill_between(g.horizon, g.ci_lo, g.ci_hi, color=f"C{i}", alpha=0.2)
+    for r in cross:
+        if r["H_star"] is not None:
+            ax.axvline(r["H_star"], color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("horizon H (episode length; budget and evaluation scale with it)")
+    ax.set_ylabel("final return (mean, 95% interval)")
+    ax.set_title(f"{env}: exploring in parameter or in action space")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def summary_table(store: Store, cfg: GymConfig | None = None) -> pd.DataFrame:
     rows = []
     for r in store.read_runs():
@@ -625,6 +755,8 @@ def plot_gym(root: str | Path) -> Path | None:
     root = Path(root)
     df = Store(root).curves()
     df = df[df["experiment"] == EXPERIMENT] if not df.empty else df
+    if not df.empty and "horizon" in df and df["horizon"].nunique() > 1:
+        df = df[df["horizon"] == df["horizon"].max()]  # a sweep: horizons.png has them all
     if df.empty:
         return None
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)

@@ -117,6 +117,11 @@ class EpisodicSpec:
     summary: str
     compiled: bool = True  # runs in the compiled LQR loop (False: needs visited states)
 
+    @property
+    def level(self) -> str:
+        """Where it explores: "parameter" (ARS perturbs the gain) or "action"."""
+        return "parameter" if self.preset_key == "ars" else "action"
+
 
 def _ep_ars(top: bool, one_point: bool, use_filter: bool = False):
     def build(hp, protocol, policy):

@@ -46,7 +46,15 @@ class LQREnv(gym.Env):
 
     def __init__(self, dim: int = 100, action_dim: int = 1, horizon: int = 40,
                  seed: int = LQR_SEEDS[0], protocol: str | LQRProtocol = "faithful",
-                 system: dict | None = None):
+                 system: dict | None = None, action_bound: float | None = None):
+        """``action_bound`` b (default None: the true, unbounded problem) makes the action
+        space the box [-b, b]^m and clips every action into it before it acts and is
+        costed.  Libraries that need a bounded space (Stable-Baselines3's ``check_env``,
+        sb3-contrib's ARS) then accept the environment.  Clipping changes the problem:
+        a policy whose actions leave the box is no longer linear in effect, so
+        ``policy_cost`` and ``optimal_cost`` (which are the unclipped system's) no longer
+        give its cost, and ``run gym`` then evaluates by episodes instead of stopping at
+        5% of J*.  With b far above the actions a good policy takes the two coincide."""
         from ..config import ConfigError
 
         for name, v in (("dim", dim), ("action_dim", action_dim), ("horizon", horizon)):
@@ -67,8 +75,15 @@ class LQREnv(gym.Env):
         self.horizon, self.dim, self.action_dim = horizon, dim, action_dim
         self._optimal_cost: float | None = None
         self._system = None
+        if action_bound is not None and not (isinstance(action_bound, (int, float))
+                                             and not isinstance(action_bound, bool)
+                                             and 0 < action_bound < np.inf):
+            raise ConfigError("action_bound", action_bound, "a positive finite number, or "
+                                                            "None for the unbounded problem")
+        self.action_bound = None if action_bound is None else float(action_bound)
+        b = np.inf if action_bound is None else self.action_bound
         self.observation_space = spaces.Box(-np.inf, np.inf, (dim,), np.float64)
-        self.action_space = spaces.Box(-np.inf, np.inf, (action_dim,), np.float64)
+        self.action_space = spaces.Box(-b, b, (action_dim,), np.float64)
         self._x: np.ndarray | None = None
         self._t = 0
 
@@ -135,6 +150,8 @@ class LQREnv(gym.Env):
         if self._t >= self.horizon:
             raise RuntimeError(f"the episode ended after {self.horizon} steps: call reset()")
         a = np.asarray(action, np.float64).reshape(self.action_dim)
+        if self.action_bound is not None:
+            a = np.clip(a, -self.action_bound, self.action_bound)
         x = self._x
         cost = float(x @ self.Q @ x + a @ self.R @ a)
         xi = self.noise_std * self.np_random.standard_normal(self.dim)

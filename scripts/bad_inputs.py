@@ -208,7 +208,12 @@ def cases(tmp: Path):
                         ("--set run.nonsense=1", ["--set", "run.nonsense=1"]),
                         ("--set protocol.exact_replay=x", ["--set", "protocol.exact_replay=x"]),
                         ("--dim 5 (not for gym)", ["--dim", "5"]),
-                        ("--horizons 5 (not for gym)", ["--horizons", "5"])]:
+                        ("--horizons 0", ["--horizons", "0"]),
+                        ("--horizons 5,5", ["--horizons", "5,5"]),
+                        ("--horizons with --horizon", ["--horizons", "5", "--horizon", "3"]),
+                        ("--set run.budget_per_step=0", ["--set", "run.budget_per_step=0"]),
+                        ("--env-kwargs action_bound -1",
+                         ["--env-kwargs", '{"dim": 3, "horizon": 5, "action_bound": -1}'])]:
         if extra is None:
             argv = [a for a in GYM if a not in ("--env", "actionspace/LQR-v0")]
         else:
@@ -217,6 +222,17 @@ def cases(tmp: Path):
         add(("run gym", name, argv + ["--out", out], None, "clean"))
     add(("run lqr", "--horizon 5 (gym only)", LQR + ["--horizon", "5", "--out", out], None,
          "clean"))
+    # eval: saved policies
+    bad_npz = tmp / "bad.npz"
+    for name, argv in [("no policy in the folder", ["eval", str(tmp / "empty")]),
+                       ("not a policy file", ["eval", str(bad_npz)]),
+                       ("--episodes 0", ["eval", str(bad_npz), "--episodes", "0"]),
+                       ("--which worst", ["eval", str(bad_npz), "--which", "worst"])]:
+        add(("eval", name, argv, lambda t: bad_npz.write_bytes(b"not a zip"), "clean"))
+    # reproduce: the MNIST data and seeds
+    for name, extra in [("--mnist-dir missing", ["--mnist-dir", str(tmp / "no-mnist")]),
+                        ("--mnist-seeds 0", ["--mnist-seeds", "0"])]:
+        add(("reproduce", name, ["reproduce", "--out", out] + extra, None, "clean"))
     # theory experiments
     th = [("regret", ["--rounds", "1000"]), ("regret", ["--rounds", "abc"]),
           ("regret", ["--rounds", "1500,3000"]), ("regret", ["--dims", "0"]),

@@ -426,7 +426,7 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
             if used + per > cfg.budget:
                 status = "censored" if exact is not None else "finished"
                 break
-            state, n = step(state, jax.random.fold_in(k_alg, e), jax.random.fold_in(k_env, e))
+            state, n = step(state, *_update_keys(k_alg, k_env, e))
             used += int(n)
             e += 1
             leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(state)]
@@ -467,6 +467,20 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
         "check_steps": 0 if oracle is None else oracle.check_steps,
         "wall_s": time.time() - t0,
     }
+
+
+def _update_keys(k_alg, k_env, e: int):
+    """The algorithm and environment keys of update e, in one compiled call."""
+    global _KEYS_JIT
+    if _KEYS_JIT is None:
+        import jax
+
+        _KEYS_JIT = jax.jit(lambda ka, ke, i: (jax.random.fold_in(ka, i),
+                                                 jax.random.fold_in(ke, i)))
+    return _KEYS_JIT(k_alg, k_env, e)
+
+
+_KEYS_JIT = None
 
 
 def _compiled_runner(problem, est, policy, cfg: GymConfig, key_instance):

@@ -19,6 +19,7 @@ ARS filter (x - mean) / std and a constant 1 (a bias), see :class:`LinearPolicy`
 
 from __future__ import annotations
 
+import functools
 from typing import Any, NamedTuple
 
 import jax
@@ -28,6 +29,25 @@ import optax
 from .. import rng
 from ..config import ARSParams, ExActParams, LQRReinforceParams
 from .parameter import RunningStat, top_b_step
+
+
+def host_jit(method):
+    """``method`` compiled, once per estimator, when called with concrete arrays (the
+    host-side gymnasium path: one compiled call instead of dozens of op-by-op ones,
+    which cost more than the environment steps at short horizons); as written when
+    called inside a trace (the compiled loops, whose programs stay the same)."""
+
+    @functools.wraps(method)
+    def wrapper(self, *args):
+        if any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(args)):
+            return method(self, *args)
+        name = f"_jit_{method.__name__}"
+        f = self.__dict__.get(name)
+        if f is None:
+            f = self.__dict__[name] = jax.jit(functools.partial(method, self))
+        return f(*args)
+
+    return wrapper
 
 
 class LinearPolicy(NamedTuple):
@@ -97,26 +117,41 @@ class ARS:
     def act(self, thetas, x, pstate):
         return self.policy.apply_each(thetas, x, pstate)
 
-    def update(self, state: ARSState, oracle, key_alg, key_env, H):
-        hp, K = self.hp, state.K
+    @host_jit
+    def propose(self, K, key_alg):
+        """The N directions delta_k and the gains to roll out: K +/- nu delta_k (two-point)
+        or K and K + nu delta_k (one-point)."""
+        hp = self.hp
         deltas = rng.normal(key_alg, (hp.num_directions,) + K.shape, K.dtype)
         if self.one_point:
             gains = jnp.concatenate([K[None], K + hp.perturbation * deltas])
         else:
             gains = jnp.concatenate([K + hp.perturbation * deltas, K - hp.perturbation * deltas])
-        if self.use_filter:
-            fb = oracle.returns(self.act, gains, self.pstate(state), key_env, H, visited=True)
-        else:
-            fb = oracle.returns(self.act, gains, None, key_env, H)
-        ret = fb.returns
+        return deltas, gains
+
+    @host_jit
+    def step(self, K, ret, deltas):
+        """K + alpha / (b sigma_R) sum_top (r+_k - r-_k) delta_k (Mania et al. Alg. 2 line 7)."""
+        hp = self.hp
         if self.one_point:
             r_plus, r_minus = ret[1:], ret[0]
         else:
             r_plus, r_minus = ret[:hp.num_directions], ret[hp.num_directions:]
-        step = top_b_step(r_plus, r_minus, deltas, hp.num_top_directions, self.top,
-                          one_point=self.one_point)
-        filt = state.filter.push_masked(*fb.visited) if self.use_filter else None
-        return ARSState(K + hp.step_size * step, filt), fb.samples
+        return K + hp.step_size * top_b_step(r_plus, r_minus, deltas, hp.num_top_directions,
+                                             self.top, one_point=self.one_point)
+
+    @host_jit
+    def push(self, filt, states, mask):
+        return filt.push_masked(states, mask)
+
+    def update(self, state: ARSState, oracle, key_alg, key_env, H):
+        deltas, gains = self.propose(state.K, key_alg)
+        if self.use_filter:
+            fb = oracle.returns(self.act, gains, self.pstate(state), key_env, H, visited=True)
+        else:
+            fb = oracle.returns(self.act, gains, None, key_env, H)
+        filt = self.push(state.filter, *fb.visited) if self.use_filter else None
+        return ARSState(self.step(state.K, fb.returns, deltas), filt), fb.samples
 
 
 class ReinforceState(NamedTuple):
@@ -272,11 +307,17 @@ class ExAct:
         Z0 = jnp.zeros((N,) + K.shape, K.dtype)
         fb = oracle.replays(self.base, self.draw, self.perturb, self.observe, Z0, params,
                             nrep, key_env, H, common)
-        rr, r0 = fb.rr, fb.r0
+        return self.combine(K, fb.rr, fb.r0, fb.acc), fb.samples
+
+    @host_jit
+    def combine(self, K, rr, r0, acc):
+        """K + alpha sum_top (r+ - r-) sum_t delta_t phi(x_t)' / (b sigma_R) (the
+        action-space step chained through the policy: eq. action_space_rl)."""
+        N = self.hp.num_directions
         r_plus, r_minus = (rr, r0) if self.one_point else (rr[:N], rr[N:])
-        step = top_b_step(r_plus, r_minus, fb.acc, hp.num_top_directions, True,
+        step = top_b_step(r_plus, r_minus, acc, self.hp.num_top_directions, True,
                           one_point=self.one_point)
-        return K + hp.step_size * step, fb.samples
+        return K + self.hp.step_size * step
 
 
 class ExActCoordinate(ExAct):

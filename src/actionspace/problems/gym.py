@@ -26,6 +26,7 @@ only the environment steps on the host.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -75,8 +76,9 @@ class GymOracle:
 
     @staticmethod
     def seeds(key, n: int) -> np.ndarray:
-        """n episode seeds from the environment key of one update."""
-        return np.asarray(jax.random.randint(key, (n,), 0, 2**31 - 1), np.int64)
+        """n episode seeds from the environment key of one update (one compiled call:
+        the same integers as the op-by-op draw, without its dispatch cost per update)."""
+        return np.asarray(_seeds(key, n), np.int64)
 
     def _episodes(self, seeds: np.ndarray, horizon: int, act: Callable,
                   stop: Callable | None = None):
@@ -224,6 +226,11 @@ class GymOracle:
         acc = fold(observe, params, acc, jnp.asarray(deltas), jnp.asarray(base_x), T)
         return Replays(jnp.asarray(rs[:, 0].sum()), jnp.asarray(rs[:, 1:].sum(0)), acc,
                        int(alive.sum()))
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _seeds(key, n: int):
+    return jax.random.randint(key, (n,), 0, 2**31 - 1)
 
 
 def _fold_steps(observe, params, acc, xs, auxs, rs, alive):

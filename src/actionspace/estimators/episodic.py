@@ -220,28 +220,39 @@ class Reinforce:
 
     def gradient(self, state: ReinforceState, oracle, key_alg, key_env, H):
         """The ascent estimate (g_K, g_log_std) from one fresh batch, and its samples."""
-        n, p = self.hp.trajectories, self.p
+        n = self.hp.trajectories
         K, log_std = state.K, state.log_std
         m, d = K.shape
         z = jnp.zeros
         acc0 = (z((n,)), z((n,)), z((n, m, d)), z((n, m)), z((n, m, d)), z((n, m)))
         acc, samples = oracle.rollouts(self.draw, self.act, self.observe, acc0,
                                        (K, jnp.exp(log_std)), key_alg, key_env, n, H)
+        gK, gs = self.batch_gradient(acc, samples)
+        return gK, gs, samples
+
+    @host_jit
+    def batch_gradient(self, acc, samples):
+        """(g_K, g_log_std) from the accumulated terms of one batch (eq. J(theta))."""
+        p, n = self.p, self.hp.trajectories
         G, _, sK, ss, cK, cs = acc
         to_go = p.reinforce_return == "to_go"
         w = G - jnp.mean(G) if p.reinforce_baseline == "batch_mean" else G
         gK = jnp.einsum("n,nmd->md", w, sK) - (jnp.sum(cK, 0) if to_go else 0.0)
         gs = jnp.einsum("n,nm->m", w, ss) - (jnp.sum(cs, 0) if to_go else 0.0)
         denom = samples if p.reinforce_average == "steps" else n
-        return gK / denom, gs / denom, samples
+        return gK / denom, gs / denom
 
-    def update(self, state: ReinforceState, oracle, key_alg, key_env, H):
-        gK, gs, samples = self.gradient(state, oracle, key_alg, key_env, H)
+    @host_jit
+    def adam_step(self, state: ReinforceState, gK, gs) -> ReinforceState:
         params = (state.K, state.log_std)
         # Adam minimises: negate the ascent direction (PROTOCOL 5A.2)
         upd, opt_state = self.opt.update((-gK, -gs), state.opt_state, params)
         K, log_std = optax.apply_updates(params, upd)
-        return ReinforceState(K, log_std, opt_state), samples
+        return ReinforceState(K, log_std, opt_state)
+
+    def update(self, state: ReinforceState, oracle, key_alg, key_env, H):
+        gK, gs, samples = self.gradient(state, oracle, key_alg, key_env, H)
+        return self.adam_step(state, gK, gs), samples
 
 
 class ExAct:

@@ -293,7 +293,8 @@ def test_mujoco_inverted_pendulum_runs_with_ars_and_exact(tmp_path):
     """A MuJoCo v5 task end to end (skipped without the `mujoco` extra): ARS, and ExAct
     whose replays MuJoCo's seeded resets reproduce; the policies evaluate."""
     pytest.importorskip("mujoco", reason="the `mujoco` extra is not installed")
-    from actionspace.policy import evaluate_policy, load_policy as load
+    from actionspace.policy import evaluate_policy
+    from actionspace.policy import load_policy as load
 
     cfg = gym_config("InvertedPendulum-v5", None, horizon=20,
                      methods=["ars_v1t", "exact", "exact_coord"], seeds=1, budget=1500,

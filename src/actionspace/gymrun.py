@@ -52,6 +52,7 @@ from .config import (
     config_hash,
     validate_run_parts,
 )
+from .policy import linear_action
 from .store import Store, atomic_write_bytes, atomic_write_text, check_out_dir
 
 # purposes of the keys derived from a seed: as in ``run lqr`` (Q27), plus evaluation
@@ -514,21 +515,13 @@ def _episode_returns(env, K, pstate, policy, seeds, horizon) -> list[float]:
         x, _ = env.reset(seed=int(s))
         total = 0.0
         for _ in range(horizon):
-            a = _act_np(K, np.asarray(x, np.float64), pstate, policy.bias)
+            a = linear_action(K, np.asarray(x, np.float64), pstate, policy.bias)
             x, r, term, trunc, _ = env.step(a.astype(env.action_space.dtype))
             total += float(r)
             if term or trunc:
                 break
         out.append(total)
     return out
-
-
-def _act_np(K, x, pstate, bias: bool):
-    if pstate is not None:
-        x = (x - pstate[0]) / pstate[1]
-    if bias:
-        x = np.append(x, 1.0)
-    return K @ x
 
 
 def policy_path(out: str | Path, rec: dict) -> Path:
@@ -565,7 +558,7 @@ def load_policy(path: str | Path) -> Callable[[np.ndarray], np.ndarray]:
     pol = rec["policy"]
     K = np.asarray(pol["gain"], np.float64)
     ps = None if pol["filter"] is None else tuple(np.asarray(v) for v in pol["filter"])
-    return lambda obs: _act_np(K, np.asarray(obs, np.float64), ps, pol["bias"])
+    return lambda obs: linear_action(K, np.asarray(obs, np.float64), ps, pol["bias"])
 
 
 # ---------------------------------------------------------------------------------------

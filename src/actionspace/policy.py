@@ -68,14 +68,21 @@ class Policy:
 
     def act(self, obs) -> np.ndarray:
         """The action for one observation (float64), as the run evaluated it."""
-        x = np.asarray(obs, np.float64)
-        if self.obs_mean is not None:
-            x = (x - self.obs_mean) / self.obs_std
-        if self.bias:
-            x = np.append(x, 1.0)
-        return self.gain @ x
+        ps = None if self.obs_mean is None else (self.obs_mean, self.obs_std)
+        return linear_action(self.gain, obs, ps, self.bias)
 
     __call__ = act
+
+
+def linear_action(K, obs, pstate, bias: bool) -> np.ndarray:
+    """a = K [(x - mean) / std, 1] in NumPy (``pstate`` (mean, std) or None; the 1 only
+    with ``bias``): the trained policy, as evaluated and as saved."""
+    x = np.asarray(obs, np.float64)
+    if pstate is not None:
+        x = (x - pstate[0]) / pstate[1]
+    if bias:
+        x = np.append(x, 1.0)
+    return K @ x
 
 
 def _versions() -> dict[str, str]:

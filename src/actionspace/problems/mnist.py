@@ -114,7 +114,8 @@ class MNIST(Problem):
     unsupported = ("newton", "natural_reinforce")
     obs_skip = 0  # ARS normalises every pixel
     # test images per evaluation step: small enough that a step's activations stay in
-    # cache (10,000 test images: 0.34 s at 100 or 200 a step, 0.46 s at 500)
+    # cache (10,000 test images: 0.34 s at 100 or 200 a step, 0.46 s at 500, timed once
+    # with an ad-hoc script of MNIST.evaluate, not a project command)
     eval_chunk = 100
     # seeds one after another (BENCHMARKS.md: a LeNet update vmapped over even one seed
     # takes 1.6-2x as long as the plain update on XLA:CPU)

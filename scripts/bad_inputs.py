@@ -212,6 +212,9 @@ def cases(tmp: Path):
                         ("--horizons 5,5", ["--horizons", "5,5"]),
                         ("--horizons with --horizon", ["--horizons", "5", "--horizon", "3"]),
                         ("--set run.budget_per_step=0", ["--set", "run.budget_per_step=0"]),
+                        ("--set run.checkpoint_every=-1",
+                         ["--set", "run.checkpoint_every=-1"]),
+                        ("--set run.checkpoint_every=x", ["--set", "run.checkpoint_every=x"]),
                         ("--env-kwargs action_bound -1",
                          ["--env-kwargs", '{"dim": 3, "horizon": 5, "action_bound": -1}'])]:
         if extra is None:

@@ -4,6 +4,7 @@ compiled system, the environments load without JAX and run in a spawned vector e
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -448,3 +449,56 @@ def test_an_exploding_return_is_recorded_as_diverged(tmp_path):
     with pytest.raises(ConfigError, match="run.explode"):
         gym_config(env, horizon=5, methods=["ars_v1t"], seeds=[0], budget=400,
                    sets=["run.explode=0"])
+
+
+@pytest.mark.parametrize("method", ["ars_v2t", "reinforce", "exact"])
+def test_an_interrupted_run_continues_from_its_checkpoint_to_the_same_numbers(
+        tmp_path, monkeypatch, method):
+    """Ctrl-C in the middle of a run leaves a checkpoint (estimator state, curve, best
+    policy, counters); the rerun continues from it to the uninterrupted run's record."""
+    import actionspace.gymrun as gymrun
+
+    cfg = gym_config(f"{ROOT / 'examples' / 'point_mass.py'}:PointMass", {"horizon": 6},
+                     methods=[method], seeds=[4], budget=1200,
+                     sets=["run.eval_every=100", "run.eval_episodes=2",
+                           "run.checkpoint_every=0"])
+    clean = run_one(cfg, method, 4, store_root=tmp_path)  # checkpoint_every = 0: none
+    assert not (tmp_path / "partial").exists()
+    cfg = dataclasses.replace(cfg, checkpoint_every=1e-9)  # one after every update
+    keys, half = gymrun._update_keys, clean["updates"] // 2
+    assert half >= 2
+
+    def stop_halfway(ka, ke, e):
+        if e == half:
+            raise KeyboardInterrupt
+        return keys(ka, ke, e)
+
+    monkeypatch.setattr(gymrun, "_update_keys", stop_halfway)
+    with pytest.raises(KeyboardInterrupt):
+        run_one(cfg, method, 4, store_root=tmp_path)
+    assert len(list((tmp_path / "partial").glob("*.npz"))) == 1
+    monkeypatch.setattr(gymrun, "_update_keys", keys)
+    resumed = run_one(cfg, method, 4, store_root=tmp_path)
+    assert resumed["resumes"] == 1 and clean["resumes"] == 0
+    for k in set(clean) - {"wall_s", "resumes"}:
+        assert resumed[k] == clean[k], k
+
+
+def test_run_gym_drops_the_checkpoint_it_wrote_and_sets_aside_a_damaged_one(tmp_path,
+                                                                          capsys):
+    from actionspace.gymrun import checkpoint_id
+
+    cfg = gym_config(f"{ROOT / 'examples' / 'point_mass.py'}:PointMass", {"horizon": 6},
+                     methods=["ars_v1t"], seeds=[2], budget=300,
+                     sets=["run.eval_every=100", "run.eval_episodes=2",
+                           "run.checkpoint_every=1e-9"])
+    part = tmp_path / "partial" / f"{checkpoint_id(cfg, 'ars_v1t', 2)}.npz"
+    part.parent.mkdir()
+    part.write_bytes(b"not a checkpoint")
+    run_gym(cfg, tmp_path)
+    assert "damaged checkpoint" in capsys.readouterr().err
+    assert not part.exists() and (tmp_path / "damaged").exists()
+    assert list((tmp_path / "runs").rglob("*.json"))
+    with pytest.raises(ConfigError, match="run.checkpoint_every"):
+        gym_config("Pendulum-v1", horizon=5, methods=["ars_v1t"],
+                   sets=["run.checkpoint_every=-1"])

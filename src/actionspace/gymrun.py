@@ -25,6 +25,12 @@ recorded) or at the budget ("censored").  ``run.reward_shift`` is subtracted fro
 training step's reward (Mania et al.'s shift; evaluations are not shifted).  A non-finite
 policy or return is "diverged".
 
+A run in progress is checkpointed every ``run.checkpoint_every`` seconds (default 60; 0:
+never) and when it is stopped by an error or Ctrl-C, in ``partial/``: the estimator's
+state, the curve so far, the best policy and the sample count.  Rerunning the command
+continues it exactly where it stopped (every update's keys and episode seeds depend only
+on the seed and the update's index); the checkpoint goes once the run is written.
+
 Outputs in ``--out``: ``runs/gym-ENV-HH/PROTOCOL/METHOD/seedS-HASH.json`` (curve, status,
 the trained policy: gain, filter and bias, loadable with :func:`load_policy`),
 ``curves.csv``, ``runs.csv``, ``summary.csv`` and ``gym.png``.
@@ -63,7 +69,7 @@ from .store import Store, atomic_write_bytes, atomic_write_text, check_out_dir
 # purposes of the keys derived from a seed: as in ``run lqr`` (Q27), plus evaluation
 KEY_INSTANCE, KEY_ENV, KEY_ALG, KEY_EVAL = 0, 1, 2, 3
 RUN_KEYS = ("bias", "eval_every", "eval_episodes", "threshold", "budget_per_step",
-            "target_return", "reward_shift", "eval_updates", "explode")
+            "target_return", "reward_shift", "eval_updates", "explode", "checkpoint_every")
 EXPERIMENT = "gym"  # its name in the registry (experiments.py) and in stored runs
 EXPLODE = 1000.0  # run.explode's default (runs stored before it was a setting are judged by it)
 
@@ -202,6 +208,9 @@ class GymConfig:
     eval_updates: int | None = None
     # a return below R0 - explode max(1, |R0|) (R0: the initial policy's) is "diverged"
     explode: float = EXPLODE
+    # seconds between checkpoints of a run in progress (0: none); changes no number, so
+    # it is not part of the config hash
+    checkpoint_every: float = 60.0
 
     def validate(self) -> None:
         from .methods import build_episodic
@@ -219,6 +228,11 @@ class GymConfig:
         if self.eval_updates is not None:
             _positive("run.eval_updates", self.eval_updates, integer=True)
         _positive("run.explode", self.explode)
+        if isinstance(self.checkpoint_every, bool) or not isinstance(
+                self.checkpoint_every, int | float) or not self.checkpoint_every >= 0 \
+                or not math.isfinite(self.checkpoint_every):
+            raise ConfigError("run.checkpoint_every", self.checkpoint_every,
+                              "seconds between checkpoints: a number >= 0 (0: none)")
         for k in ("target_return", "reward_shift"):
             v = getattr(self, k)
             if v is not None and (isinstance(v, bool) or not isinstance(v, int | float)
@@ -281,7 +295,7 @@ def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | No
     run = {**{k: exp[k] for k in RUN_KEYS if k in exp}, **sets_run}
     types = {"bias": "bool", "eval_every": "int", "eval_episodes": "int", "threshold": "float",
              "budget_per_step": "int", "target_return": "float", "reward_shift": "float",
-             "eval_updates": "int", "explode": "float"}
+             "eval_updates": "int", "explode": "float", "checkpoint_every": "float"}
     run = {k: (v if types[k] == "bool" else coerce(f"run.{k}", types[k], v))
            for k, v in run.items()}
     # the follow-up's budget: so many environment steps per step of the horizon
@@ -383,8 +397,12 @@ def _exact_cost(env, cfg: GymConfig):
     return u.policy_cost, float(u.optimal_cost)
 
 
-def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> dict[str, Any]:
-    """One (method, seed) run: the run record (not yet written)."""
+def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None,
+            store_root: str | Path | None = None) -> dict[str, Any]:
+    """One (method, seed) run: the run record (not yet written).  With ``store_root``
+    (a results folder) the run is checkpointed there while in progress (``partial/``,
+    every ``cfg.checkpoint_every`` seconds and when an error or Ctrl-C stops it) and
+    continues from its checkpoint if one is there."""
     import jax
     import jax.numpy as jnp
 
@@ -447,17 +465,36 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
                         ps=None if ps_ is None else tuple(np.asarray(x) for x in ps_))
 
     used, e, status, reached_at, reached_episodes = 0, 0, "finished", None, None
-    blown_value = None
+    blown_value, elapsed, resumes, next_eval = None, 0.0, 0, 0
+    ckpt = None
+    if store_root is not None and cfg.checkpoint_every > 0:
+        ckpt = RunCheckpoint(Store(store_root), cfg, method, seed)
+        part = ckpt.load(state)
+        if part is not None:
+            state, meta, samples, values, best_arrays = part
+            used, e, next_eval = meta["used"], meta["e"], meta["next_eval"]
+            elapsed, resumes = meta["elapsed"], meta["resumes"] + 1
+            best.update(value=meta["best_value"], samples=meta["best_samples"],
+                        K=best_arrays[0], ps=best_arrays[1])
+            if oracle is not None:
+                oracle.check_steps, oracle._checked = meta["check_steps"], meta["checked"]
 
     def blown(v: float) -> bool:
         """Non-finite, or (a return) exploded below the initial policy's."""
         return not math.isfinite(v) or (exact is None and bool(values) and values[0] is not None
                                         and exploded(v, values[0], cfg.explode))
     episodes = est.samples_per_update(1)  # training episodes per update
-    next_eval = 0
-    t0 = time.time()
+    t0 = time.time() - elapsed
+    last_save = time.monotonic()
+    snap = None
     try:
         while True:
+            if ckpt is not None:  # the loop's state between updates: consistent
+                snap = ckpt.snapshot(state, used, e, next_eval, samples, values, best,
+                                     oracle, time.time() - t0, resumes)
+                if time.monotonic() - last_save >= cfg.checkpoint_every:
+                    ckpt.save(snap)
+                    last_save = time.monotonic()
             due = e % cfg.eval_updates == 0 if cfg.eval_updates else used >= next_eval
             if exact is not None or due:
                 v = evaluate(state)
@@ -497,6 +534,10 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
             keep_best(v)
             if bad:
                 status, blown_value = "diverged", v
+    except BaseException:  # an error or Ctrl-C: keep the last state between updates
+        if snap is not None:
+            ckpt.save(snap)
+        raise
     finally:  # an error or Ctrl-C also ends the vector env's worker processes
         if own_oracle and oracle is not None:
             oracle.close()
@@ -523,8 +564,84 @@ def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None) -> di
             "gain": best["K"].tolist(), "value": best["value"], "samples": best["samples"],
             "filter": None if best["ps"] is None else [v.tolist() for v in best["ps"]]},
         "check_steps": 0 if oracle is None else oracle.check_steps,
-        "wall_s": time.time() - t0,
+        "wall_s": time.time() - t0, "resumes": resumes,
     }
+
+
+class RunCheckpoint:
+    """The checkpoint of one (method, seed) gym run in progress, ``partial/ID.npz``: the
+    estimator state's leaves, the curve so far, the best policy and the loop's counters
+    (JSON).  It is used only if its config hash, method, seed and leaf shapes are the
+    run's; else it is set aside (``Store.load_partial``)."""
+
+    def __init__(self, store: Store, cfg: GymConfig, method: str, seed: int):
+        self.store, self.method, self.seed = store, method, int(seed)
+        self.chash = config_hash(cfg.method_config(method))
+        self.id = checkpoint_id(cfg, method, seed)
+
+    def snapshot(self, state, used, e, next_eval, samples, values, best, oracle, elapsed,
+                 resumes) -> tuple:
+        """What :meth:`save` writes, taken between updates: the lists are only appended
+        to, so their lengths now mark this point."""
+        return (state, {"config_hash": self.chash, "method": self.method, "seed": self.seed,
+                        "used": int(used), "e": int(e), "next_eval": int(next_eval),
+                        "best_value": best["value"], "best_samples": int(best["samples"]),
+                        "check_steps": 0 if oracle is None else int(oracle.check_steps),
+                        "checked": bool(getattr(oracle, "_checked", False)),
+                        "elapsed": float(elapsed), "resumes": int(resumes)},
+                (samples, len(samples)), (values, len(values)), best["K"], best["ps"])
+
+    def save(self, snap) -> None:
+        import jax
+
+        state, meta, (samples, ns), (values, nv), K, ps = snap
+        samples, values = samples[:ns], values[:nv]
+        leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(state)]
+        extra = [] if K is None else [np.asarray(K)] + ([] if ps is None else list(ps))
+        meta = {**meta, "n_state": len(leaves), "best": len(extra)}
+        self.store.save_partial(self.id, int(meta["e"]),
+                                [np.asarray(json.dumps(meta))] + leaves + extra,
+                                [(np.asarray(values, np.float64),
+                                  np.asarray(samples, np.int64))])
+
+    def load(self, template):
+        """(state, counters, samples, values, (best K, best filter)) or None."""
+        import jax
+        import jax.numpy as jnp
+
+        want = [np.shape(x) for x in jax.tree_util.tree_leaves(template)]
+
+        def check(next_chunk, leaves, outputs):
+            try:
+                meta = json.loads(str(leaves[0]))
+            except (ValueError, IndexError):
+                return "no counters"
+            for k, v in (("config_hash", self.chash), ("method", self.method),
+                         ("seed", self.seed)):
+                if meta.get(k) != v:
+                    return f"{k} {meta.get(k)!r}, the run's is {v!r}"
+            got = [np.shape(x) for x in leaves[1:1 + meta["n_state"]]]
+            if got != want or len(outputs) != 1:
+                return "its state does not have the estimator's shapes"
+            return None
+
+        part = self.store.load_partial(self.id, check)
+        if part is None:
+            return None
+        _, leaves, [(values, samples)] = part
+        meta = json.loads(str(leaves[0]))
+        n = meta["n_state"]
+        treedef = jax.tree_util.tree_structure(template)
+        state = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(x) for x in leaves[1:1 + n]])
+        extra = leaves[1 + n:]
+        best = (extra[0] if extra else None, tuple(extra[1:]) if len(extra) > 1 else None)
+        return (state, meta, [int(x) for x in samples], [float(v) for v in values], best)
+
+
+def checkpoint_id(cfg: GymConfig, method: str, seed: int) -> str:
+    """The name of a gym run's checkpoint under ``partial/``."""
+    return (f"{cfg.experiment_id}-{cfg.protocol_name}-{method}-seed{int(seed)}-"
+            f"{config_hash(cfg.method_config(method))}")
 
 
 def _update_keys(k_alg, k_env, e: int):
@@ -623,8 +740,9 @@ def load_policy(path: str | Path) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def _gym_job(payload: dict) -> dict:
-    """Worker: one (method, seed) run."""
-    return run_one(payload["cfg"], payload["method"], payload["seed"])
+    """Worker: one (method, seed) run, checkpointed under ``out``."""
+    return run_one(payload["cfg"], payload["method"], payload["seed"],
+                   store_root=payload.get("out"))
 
 
 def run_gym(cfg: GymConfig, out: str | Path, log: Callable[[str], None] | None = None,
@@ -657,13 +775,18 @@ def run_gym(cfg: GymConfig, out: str | Path, log: Callable[[str], None] | None =
                     if not policy_path(out, rec).exists():  # a run from before policy files
                         write_policy(out, cfg, rec)
                     continue
+                if cfg.checkpoint_every and store.partial_path(
+                        checkpoint_id(cfg, method, seed)).exists():
+                    say(f"{method} seed {seed}: continues from its checkpoint")
                 jobs.append(Job(f"gym-{method}-{seed}-{chash}", "actionspace.gymrun:_gym_job",
-                                {"cfg": cfg, "method": method, "seed": seed},
+                                {"cfg": cfg, "method": method, "seed": seed,
+                                 "out": str(out)},
                                 samples=cfg.budget))
 
         def write(job, rec):
             store.write_run(rec)
             write_policy(out, cfg, rec)
+            store.drop_partial(checkpoint_id(cfg, rec["method"], rec["seed"]))
             last = next((v for v in reversed(rec["values"]) if v is not None), math.nan)
             say(f"{rec['method']} seed {rec['seed']}: {rec['status']}, "
                 f"{rec['samples_used']:,} samples, {rec['metric']} {last:.4g}, "

@@ -234,7 +234,9 @@ def cases(tmp: Path):
         add(("eval", name, argv, lambda t: bad_npz.write_bytes(b"not a zip"), "clean"))
     # reproduce: the MNIST data and seeds
     for name, extra in [("--mnist-dir missing", ["--mnist-dir", str(tmp / "no-mnist")]),
-                        ("--mnist-seeds 0", ["--mnist-seeds", "0"])]:
+                        ("--mnist-seeds 0", ["--mnist-seeds", "0"]),
+                        ("--only nothing", ["--only", "nothing"]),
+                        ("--only ,", ["--only", ","])]:
         add(("reproduce", name, ["reproduce", "--out", out] + extra, None, "clean"))
     # theory experiments
     th = [("regret", ["--rounds", "1000"]), ("regret", ["--rounds", "abc"]),

@@ -78,6 +78,16 @@ def test_reproduce_builds_the_report(tmp_path):
     pd.testing.assert_frame_equal(again, claims[keep].reset_index(drop=True))
     assert sorted(p.stat().st_mtime_ns for p in (tmp_path / "linreg").rglob("seed*.json")) \
         == runs
+    # one part alone (--only mnist): its runs reused, its claims and published points only
+    mnist_claims = claims[claims.experiment == "mnist"].reset_index(drop=True)
+    path = reproduce(tmp_path, protocol="faithful", mnist=(2, 5000), mnist_points=5,
+                     effects={}, command="test", only=("mnist",))
+    text = path.read_text()
+    assert re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text) == ["mnist-faithful.png"]
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "claims.csv"), mnist_claims)
+    assert set(pd.read_csv(tmp_path / "published_check.csv").experiment) == {"mnist"}
+    assert set(pd.read_csv(tmp_path / "summary.csv").experiment) == {"mnist"}
+    assert json.loads((tmp_path / "provenance.json").read_text())["only"] == ["mnist"]
 
 
 def test_lqr_checks_on_hand_made_tables():

@@ -244,6 +244,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "5,000-image subset; the report says which data it used")
     rp.add_argument("--mnist-seeds", type=int, default=None, metavar="N",
                     help="MNIST seeds (default: 2 for --quick and --paper; the paper ran 10)")
+    rp.add_argument("--only", default=None, metavar="PART[,PART]",
+                    help="run only these parts, with their claims, published numbers and "
+                         "protocol effects: linreg, mnist, lqr, theory (e.g. `--paper "
+                         "--only mnist --mnist-dir DIR --mnist-seeds 10`: the MNIST figure "
+                         "at the paper's scale)")
     _executor_flags(rp, default="inline")
     rp.add_argument("--quiet", action="store_true", help="no progress display or log lines")
 
@@ -685,7 +690,7 @@ def cmd_reproduce(args) -> int:
         path = reproduce(args.out, quick=not args.paper, protocol=args.protocol, progress=prog,
                          log=log, executor=args.executor, workers=args.workers,
                          ray_address=args.ray_address, command=command, tune_first=args.tune,
-                         mnist=mnist, mnist_data=args.mnist_dir)
+                         mnist=mnist, mnist_data=args.mnist_dir, only=args.only)
     print(path)
     print(path.with_suffix(".html"))
     return 0

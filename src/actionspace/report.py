@@ -24,7 +24,7 @@ from .experiments import EXPERIMENTS
 from .plots import LABELS, band_stats, plot_curves
 from .stats import diff_ci
 from .stats import summary as stat_summary
-from .store import Store, atomic_write_text, check_out_dir
+from .store import CURVE_COLUMNS, Store, atomic_write_text, check_out_dir
 
 # (seeds, budget) per d.  Quick: minutes on 2 cores.  Paper: PROTOCOL 0.1 budgets.
 QUICK = {10: (3, 100_000), 100: (3, 100_000), 1000: (3, 100_000)}
@@ -160,7 +160,8 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
               command: str | None = None, tune_first: bool = False,
               faithful_only: dict | None = None,
               lqr_methods: tuple[str, ...] | None = None,
-              mnist_data: str | Path | None = None) -> Path:
+              mnist_data: str | Path | None = None,
+              only: tuple[str, ...] | None = None) -> Path:
     """Run every experiment; write figures, tables, ``report.md`` and ``report.html``.
 
     ``sizes`` maps linreg d -> (seeds, budget); ``mnist`` is (seeds, budget), or (0, 0)
@@ -173,6 +174,9 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
     the protocol-effect table (default: those run, MNIST in --paper only; ``{}`` none).
     ``mnist_data`` is a folder of the four MNIST IDX files (``actionspace data mnist``);
     None uses the built-in 5,000-image subset.  The report says which data it used.
+    ``only`` (some of PARTS) runs those experiments alone, their claims, published
+    numbers and protocol effects with them (``("mnist",)``: the MNIST figure on full data
+    without the rest's hour).
     ``faithful_only`` ({"linreg_dims": (d, ...), "mnist": bool, "lqr": bool}) names the
     parts run
     under ``faithful`` alone (default: QUICK_FAITHFUL_ONLY when quick, none otherwise).
@@ -183,6 +187,12 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
 
     check_executor(executor, workers, ray_address)
     _check_protocol_choice(protocol)
+    if only is not None:  # what is left out runs nothing
+        only = check_only(only)
+        sizes = sizes if "linreg" in only else {}
+        mnist = mnist if "mnist" in only else (0, 0)
+        lqr = lqr if "lqr" in only else (0, ())
+        theory = theory if "theory" in only else {}
     if mnist_data is not None:  # the IDX files are read and checked before any work
         from .data import load
 
@@ -191,7 +201,7 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
     out = check_out_dir(out)
     t0 = time.time()
     started = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
-    sizes = sizes or (QUICK if quick else PAPER)
+    sizes = (QUICK if quick else PAPER) if sizes is None else sizes
     mnist = mnist or (QUICK_MNIST if quick else PAPER_MNIST)
     if mnist_points is None and quick:
         mnist_points = QUICK_MNIST_POINTS
@@ -219,7 +229,9 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
                                          else f"({_data_name(mnist_data)}) ")
                 + f"{c.protocol_name}: {len(c.seeds)} seeds, budget {c.budget:,}")
     _sweep_bandits(lin_cfgs, store_dir, mn_cfgs, mnist_dir, progress, log, ex)
-    df = Store(store_dir).curves()
+    # the runs of this report's configs: a part left out (``only``) reads none
+    df = Store(store_dir).curves() if lin_cfgs else pd.DataFrame(columns=CURVE_COLUMNS
+                                                                 + ["dim"])
     figures = []
     for (dim, proto), g in df.groupby(["dim", "protocol"]):
         cfg = linreg_config(int(dim), None, 1, None, proto, preset=presets["linreg"])
@@ -286,11 +298,14 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
     atomic_write_text(out / "claims.csv", claims_df.to_csv(index=False))
     wall = time.time() - t0
     if command is None:  # called from Python: the equivalent command line, to copy
-        command = reproduce_command(quick, protocol, out, tune_first, executor, mnist_data)
+        command = reproduce_command(quick, protocol, out, tune_first, executor, mnist_data,
+                                    only)
     prov = provenance(command, wall, started, executor, quick, protocols, sizes, mnist, lqr,
                       theory, presets["tuning"])
     if mn_cfgs:
         prov["mnist_data"] = _data_name(mnist_data)
+    if only is not None:
+        prov["only"] = list(only)
     prov["runs_wall_s"] = runs_wall(out)
     atomic_write_text(out / "provenance.json", json.dumps(prov, indent=1, default=str))
     pub_rows, published = [], load_preset("published")
@@ -307,8 +322,11 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
     atomic_write_text(out / "published_check.csv", pd.DataFrame(pub_rows).to_csv(index=False))
     report = _head_md(prov, claims_df, eff_df, unused)
     report += _published_md(pub_rows)
-    report += _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir)
+    if lin_cfgs:
+        report += _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir)
     report += _mnist_md(mnist_df, mnist_figs, protocols, mnist_data)
+    if not lin_cfgs and not summary.empty:  # else the linear-regression section has it
+        report += "\n".join(["", "## Final metrics", "", markdown_table(summary), ""]) + "\n"
     if lqr_parts is not None:
         report += _lqr_md(*lqr_parts)
     report += theory_md
@@ -318,6 +336,23 @@ def reproduce(out: str | Path = "results", quick: bool = True, protocol: str = "
 
     atomic_write_text(out / "report.html", to_html(report, out))
     return path
+
+
+PARTS = ("linreg", "mnist", "lqr", "theory")  # what ``reproduce(only=...)`` can pick
+
+
+def check_only(only) -> tuple[str, ...]:
+    """``only`` as a tuple of PARTS (a comma string or a sequence), checked."""
+    from .config import ConfigError
+
+    names = [p.strip() for p in only.split(",")] if isinstance(only, str) else list(only)
+    names = [p for p in names if p]
+    bad = [p for p in names if p not in PARTS]
+    if bad or not names:
+        raise ConfigError("--only", ",".join(map(str, only if not isinstance(only, str)
+                                                  else [only])),
+                          "name one or more of " + ", ".join(PARTS))
+    return tuple(p for p in PARTS if p in names)
 
 
 def _sweep_bandits(lin_cfgs, lin_dir, mn_cfgs, mn_dir, progress, log, ex) -> None:
@@ -383,10 +418,11 @@ def runs_wall(out: Path) -> float:
 
 
 def reproduce_command(quick: bool, protocol: str, out, tune_first: bool = False,
-                      executor: str = "inline", mnist_data=None) -> str:
+                      executor: str = "inline", mnist_data=None, only=None) -> str:
     """The ``actionspace reproduce`` command line that reruns a report, ready to copy."""
     return " ".join(["actionspace", "reproduce", "--quick" if quick else "--paper",
                      "--protocol", protocol, "--out", shlex.quote(str(out))]
+                    + (["--only", ",".join(only)] if only else [])
                     + (["--tune"] if tune_first else [])
                     + (["--executor", executor] if executor != "inline" else [])
                     + (["--mnist-dir", shlex.quote(str(mnist_data))] if mnist_data else []))

@@ -502,3 +502,15 @@ def test_run_gym_drops_the_checkpoint_it_wrote_and_sets_aside_a_damaged_one(tmp_
     with pytest.raises(ConfigError, match="run.checkpoint_every"):
         gym_config("Pendulum-v1", horizon=5, methods=["ars_v1t"],
                    sets=["run.checkpoint_every=-1"])
+
+
+def test_the_known_mujoco_deprecation_is_dropped_and_other_warnings_pass(capsys):
+    mujoco = pytest.importorskip("mujoco")
+    from actionspace.gymrun import KNOWN_MUJOCO_WARNINGS, quiet_mujoco_deprecations
+
+    quiet_mujoco_deprecations("InvertedPendulum-v5")
+    quiet_mujoco_deprecations("Swimmer-v5")  # once per process: not wrapped twice
+    handler = mujoco.get_mju_user_warning()
+    handler(KNOWN_MUJOCO_WARNINGS[0] + " and will be removed")
+    handler("something else went wrong")
+    assert capsys.readouterr().err == "WARNING: something else went wrong\n"

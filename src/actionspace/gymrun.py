@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import importlib.util
 import json
 import math
 import re
@@ -91,7 +92,41 @@ class EnvFactory:
         if cls is not None:
             obj = cls(**self.kwargs)
             return JaxEpisodicEnv(obj) if not isinstance(obj, gym.Env) else obj
+        quiet_mujoco_deprecations(self.spec)
         return gym.make(self.spec, **self.kwargs)
+
+
+# MuJoCo warnings about gymnasium's own model files that change nothing here: mujoco >= 3.3
+# prints the first at every compile of HalfCheetah, Hopper, Walker2d, ... (their XML sets
+# ``settotalmass``), once per environment made, thousands of lines in a sweep's log
+KNOWN_MUJOCO_WARNINGS = ("compiler attribute 'settotalmass' is deprecated",)
+
+
+def quiet_mujoco_deprecations(spec: str) -> None:
+    """Before making a gymnasium MuJoCo environment: drop MuJoCo's warnings of
+    KNOWN_MUJOCO_WARNINGS; every other warning is passed on (to the handler that was
+    installed, else printed as MuJoCo prints it).  Installed once per process."""
+    import sys
+
+    if spec.startswith("actionspace/") or ":" in spec or "mujoco" not in sys.modules and \
+            importlib.util.find_spec("mujoco") is None:
+        return
+    import mujoco
+
+    prev = mujoco.get_mju_user_warning()
+    if getattr(prev, "_actionspace", False):
+        return
+
+    def handler(msg: str) -> None:
+        if any(k in msg for k in KNOWN_MUJOCO_WARNINGS):
+            return
+        if prev is not None:
+            prev(msg)
+        else:
+            print(f"WARNING: {msg}", file=sys.stderr, flush=True)
+
+    handler._actionspace = True
+    mujoco.set_mju_user_warning(handler)
 
 
 class JaxEpisodicEnv:

@@ -616,21 +616,27 @@ class RunCheckpoint:
 
     def snapshot(self, state, used, e, next_eval, samples, values, best, oracle, elapsed,
                  resumes) -> tuple:
-        """What :meth:`save` writes, taken between updates: the lists are only appended
-        to, so their lengths now mark this point."""
-        return (state, {"config_hash": self.chash, "method": self.method, "seed": self.seed,
-                        "used": int(used), "e": int(e), "next_eval": int(next_eval),
-                        "best_value": best["value"], "best_samples": int(best["samples"]),
-                        "check_steps": 0 if oracle is None else int(oracle.check_steps),
-                        "checked": bool(getattr(oracle, "_checked", False)),
-                        "elapsed": float(elapsed), "resumes": int(resumes)},
-                (samples, len(samples)), (values, len(values)), best["K"], best["ps"])
+        """What :meth:`save` writes, taken between updates (a tuple of references: it is
+        taken at every update).  The lists are only appended to, so their lengths now mark
+        this point; ``best``'s entries are replaced, never changed in place."""
+        return (state, used, e, next_eval, samples, len(samples), values, len(values),
+                best["value"], best["samples"], best["K"], best["ps"],
+                None if oracle is None else (oracle.check_steps,
+                                             getattr(oracle, "_checked", False)),
+                elapsed, resumes)
 
     def save(self, snap) -> None:
         import jax
 
-        state, meta, (samples, ns), (values, nv), K, ps = snap
+        (state, used, e, next_eval, samples, ns, values, nv, best_value, best_samples, K, ps,
+         check, elapsed, resumes) = snap
         samples, values = samples[:ns], values[:nv]
+        meta = {"config_hash": self.chash, "method": self.method, "seed": self.seed,
+                "used": int(used), "e": int(e), "next_eval": int(next_eval),
+                "best_value": float(best_value), "best_samples": int(best_samples),
+                "check_steps": 0 if check is None else int(check[0]),
+                "checked": False if check is None else bool(check[1]),
+                "elapsed": float(elapsed), "resumes": int(resumes)}
         leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(state)]
         extra = [] if K is None else [np.asarray(K)] + ([] if ps is None else list(ps))
         meta = {**meta, "n_state": len(leaves), "best": len(extra)}

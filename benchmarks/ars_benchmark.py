@@ -216,19 +216,24 @@ def main(argv=None) -> int:
               f"{row['wall_s']:.0f} s", flush=True)
         pd.DataFrame(rows, columns=COLUMNS).to_csv(out, index=False)  # after every run
 
+    # with --append, a (env, client, method, seed) already in --out is not run again, so
+    # raising --seeds adds only the new seeds
+    have = {(r["env"], r["client"], r["method"], int(r["seed"])) for r in rows}
+    ours_client = "actionspace" + (" (sb3's sigma_R)" if args.sigma == "sb3" else "")
     for env in envs:
         s = SETTINGS[env]
         for seed in range(args.seeds):
-            if not args.skip_ours:
+            if not args.skip_ours and (env, ours_client, s["method"], seed) not in have:
                 add(ours(env, s["method"], seed, args.max_episodes * H, args), env)
-            if args.sb3:
+            if args.sb3 and (env, "sb3-contrib", s["method"], seed) not in have:
                 add(sb3(env, seed, args), env)
         if args.others:
             done = [r for r in rows if r["env"] == env and r["method"].startswith("ars")]
             budget = int(max(r["steps"] for r in done))
             for method in ("reinforce", "exact_coord"):
                 for seed in range(args.seeds):
-                    add(ours(env, method, seed, budget, args), env)
+                    if (env, "actionspace", method, seed) not in have:
+                        add(ours(env, method, seed, budget, args), env)
     df = pd.DataFrame(rows, columns=COLUMNS)
     print(table(df).to_string(index=False))
     return 0

@@ -245,22 +245,25 @@ class GymOracle:
         seeds = self.seeds(key, nrep + 1)
         if common:
             seeds = np.full(nrep + 1, seeds[0])
-        fb, fp = self._compiled(base), self._compiled(perturb)
+        fp = self._compiled(perturb)
+        both = self._compiled(_base_and_replays, 0, 1)  # one compiled call a step
         H = int(horizon)
         deltas = self._draws(draw, (params,), (), H)  # (H, N, m)
         base_x = np.zeros((H, 1, self.obs_dim))
         base_a = np.zeros((H, 1, self.action_dim))
 
         def act(t, full, chunk):
+            out = np.zeros((nrep + 1, self.action_dim))
             if chunk[0] == 0:  # the base runs in the first chunk, in step with its replays
                 x = full[:1]
-                a = np.asarray(fb(params, x))
+                a, rep = both(base, perturb, params, deltas[t], x, full[1:])
+                a = np.asarray(a)
                 base_x[t], base_a[t] = x, a
             else:
                 x, a = base_x[t], base_a[t]
-            out = np.zeros((nrep + 1, self.action_dim))
+                rep = fp(params, deltas[t], x, a, full[1:])
             out[0] = a[0]
-            out[1:] = np.asarray(fp(params, deltas[t], x, a, full[1:]))
+            out[1:] = np.asarray(rep)
             return out
 
         def stop(t, chunk, alive_chunk, alive_all):  # the replays end with the base
@@ -286,6 +289,12 @@ class GymOracle:
 @functools.partial(jax.jit, static_argnums=1)
 def _seeds(key, n: int):
     return jax.random.randint(key, (n,), 0, 2**31 - 1)
+
+
+def _base_and_replays(base, perturb, params, delta, x, y):
+    """The base's action at its state x and the replays' perturbed actions at theirs, y."""
+    a = base(params, x)
+    return a, perturb(params, delta, x, a, y)
 
 
 def _fold_steps(observe, params, acc, xs, auxs, rs, alive):

@@ -514,3 +514,35 @@ def test_the_known_mujoco_deprecation_is_dropped_and_other_warnings_pass(capsys)
     handler(KNOWN_MUJOCO_WARNINGS[0] + " and will be removed")
     handler("something else went wrong")
     assert capsys.readouterr().err == "WARNING: something else went wrong\n"
+
+
+def test_linear_regression_is_an_h1_episodic_problem_for_the_one_runner(tmp_path):
+    """The linear-regression bandit seen as an episodic problem with H = 1: its reward
+    is the bandit's, and ARS, REINFORCE and ExAct (random search in action space at
+    H = 1) run on it through run gym's compiled path, one sample per context."""
+    from actionspace.problems.linreg import LinRegEpisodic
+
+    prob = LinRegEpisodic(dim=5)
+    inst = prob.make_instance(jax.random.key(3))
+    np.testing.assert_array_equal(inst.w_star, prob.bandit.make_instance(jax.random.key(3)).w_star)
+    x = prob.reset(inst, jax.random.key(1), 4)
+    xi = prob.noise(inst, jax.random.key(2), 0, 4)
+    a = jnp.arange(4.0)[:, None]
+    _, r = prob.step(inst, x, a, xi)
+    y = jnp.concatenate([jnp.ones((4, 1)), x], axis=1) @ inst.w_star + xi
+    np.testing.assert_allclose(r, prob.bandit.reward(a[:, 0], y), rtol=1e-12)
+    spec = "actionspace.problems.linreg:LinRegEpisodic"
+    cfg = gym_config(spec, {"dim": 5}, methods=["ars_v1t", "reinforce", "exact"], seeds=1,
+                     budget=4000, sets=["run.eval_every=1000", "run.eval_episodes=50",
+                                        "exact.num_directions=4", "exact.num_top_directions=4"])
+    assert cfg.horizon == 1
+    summary = run_gym(cfg, tmp_path).set_index("method")
+    assert set(summary.status) == {"finished"}
+    rec = json.loads(next((tmp_path / "runs").rglob("exact/*.json")).read_text())
+    assert rec["samples_per_update"] == 2 * 4 + 1  # the base context and 2N replays of it
+    first = {m: json.loads(next((tmp_path / "runs").rglob(f"{m}/*.json")).read_text())
+             ["values"][0] for m in ("reinforce", "exact")}
+    assert summary.loc["reinforce", "final"] > first["reinforce"]
+    assert summary.loc["exact", "final"] > first["exact"]
+    with pytest.raises(ConfigError, match="dim"):
+        gym_config(spec, {"dim": 0})

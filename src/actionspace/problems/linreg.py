@@ -12,6 +12,7 @@ The loss of a prediction is ``scale * (y_hat - y)^2`` with scale 1/2 (code) or 1
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -21,6 +22,7 @@ import numpy as np
 from .. import rng
 from ..config import LinRegProtocol
 from .base import Problem
+from .episodic import Episodic
 
 
 class LinRegInstance(NamedTuple):
@@ -167,3 +169,54 @@ class LinReg(Problem):
         else:  # "train_batch": a fresh batch of the training batch size (the code)
             x, y = self.draw(inst, key, test_batch)
         return jnp.mean(self.loss(x @ w, y))
+
+
+class LinRegEpisodic(Episodic):
+    """Linear regression as an episodic problem with H = 1: the same bandit, seen by the
+    episodic estimators and ``run gym``'s one runner (ARS on the gain, REINFORCE with its
+    learned exploration, and ExAct, which at H = 1 is random search in action space with
+    the base's context and noise replayed: common random numbers).
+
+    One episode is one context: reset draws the features z C^(1/2)' / sqrt(d) (the bias
+    is the runner's ``run.bias`` column, so a = K [x, 1] is the linear predictor), the
+    step's noise is the label noise, and the reward is -scale (a - y)^2 with
+    y = w*'(1, x) + eps, exactly :meth:`LinReg.reward`; one step, one sample.  The
+    instance is :meth:`LinReg.make_instance`'s (w*, C) for the same key.  What differs
+    from ``run linreg``: the runner's zero initial gain (not 5 randn / sqrt(d + 1)), the
+    evaluation (the mean return of ``run.eval_episodes`` fresh contexts, not the test
+    loss) and the estimators' update rules (those of the episodic problems).
+
+        actionspace run gym --env actionspace.problems.linreg:LinRegEpisodic \\
+            --env-kwargs '{"dim": 10}' --methods ars_v1t,reinforce,exact
+    """
+
+    action_dim, horizon = 1, 1
+
+    def __init__(self, dim: int = 10, noise_std: float | None = None, loss: str | None = None,
+                 covariance_order: str | None = None):
+        from ..config import ConfigError
+
+        if isinstance(dim, bool) or not isinstance(dim, int) or dim < 1:
+            raise ConfigError("env-kwargs dim", dim, "a positive integer")
+        base = LinRegProtocol()
+        proto = dataclasses.replace(
+            base, noise_std=base.noise_std if noise_std is None else noise_std,
+            loss=loss or base.loss, covariance_order=covariance_order or base.covariance_order)
+        proto.validate()
+        self.bandit = LinReg(dim, proto)
+        self.obs_dim = dim
+
+    def make_instance(self, key) -> LinRegInstance:
+        return self.bandit.make_instance(key)
+
+    def reset(self, inst: LinRegInstance, key, n: int):
+        x, _ = self.bandit.draw(inst, key, n, noise="per_example")
+        return x[:, 1:]  # the features; the runner's bias column is the 1
+
+    def noise(self, inst: LinRegInstance, key, t, n: int):
+        eps = rng.normal(jax.random.fold_in(key, t), (n,), self.bandit.dtype)
+        return self.bandit.protocol.noise_std * eps
+
+    def step(self, inst: LinRegInstance, x, a, xi):
+        y = inst.w_star[0] + x @ inst.w_star[1:] + xi
+        return x, self.bandit.reward(a[:, 0], y)

@@ -171,7 +171,7 @@ def test_every_sample_is_counted_by_the_rollouts(system, name):
         assert int(n) == learner.samples_per_update(H)
     expected = {"ars_v1": 8 * 7, "ars_v1t": 8 * 7, "ars_v1t_onepoint": 4 * 7 + 7,
                 "reinforce": 3 * 7, "exact": 8 * 7 + 7, "exact_onepoint": 4 * 7 + 7,
-                "exact_coord": 8 * 7 + 7}
+                "exact_coord": 8 * 7 + 7, "exact_coord_onepoint": 4 * 7 + 7}
     assert learner.samples_per_update(7) == expected[name]
 
 

@@ -174,6 +174,9 @@ EPISODIC_METHODS: dict[str, EpisodicSpec] = {
         EpisodicSpec("exact_coord", ExActParams, "exact", _ep_exact(False, True),
                      "ExAct perturbing one random time step, closed loop (the follow-up's "
                      "MuJoCo variant), two-point"),
+        EpisodicSpec("exact_coord_onepoint", ExActParams, "exact", _ep_exact(True, True),
+                     "the one-step ExAct, one-point: r+ against the base rollout's return "
+                     "(the point count of the follow-up's committed MuJoCo runs)"),
     ]
 }
 

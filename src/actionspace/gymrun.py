@@ -108,8 +108,8 @@ def quiet_mujoco_deprecations(spec: str) -> None:
     installed, else printed as MuJoCo prints it).  Installed once per process."""
     import sys
 
-    if spec.startswith("actionspace/") or ":" in spec or "mujoco" not in sys.modules and \
-            importlib.util.find_spec("mujoco") is None:
+    if spec.startswith("actionspace/") or ":" in spec or (
+            "mujoco" not in sys.modules and importlib.util.find_spec("mujoco") is None):
         return
     import mujoco
 
@@ -639,8 +639,8 @@ class RunCheckpoint:
                 "elapsed": float(elapsed), "resumes": int(resumes)}
         leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(state)]
         extra = [] if K is None else [np.asarray(K)] + ([] if ps is None else list(ps))
-        meta = {**meta, "n_state": len(leaves), "best": len(extra)}
-        self.store.save_partial(self.id, int(meta["e"]),
+        meta.update(n_state=len(leaves), best=len(extra))
+        self.store.save_partial(self.id, int(e),
                                 [np.asarray(json.dumps(meta))] + leaves + extra,
                                 [(np.asarray(values, np.float64),
                                   np.asarray(samples, np.int64))])

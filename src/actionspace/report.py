@@ -345,13 +345,10 @@ def check_only(only) -> tuple[str, ...]:
     """``only`` as a tuple of PARTS (a comma string or a sequence), checked."""
     from .config import ConfigError
 
-    names = [p.strip() for p in only.split(",")] if isinstance(only, str) else list(only)
-    names = [p for p in names if p]
-    bad = [p for p in names if p not in PARTS]
-    if bad or not names:
-        raise ConfigError("--only", ",".join(map(str, only if not isinstance(only, str)
-                                                  else [only])),
-                          "name one or more of " + ", ".join(PARTS))
+    given = only if isinstance(only, str) else ",".join(map(str, only))
+    names = [p.strip() for p in given.split(",") if p.strip()]
+    if not names or any(p not in PARTS for p in names):
+        raise ConfigError("--only", given, "name one or more of " + ", ".join(PARTS))
     return tuple(p for p in PARTS if p in names)
 
 

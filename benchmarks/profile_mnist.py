@@ -105,6 +105,10 @@ def _method_pieces(method: str, mnist_dir) -> list:
                 return z @ p["fc2"]["w"] + p["fc2"]["b"]
 
             def update(k, th):
+                if getattr(est, "own_step", False):  # ARS: one update of its own state
+                    k_alg, k_env = jax.random.split(k)
+                    st = state._replace(params=th)
+                    return est.update(st, oracle, k_alg, k_env, 1, k)[0].params
                 return est.estimate(k, th, state, oracle)[0]
 
             rows = [("draw", jax.jit(lambda k: prob.draw(inst, k, b)), (key,))]

@@ -17,6 +17,7 @@ from actionspace.config import (
 )
 from actionspace.estimators import ARS, SGD, NaturalReinforce, Newton, Reinforce
 from actionspace.estimators.linalg import solve_gram
+from actionspace.estimators.parameter import BanditPolicy
 from actionspace.problems.linreg import LinReg
 
 DRAWS = 4000
@@ -67,14 +68,17 @@ def test_ars_two_point_difference_estimates_the_gradient(problem, inst, w0):
     # E[(r+ - r-) delta] = 2 nu grad E[r] for Gaussian delta (exact for a quadratic)
     nu = 0.05
     est = ARS(ARSParams(num_directions=8, num_top_directions=8, perturbation=nu),
-              problem, use_filter=False, top=False)
+              BanditPolicy(problem), top=False)
     oracle = problem.parameter_oracle(inst)
     state = est.init(w0)
 
     @jax.jit
     def one(k):
-        rp, rm, d, _ = est.probe(k, w0, state, oracle)
-        return (rp - rm) @ d / d.shape[0] / (2 * nu)
+        k_dir, k_query = jax.random.split(k)
+        d, cands = est.propose(w0, k_dir)
+        act, ps = est.policy.bind(est.pstate(state), state.t)
+        r = oracle.returns(act, cands, ps, k_query).returns
+        return (r[:8] - r[8:]) @ d / d.shape[0] / (2 * nu)
 
     est_g = np.asarray(jax.lax.map(one, jax.random.split(jax.random.key(3), DRAWS),
                                    batch_size=500))
@@ -86,25 +90,28 @@ def test_ars_two_point_difference_estimates_the_gradient(problem, inst, w0):
 
 def test_ars_combine_top_b_sigma_and_ties(problem):
     est = ARS(ARSParams(step_size=1.0, num_directions=4, num_top_directions=2, perturbation=1.0),
-              problem, use_filter=False, top=True)
+              BanditPolicy(problem), top=True)
+
+    def combine(rp, rm, deltas, key=None):
+        return est.ascent(jnp.concatenate([rp, rm]), deltas, key)
     rp = jnp.array([1.0, 5.0, 0.0, 5.0])
     rm = jnp.array([2.0, 0.0, 3.0, 4.0])
     deltas = jnp.eye(4)[:, :3] + 0.0
     # scores max(r+, r-) = [2, 5, 3, 5]: top-2 are 1 and 3 (tie broken by lower index)
-    step = np.asarray(est.combine(rp, rm, deltas))
+    step = np.asarray(combine(rp, rm, deltas))
     sel_p, sel_m = np.array([5.0, 5.0]), np.array([0.0, 4.0])
     sigma = np.std(np.concatenate([sel_p, sel_m]))
     expect = ((5 - 0) * np.eye(4)[1, :3] + (5 - 4) * np.eye(4)[3, :3]) / (2 * sigma)
     np.testing.assert_allclose(step, expect)
     # all returns equal -> sigma_R = 1, step 0
-    z = est.combine(jnp.ones(4), jnp.ones(4), deltas)
+    z = combine(jnp.ones(4), jnp.ones(4), deltas)
     np.testing.assert_allclose(np.asarray(z), 0.0)
     # random tie-breaking (Q6): the tied pair {1, 3} is always kept; among the tied
     # scores 3 = 3 = 3 of a second case either may be kept, and both are over many keys
-    step_r = np.asarray(est.combine(rp, rm, deltas, jax.random.key(0)))
+    step_r = np.asarray(combine(rp, rm, deltas, jax.random.key(0)))
     np.testing.assert_allclose(step_r, expect)
     rp2, rm2 = jnp.array([9.0, 3.0, 0.0, 3.0]), jnp.array([0.0, 0.0, 3.0, 1.0])
-    kept = {tuple(np.flatnonzero(np.asarray(est.combine(rp2, rm2, deltas, jax.random.key(k)))
+    kept = {tuple(np.flatnonzero(np.asarray(combine(rp2, rm2, deltas, jax.random.key(k)))
                                  [:3] != 0)) for k in range(40)}
     assert len(kept) > 1  # not always the lowest index
 

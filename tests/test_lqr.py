@@ -23,7 +23,14 @@ from actionspace.config import (
     LQRReinforceParams,
     lqr_seeds,
 )
-from actionspace.estimators.episodic import ARS, ExAct, ExActCoordinate, LinearPolicy, Reinforce
+from actionspace.estimators.episodic import (
+    ExAct,
+    ExActCoordinate,
+    LinearPolicy,
+    PerRowPolicy,
+    Reinforce,
+)
+from actionspace.estimators.parameter import ARS
 from actionspace.lqr import aggregate, lqr_config, run_lqr
 from actionspace.lqr.experiment import LQR_METHODS
 from actionspace.methods import build_episodic as build_learner
@@ -276,7 +283,7 @@ def test_exact_step_points_along_its_target_gradient(system, replay, coordinate)
 def test_ars_one_point_uses_the_unperturbed_return(system):
     """One-point ARS: r- is the rollout of K itself, ranked by r+ alone."""
     hp = ARSParams(step_size=1.0, num_directions=3, num_top_directions=3, perturbation=0.1)
-    one = ARS(hp, top=True, one_point=True)
+    one = ARS(hp, PerRowPolicy(LinearPolicy()), top=True, one_point=True)
     K = system.K0
     st, n = one.update(one.init(K), LQR.oracle(system), jax.random.key(1), jax.random.key(2), 4)
     K1 = one.gain(st)

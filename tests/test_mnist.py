@@ -17,6 +17,7 @@ from actionspace.api import mnist_config, run_config
 from actionspace.cli import main
 from actionspace.config import ARSParams, ConfigError, MNISTProtocol, ReinforceParams
 from actionspace.estimators import ARS, CategoricalReinforce
+from actionspace.estimators.parameter import BanditPolicy
 from actionspace.methods import get_method
 from actionspace.problems.mnist import (
     LAYERS,
@@ -193,16 +194,23 @@ def test_vmapped_ars_scoring_equals_a_plain_loop(mnist):
     prob = MNIST(proto, mnist.data)
     inst = prob.bind(prob.shared_data(), ())
     theta = prob.init_params(jax.random.key(0), inst)
-    est = ARS(ARSParams(num_directions=6, num_top_directions=3, perturbation=0.03), prob,
-              use_filter=True, top=True)
+    est = ARS(ARSParams(num_directions=6, num_top_directions=3, perturbation=0.03),
+              BanditPolicy(prob), top=True, use_filter=True)
     state = est.init(theta)
     state = state._replace(filter=state.filter.push(prob.draw(inst, jax.random.key(9), 40)[0]))
     key = jax.random.key(4)
-    r_plus, r_minus, deltas, fb = jax.jit(lambda k: est.probe(k, theta, state,
-                                                              prob.parameter_oracle(inst)))(key)
+    k_dir, k_query = jax.random.split(key)
+
+    @jax.jit
+    def probe(k_dir, k_query):
+        deltas, cands = est.propose(theta, k_dir)
+        act, ps = est.policy.bind(est.pstate(state), state.t)
+        fb = prob.parameter_oracle(inst).returns(act, cands, ps, k_query)
+        return fb.returns[:6], fb.returns[6:], deltas, fb
+
+    r_plus, r_minus, deltas, fb = probe(k_dir, k_query)
     assert fb.samples == 12
     # the loop: the oracle's own draws, one network on one image at a time
-    k_dir, k_query = jax.random.split(key)
     k_ctx, _ = jax.random.split(k_query)
     x, y = prob.draw(inst, k_ctx, 6)
     mean, std = state.filter.mean, state.filter.std()

@@ -31,6 +31,7 @@ from .config import (
     SGDParams,
 )
 from .estimators import ARS, SGD, CategoricalReinforce, NaturalReinforce, Newton, Reinforce
+from .estimators.parameter import BanditPolicy
 
 
 @dataclass(frozen=True)
@@ -72,9 +73,9 @@ def _natural(problem, hp: NaturalReinforceParams, protocol):
 
 def _ars(use_filter: bool, top: bool):
     def build(problem, hp: ARSParams, protocol):
-        est = ARS(hp, problem, use_filter=use_filter, top=top,
+        est = ARS(hp, BanditPolicy(problem), top=top, use_filter=use_filter,
                   ties=getattr(protocol, "ars_ties", "index"))
-        return est, optax.sgd(hp.step_size)
+        return est, None  # ARS takes its own step (estimators/parameter.py)
 
     return build
 
@@ -125,10 +126,10 @@ class EpisodicSpec:
 
 def _ep_ars(top: bool, one_point: bool, use_filter: bool = False):
     def build(hp, protocol, policy):
-        from .estimators.episodic import ARS as EpisodicARS
+        from .estimators.episodic import PerRowPolicy
 
-        return EpisodicARS(hp, top=top, one_point=one_point, use_filter=use_filter,
-                           policy=policy)
+        return ARS(hp, PerRowPolicy(policy), top=top, one_point=one_point,
+                   use_filter=use_filter)
 
     return build
 

@@ -45,7 +45,7 @@ def sample_grid(budget: int, points: int, kind: str) -> np.ndarray:
 
 
 class Carry(NamedTuple):
-    params: Any
+    params: Any  # () for an estimator whose state holds them (``own_step``)
     est_state: Any
     opt_state: Any
     iteration: jax.Array
@@ -63,7 +63,10 @@ def samples_per_update(problem, estimator, inst, params) -> int:
     def one(inst_, params_):
         oracle = problem.oracle(estimator.level, problem.bind(shared, inst_))
         state = estimator.init(params_)
-        g, _, n = estimator.estimate(jax.random.key(0), params_, state, oracle)
+        if getattr(estimator, "own_step", False):
+            g, n = estimator.update(state, oracle, *jax.random.split(jax.random.key(0)), 1)
+        else:
+            g, _, n = estimator.estimate(jax.random.key(0), params_, state, oracle)
         seen.append(int(n))
         return g
 
@@ -135,13 +138,23 @@ class Runner:
     def _init_one(self, params, hpv):
         est, opt = self._method(hpv)
         zero = jnp.zeros((), jnp.int64)
-        return Carry(params, est.init(params), opt.init(params), zero, zero,
+        own = getattr(est, "own_step", False)  # its state holds the parameters
+        return Carry(() if own else params, est.init(params),
+                     () if opt is None else opt.init(params), zero, zero,
                      jnp.zeros((), bool), zero - 1, jnp.full((), jnp.nan, self.problem.dtype))
 
     def _update(self, est, opt, inst, alg_key, i, state):
         params, est_state, opt_state, samples = state
         oracle = self.problem.oracle(est.level, inst)
-        g, est_state, n = est.estimate(jax.random.fold_in(alg_key, i), params, est_state, oracle)
+        key = jax.random.fold_in(alg_key, i)
+        if getattr(est, "own_step", False):
+            # an estimator that takes its own step (ARS): the update's key split into the
+            # learner's and the oracle's, a third derived for ARS's random tie order
+            k_alg, k_env = jax.random.split(key)
+            est_state, n = est.update(est_state, oracle, k_alg, k_env, 1,
+                                      jax.random.fold_in(key, 7))
+            return params, est_state, opt_state, samples + n
+        g, est_state, n = est.estimate(key, params, est_state, oracle)
         updates, opt_state = opt.update(g, opt_state, params)
         return optax.apply_updates(params, updates), est_state, opt_state, samples + n
 
@@ -168,6 +181,9 @@ class Runner:
         def close(j, c: Carry, params, est_state, opt_state, samples, iteration, h):
             """Evaluate one point after a segment and check it for divergence."""
             est, _ = self._method(h)
+            held = params
+            if getattr(est, "own_step", False):
+                params = est.gain(est_state)
             metric = self.problem.evaluate(inst, jax.random.fold_in(eval_key, j), params,
                                            est.obs_norm(est_state), est.test_batch)
             metric = metric.astype(c.ref_metric.dtype)
@@ -179,7 +195,7 @@ class Runner:
                 bad = bad | (metric > self.divergence_factor * jnp.maximum(jnp.abs(ref), 1e-12))
             newly = bad & ~c.diverged
             diverged = c.diverged | bad
-            out = Carry(params, est_state, opt_state, iteration, samples, diverged,
+            out = Carry(held, est_state, opt_state, iteration, samples, diverged,
                         jnp.where(newly, samples, c.diverged_at), ref)
             return out, (jnp.where(diverged, jnp.nan, metric), samples)
 

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
+
+import jax
 
 
 class Empty(NamedTuple):
@@ -26,3 +29,22 @@ class Stateless:
 
     def obs_norm(self, state):
         return None
+
+
+def host_jit(method):
+    """``method`` compiled, once per estimator, when called with concrete arrays (the
+    host-side gymnasium path: one compiled call instead of dozens of op-by-op ones,
+    which cost more than the environment steps at short horizons); as written when
+    called inside a trace (the compiled loops, whose programs stay the same)."""
+
+    @functools.wraps(method)
+    def wrapper(self, *args):
+        if any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(args)):
+            return method(self, *args)
+        name = f"_jit_{method.__name__}"
+        f = self.__dict__.get(name)
+        if f is None:
+            f = self.__dict__[name] = jax.jit(functools.partial(method, self))
+        return f(*args)
+
+    return wrapper

@@ -19,7 +19,6 @@ ARS filter (x - mean) / std and a constant 1 (a bias), see :class:`LinearPolicy`
 
 from __future__ import annotations
 
-import functools
 from typing import Any, NamedTuple
 
 import jax
@@ -28,28 +27,10 @@ import numpy as np
 import optax
 
 from .. import rng
-from ..config import ARSParams, ExActParams, LQRReinforceParams
+from ..config import ExActParams, LQRReinforceParams
 from ..policy import linear_features
-from .parameter import RunningStat, top_b_step
-
-
-def host_jit(method):
-    """``method`` compiled, once per estimator, when called with concrete arrays (the
-    host-side gymnasium path: one compiled call instead of dozens of op-by-op ones,
-    which cost more than the environment steps at short horizons); as written when
-    called inside a trace (the compiled loops, whose programs stay the same)."""
-
-    @functools.wraps(method)
-    def wrapper(self, *args):
-        if any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(args)):
-            return method(self, *args)
-        name = f"_jit_{method.__name__}"
-        f = self.__dict__.get(name)
-        if f is None:
-            f = self.__dict__[name] = jax.jit(functools.partial(method, self))
-        return f(*args)
-
-    return wrapper
+from .base import host_jit
+from .parameter import top_b_step
 
 
 class LinearPolicy(NamedTuple):
@@ -90,82 +71,15 @@ class PerRowPolicy(NamedTuple):
     def numpy(self, gains, x, pstate=None):
         return np.einsum("nmd,nd->nm", gains, linear_features(x, pstate, self.policy.bias))
 
+    def filter_dim(self, K) -> int:
+        return K.shape[-1] - int(self.policy.bias)
 
-class ARSState(NamedTuple):
-    K: jax.Array
-    filter: Any  # RunningStat of the policy inputs (V2) or None
+    def filter_inputs(self, x):
+        return x
 
-
-class ARS:
-    """ARS V1 / V1-t / V2 / V2-t on the gain K (Mania et al. Alg. 2; PROTOCOL 0.5, 5A.3).
-
-    Two-point: K +/- nu delta_k, k = 1..N, one rollout each (2NH samples); one-point
-    (A's one-direction variant): K + nu delta_k and one rollout of K itself (NH + H).
-    Step (Mania et al., Alg. 2 line 7):
-        K <- K + alpha / (b sigma_R) sum_top (r+_k - r-_k) delta_k.
-    V2 standardises the policy input with a running filter: this update's rollouts use
-    the snapshot taken before it, and the states they visited are pushed afterwards.
-    """
-
-    level = "parameter"
-
-    def __init__(self, hp: ARSParams, top: bool, one_point: bool, use_filter: bool = False,
-                 policy: LinearPolicy = STATE_POLICY):
-        self.hp, self.top, self.one_point = hp, top, one_point
-        self.use_filter, self.policy = use_filter, policy
-        self.act = PerRowPolicy(policy)
-
-    def samples_per_update(self, H):
-        N = self.hp.num_directions
-        return (N * H + H) if self.one_point else 2 * N * H
-
-    def init(self, K0) -> ARSState:
-        obs_dim = K0.shape[-1] - int(self.policy.bias)
-        f = RunningStat.create((obs_dim,), K0.dtype) if self.use_filter else None
-        return ARSState(K0, f)
-
-    def gain(self, state):
-        return state.K
-
-    def pstate(self, state):
-        """The filter the current policy applies: (mean, std) or None."""
-        return None if state.filter is None else (state.filter.mean, state.filter.std())
-
-    @host_jit
-    def propose(self, K, key_alg):
-        """The N directions delta_k and the gains to roll out: K +/- nu delta_k (two-point)
-        or K and K + nu delta_k (one-point)."""
-        hp = self.hp
-        deltas = rng.normal(key_alg, (hp.num_directions,) + K.shape, K.dtype)
-        if self.one_point:
-            gains = jnp.concatenate([K[None], K + hp.perturbation * deltas])
-        else:
-            gains = jnp.concatenate([K + hp.perturbation * deltas, K - hp.perturbation * deltas])
-        return deltas, gains
-
-    @host_jit
-    def step(self, K, ret, deltas):
-        """K + alpha / (b sigma_R) sum_top (r+_k - r-_k) delta_k (Mania et al. Alg. 2 line 7)."""
-        hp = self.hp
-        if self.one_point:
-            r_plus, r_minus = ret[1:], ret[0]
-        else:
-            r_plus, r_minus = ret[:hp.num_directions], ret[hp.num_directions:]
-        return K + hp.step_size * top_b_step(r_plus, r_minus, deltas, hp.num_top_directions,
-                                             self.top, one_point=self.one_point)
-
-    @host_jit
-    def push(self, filt, states, mask):
-        return filt.push_masked(states, mask)
-
-    def update(self, state: ARSState, oracle, key_alg, key_env, H):
-        deltas, gains = self.propose(state.K, key_alg)
-        if self.use_filter:
-            fb = oracle.returns(self.act, gains, self.pstate(state), key_env, H, visited=True)
-        else:
-            fb = oracle.returns(self.act, gains, None, key_env, H)
-        filt = self.push(state.filter, *fb.visited) if self.use_filter else None
-        return ARSState(self.step(state.K, fb.returns, deltas), filt), fb.samples
+    def bind(self, pstate, t):
+        """(the policy the oracle rolls out, the filter snapshot it applies)."""
+        return self, pstate
 
 
 class ReinforceState(NamedTuple):

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from .. import rng
 from ..config import ARSParams
+from .base import host_jit
 
 
 def top_b_step(r_plus, r_minus, directions, b: int, top: bool = True, key=None,
@@ -109,76 +110,122 @@ class RunningStat(NamedTuple):
 
 
 class ARSState(NamedTuple):
-    filter: RunningStat
+    params: jax.Array  # theta: a flat parameter vector (a bandit) or the gain K (episodic)
+    filter: Any  # RunningStat of the policy inputs (V2), or None (V1)
     t: jax.Array  # updates done (the authors' MNIST code keys its dropout quirk off it)
 
 
+class BanditPolicy(NamedTuple):
+    """How a bandit problem's parameter vector acts when ARS scores it: the problem's
+    ``param_policy`` (linear regression: its prediction; MNIST: a label drawn from its
+    softmax) on the input standardised by the filter snapshot, leaving the problem's
+    ``obs_skip`` leading inputs (a bias) alone.  Scored one vector on one context."""
+
+    problem: Any
+
+    def filter_dim(self, params) -> int:
+        return self.problem.obs_dim - self.problem.obs_skip
+
+    def filter_inputs(self, x):
+        return x[..., self.problem.obs_skip:]
+
+    def bind(self, pstate, t):
+        """(the policy the oracle scores, the snapshot it passes along: none here)."""
+        s = self.problem.obs_skip
+
+        def act(theta, x, key):
+            if pstate is not None:
+                mean, std = pstate
+                x = jnp.concatenate([x[..., :s], (x[..., s:] - mean) / std], axis=-1)
+            return self.problem.param_policy(theta, x, key, t)
+
+        return act, None
+
+
 class ARS:
-    """Augmented random search V1 / V1-t / V2 / V2-t (Mania et al.; PROTOCOL 0.5, 2.7).
+    """Augmented random search V1 / V1-t / V2 / V2-t (Mania et al. Alg. 2; PROTOCOL 0.5,
+    2.7, 5A.3), on any problem whose oracle scores proposed parameters: a bandit's
+    parameter vector (one fresh context per direction, shared by its +/- pair) or an
+    episodic problem's gain K (one rollout each).
 
-    Per update: N Gaussian directions delta_k; theta +/- nu delta_k each scored on one
-    fresh context (2N samples); keep the b directions with the largest
-    max(r+, r-) (ties: lower index first, or in a fresh random order, Q6); sigma_R =
-    std of the 2b kept
-    returns (1 if 0).  Ascent step (Mania et al., Alg. 2 line 7):
-        theta <- theta + alpha / (b sigma_R) * sum_top (r+_k - r-_k) delta_k.
-    The estimator returns the negated sum so optax.sgd(alpha) applies it.
-
-    V2 variants standardise the policy input with a running filter: the snapshot taken
-    before the update normalises this update's contexts, which are pushed afterwards,
-    once each (Q19).  The problem's ``obs_skip`` leading inputs (a bias) are not
-    normalised.  A perturbed parameter vector acts through ``problem.param_policy``
-    (linear regression: its prediction; MNIST: a label sampled from its softmax).
+    Two-point: theta +/- nu delta_k, k = 1..N (2N returns); one-point (A's one-direction
+    variant, episodic only): theta + nu delta_k against one return of theta (N + 1).
+    Keep the b directions with the largest max(r+, r-) (ties: lower index first, or a
+    fresh random order, Q6); sigma_R = std of the 2b kept returns (1 if 0).  Step
+    (Mania et al., Alg. 2 line 7):
+        theta <- theta + alpha / (b sigma_R) sum_top (r+_k - r-_k) delta_k.
+    V2 standardises the policy input with a running filter: this update's rollouts use
+    the snapshot taken before it, and the inputs they saw are pushed afterwards, once
+    each (Q19).  ``policy`` says how a parameter vector acts (:class:`BanditPolicy`,
+    or the episodic ``PerRowPolicy``); the estimator takes its own step (``own_step``).
     """
 
     level = "parameter"
+    own_step = True  # update() applies the step: the runner adds no optimizer
 
-    def __init__(self, hp: ARSParams, problem, use_filter: bool, top: bool,
-                 ties: str = "index"):
-        self.hp, self.policy = hp, problem.param_policy
-        self.obs_dim, self.skip = problem.obs_dim, problem.obs_skip
-        self.use_filter, self.top, self.ties = use_filter, top, ties
-        self.dtype = problem.dtype
-        self.test_batch = hp.num_directions
+    def __init__(self, hp: ARSParams, policy, top: bool, one_point: bool = False,
+                 use_filter: bool = False, ties: str = "index"):
+        self.hp, self.policy, self.top, self.one_point = hp, policy, top, one_point
+        self.use_filter, self.ties = use_filter, ties
+        self.test_batch = hp.num_directions  # the code's test batch (Q9)
 
-    def init(self, params):
-        return ARSState(RunningStat.create((self.obs_dim - self.skip,), self.dtype),
-                        jnp.zeros((), jnp.int32))
+    def samples_per_update(self, H):
+        """Steps one update takes when every episode runs all H steps."""
+        N = self.hp.num_directions
+        return (N * H + H) if self.one_point else 2 * N * H
+
+    def init(self, params) -> ARSState:
+        f = RunningStat.create((self.policy.filter_dim(params),), params.dtype) \
+            if self.use_filter else None
+        return ARSState(params, f, jnp.zeros((), jnp.int32))
+
+    def gain(self, state):
+        return state.params
 
     def obs_norm(self, state):
-        if not self.use_filter:
-            return None
-        return state.filter.mean, state.filter.std()
+        """The filter the current policy applies: (mean, std) or None."""
+        return None if state.filter is None else (state.filter.mean, state.filter.std())
 
-    def normalise(self, x, mean, std):
-        s = self.skip
-        return jnp.concatenate([x[..., :s], (x[..., s:] - mean) / std], axis=-1)
+    pstate = obs_norm
 
-    def probe(self, key, params, state, oracle):
-        """Score theta +/- nu delta_k, one fresh context per direction: (r+, r-, deltas, fb)."""
+    @host_jit
+    def propose(self, theta, key_alg):
+        """The N directions delta_k and the parameters to score: theta +/- nu delta_k
+        (two-point: the + rows, then the - rows) or theta and theta + nu delta_k."""
         hp = self.hp
-        k_dir, k_query = jax.random.split(key)
-        deltas = rng.normal(k_dir, (hp.num_directions,) + params.shape, params.dtype)
-        mean, std = state.filter.mean, state.filter.std()  # the snapshot
+        deltas = rng.normal(key_alg, (hp.num_directions,) + theta.shape, theta.dtype)
+        if self.one_point:
+            cands = jnp.concatenate([theta[None], theta + hp.perturbation * deltas])
+        else:
+            signed = jnp.stack([deltas, -deltas])  # (2, N, ...): + rows, then - rows
+            cands = (theta + hp.perturbation * signed).reshape((-1,) + theta.shape)
+        return deltas, cands
 
-        def policy(theta, x, key_):
-            if self.use_filter:
-                x = self.normalise(x, mean, std)
-            return self.policy(theta, x, key_, state.t)
+    def ascent(self, returns, deltas, key_ties=None):
+        """sum_top (r+_k - r-_k) delta_k / (b sigma_R) (PROTOCOL 0.5)."""
+        N = self.hp.num_directions
+        r_plus, r_minus = (returns[1:], returns[0]) if self.one_point else \
+            (returns[:N], returns[N:])
+        return top_b_step(r_plus, r_minus, deltas, self.hp.num_top_directions, self.top,
+                          key_ties, one_point=self.one_point)
 
-        pairs = params + hp.perturbation * jnp.stack([deltas, -deltas], axis=1)  # (N, 2, P)
-        fb = oracle.query(k_query, pairs, policy)
-        return fb.reward[:, 0], fb.reward[:, 1], deltas, fb
+    @host_jit
+    def step(self, theta, returns, deltas, key_ties):
+        # theta + alpha / (b sigma_R) sum_top (r+ - r-) delta (Mania et al. Alg. 2 line 7)
+        return theta + self.hp.step_size * self.ascent(returns, deltas, key_ties)
 
-    def combine(self, r_plus, r_minus, deltas, key=None):
-        """The ascent step sum_top (r+ - r-) delta / (b sigma_R) of PROTOCOL 0.5.
+    @host_jit
+    def push(self, filt, x, mask):
+        x = self.policy.filter_inputs(x)
+        return filt.push(x) if mask is None else filt.push_masked(x, mask)
 
-        With a ``key``, ties in the top-b score are broken in a random order."""
-        return top_b_step(r_plus, r_minus, deltas, self.hp.num_top_directions, self.top, key)
-
-    def estimate(self, key, params, state, oracle):
-        r_plus, r_minus, deltas, fb = self.probe(key, params, state, oracle)
-        new_filter = state.filter.push(fb.obs[:, self.skip:]) if self.use_filter else state.filter
-        k_ties = jax.random.fold_in(key, 7) if self.ties == "random" else None
-        step = self.combine(r_plus, r_minus, deltas, k_ties)
-        return -step, ARSState(new_filter, state.t + 1), fb.samples
+    def update(self, state: ARSState, oracle, key_alg, key_env, H, key_ties=None):
+        """One update from fresh returns: (state, samples as the oracle counted them).
+        ``key_ties`` orders the ties at random (``ties = "random"``)."""
+        deltas, cands = self.propose(state.params, key_alg)
+        act, ps = self.policy.bind(self.pstate(state), state.t)
+        fb = oracle.returns(act, cands, ps, key_env, H, visited=self.use_filter)
+        filt = self.push(state.filter, *fb.visited) if self.use_filter else None
+        k = key_ties if self.ties == "random" else None
+        return ARSState(self.step(state.params, fb.returns, deltas, k), filt, state.t + 1), \
+            fb.samples

@@ -22,6 +22,9 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import jax
+import jax.numpy as jnp
+
+from .episodic import Returns
 
 Array = jax.Array
 
@@ -178,3 +181,18 @@ class ParameterOracle:
 
         reward = jax.vmap(one_context)(params, x, hidden, act_keys)
         return ParameterFeedback(obs=x, reward=reward, samples=k * m)
+
+    def returns(self, policy: Callable, thetas, pstate, key, horizon: int = 1,
+                visited: bool = False) -> Returns:
+        """The episodic oracles' parameter-level call, for a bandit (H = 1): ``thetas``
+        (2N, ...) are N +/- pairs, row k and row N + k scored on context k (the authors'
+        ARS); ``policy(theta, x, key)`` (``pstate`` is already bound into it).  The
+        returns come back in the rows' order; ``visited`` gives the N contexts."""
+        n = jax.tree_util.tree_leaves(thetas)[0].shape[0]
+        if horizon != 1 or n % 2:
+            raise ValueError(f"a bandit scores +/- pairs at H = 1, not {n} rows at H = {horizon}")
+        pairs = jax.tree_util.tree_map(
+            lambda a: jnp.swapaxes(a.reshape((2, n // 2) + a.shape[1:]), 0, 1), thetas)
+        fb = self.query(key, pairs, policy)
+        return Returns(jnp.concatenate([fb.reward[:, 0], fb.reward[:, 1]]),
+                       (fb.obs, None) if visited else None, fb.samples)

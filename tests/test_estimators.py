@@ -1,6 +1,5 @@
 """Each estimator has the expectation the paper says, on a fixed small problem."""
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -54,8 +53,7 @@ def w0(problem, inst):
 def test_reinforce_is_unbiased_for_the_smoothed_loss_gradient(problem, inst, w0, score):
     # Gaussian smoothing of a quadratic adds a constant, so the smoothed gradient is the
     # expected-loss gradient; "code" drops 1/beta^2, scaling it by beta^2 (PROTOCOL 2.5)
-    proto = dataclasses.replace(problem.protocol, reinforce_score=score)
-    est = Reinforce(ReinforceParams(batch_size=64, exploration_std=0.5), proto)
+    est = Reinforce(ReinforceParams(batch_size=64, exploration_std=0.5), score=score)
     g = many(est, problem, inst, w0)
     mean, se = mean_and_se(g)
     expect = np.asarray(true_gradient(problem, inst, w0)) * (0.25 if score == "code" else 1.0)
@@ -152,10 +150,12 @@ def test_solve_gram_solves_the_regularised_system(n):
 
 @pytest.mark.parametrize("fisher", ["code", "exact"])
 def test_natural_reinforce_solves_fisher_system(problem, inst, w0, fisher):
-    proto = dataclasses.replace(problem.protocol, natural_step="sgd", natural_fisher=fisher)
+    p = problem.protocol
     hp = NaturalReinforceParams(batch_size=32, exploration_std=0.5, damping=1e-3)
-    nat, rf = NaturalReinforce(hp, proto), Reinforce(
-        ReinforceParams(batch_size=32, exploration_std=0.5), proto)
+    nat = NaturalReinforce(hp, p.reinforce_score, p.reinforce_baseline, fisher=fisher,
+                           step="sgd")
+    rf = Reinforce(ReinforceParams(batch_size=32, exploration_std=0.5), p.reinforce_score,
+                   p.reinforce_baseline)
     key = jax.random.key(11)
     u, _, _ = nat.estimate(key, w0, nat.init(w0), problem.action_oracle(inst))
     g, _, _ = rf.estimate(key, w0, rf.init(w0), problem.action_oracle(inst))
@@ -166,11 +166,12 @@ def test_natural_reinforce_solves_fisher_system(problem, inst, w0, fisher):
 
 
 def test_natural_kl_step_normalises_by_gFg(problem, inst, w0):
-    proto = dataclasses.replace(problem.protocol, natural_step="kl")
+    p = problem.protocol
     hp = NaturalReinforceParams(batch_size=32)
-    nat = NaturalReinforce(hp, proto)
-    nat_sgd = NaturalReinforce(hp, dataclasses.replace(proto, natural_step="sgd"))
-    rf = Reinforce(ReinforceParams(batch_size=32), proto)
+    nat = NaturalReinforce(hp, p.reinforce_score, p.reinforce_baseline, p.natural_fisher, "kl")
+    nat_sgd = NaturalReinforce(hp, p.reinforce_score, p.reinforce_baseline, p.natural_fisher,
+                               "sgd")
+    rf = Reinforce(ReinforceParams(batch_size=32), p.reinforce_score, p.reinforce_baseline)
     key = jax.random.key(12)
     ukl = nat.estimate(key, w0, (), problem.action_oracle(inst))[0]
     u = nat_sgd.estimate(key, w0, (), problem.action_oracle(inst))[0]

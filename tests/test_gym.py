@@ -68,7 +68,8 @@ METHODS = {"ars_v1t": ARSParams(num_directions=3, num_top_directions=2),
            "exact": ExActParams(num_directions=3, num_top_directions=2),
            "exact_onepoint": ExActParams(num_directions=3, num_top_directions=2),
            "exact_coord": ExActParams(num_directions=3, num_top_directions=2),
-           "exact_coord_onepoint": ExActParams(num_directions=3, num_top_directions=2)}
+           "exact_coord_onepoint": ExActParams(num_directions=3, num_top_directions=2),
+           "exact_coord_zero": ExActParams(num_directions=3, num_top_directions=2)}
 
 
 @pytest.mark.parametrize("name", list(METHODS))

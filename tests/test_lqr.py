@@ -178,7 +178,8 @@ def test_every_sample_is_counted_by_the_rollouts(system, name):
         assert int(n) == learner.samples_per_update(H)
     expected = {"ars_v1": 8 * 7, "ars_v1t": 8 * 7, "ars_v1t_onepoint": 4 * 7 + 7,
                 "reinforce": 3 * 7, "exact": 8 * 7 + 7, "exact_onepoint": 4 * 7 + 7,
-                "exact_coord": 8 * 7 + 7, "exact_coord_onepoint": 4 * 7 + 7}
+                "exact_coord": 8 * 7 + 7, "exact_coord_onepoint": 4 * 7 + 7,
+                "exact_coord_zero": 4 * 7 + 7}
     assert learner.samples_per_update(7) == expected[name]
 
 
@@ -201,8 +202,7 @@ def test_reinforce_estimate_is_the_gradient_of_the_surrogate(system, ret, base):
     """g = grad of sum_{n,t} (G_nt - b_t) log pi(a_nt | x_nt) / n (autodiff on the stored
     batch); the code's score (Q21) differs only by sum (G - b) in the log-std part."""
     H, n = 4, 6
-    p = LQRProtocol(reinforce_return=ret, reinforce_baseline=base)
-    learner = Reinforce(LQRReinforceParams(trajectories=n), p)
+    learner = Reinforce(LQRReinforceParams(trajectories=n), returns=ret, baseline=base)
     state = learner.init(system.K0)
     K = 0.1 * jax.random.normal(jax.random.key(4), (M, D))
     state = state._replace(K=K, log_std=jnp.asarray([0.2, -0.3]))
@@ -221,8 +221,8 @@ def test_reinforce_estimate_is_the_gradient_of_the_surrogate(system, ret, base):
     aK, as_ = jax.grad(surrogate, argnums=(0, 1))(state.K, state.log_std)
     np.testing.assert_allclose(gK, aK, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(gs, as_, rtol=1e-9, atol=1e-9)
-    code = Reinforce(LQRReinforceParams(trajectories=n),
-                     dataclasses.replace(p, reinforce_score="code", reinforce_average="steps"))
+    code = Reinforce(LQRReinforceParams(trajectories=n), returns=ret, baseline=base,
+                     score="code", average="steps")
     cK, cs, _ = code.gradient(state, LQR.oracle(system), ka, ke, H)
     np.testing.assert_allclose(cK * H, aK, rtol=1e-9, atol=1e-9)  # per step: /(nH)
     np.testing.assert_allclose(cs * H, as_ + W.sum() / n, rtol=1e-9, atol=1e-9)
@@ -241,10 +241,9 @@ def test_exact_step_points_along_its_target_gradient(system, replay, coordinate)
     paper's X grad_a J_open (the open-loop action gradient chained through the states).
     The one-step ("coordinate") variant replays closed loop: the true gradient."""
     H, N = 4, 3000
-    p = LQRProtocol(exact_replay=replay, exact_noise="common")
-    cls = ExActCoordinate if coordinate else ExAct
-    learner = cls(ExActParams(step_size=1.0, num_directions=N, num_top_directions=N,
-                              perturbation=1e-3), p, one_point=False)
+    hp = ExActParams(step_size=1.0, num_directions=N, num_top_directions=N, perturbation=1e-3)
+    learner = ExActCoordinate(hp, one_point=False) if coordinate else \
+        ExAct(hp, one_point=False, replay=replay, noise="common")
     K = 0.5 * jax.random.normal(jax.random.key(6), (M, D))  # strong feedback
     ka, ke = jax.random.key(21), jax.random.key(22)
     K1, _ = learner.update(K, LQR.oracle(system), ka, ke, H)
@@ -278,6 +277,25 @@ def test_exact_step_points_along_its_target_gradient(system, replay, coordinate)
     target, other = (g_true, g_open) if replay == "closed_loop" else (g_open, g_true)
     assert _cos(step, target) > 0.995
     assert _cos(step, other) < 0.95  # the two targets differ on this system
+
+
+def test_exact_coord_zero_scores_each_replay_against_zero(system):
+    """The follow-up's one-point ExAct: r- = 0, top b by max(r+, 0), sigma_R over {r+, 0}."""
+    hp = ExActParams(step_size=1.0, num_directions=4, num_top_directions=2, perturbation=0.1)
+    zero = ExActCoordinate(hp, one_point=True, zero_baseline=True)
+    K, H = system.K0, 5
+    ka, ke = jax.random.key(3), jax.random.key(4)
+    K1, n = zero.update(K, LQR.oracle(system), ka, ke, H)
+    fb = LQR.oracle(system).replays(zero.base, zero.draw, zero.perturb, zero.observe,
+                                    jnp.zeros((4,) + K.shape), (K, ka, H), 4, ke, H, True)
+    rr, acc = np.asarray(fb.rr), np.asarray(fb.acc)
+    kept = np.argsort(-np.maximum(rr, 0.0), kind="stable")[:2]
+    sigma = np.std(np.concatenate([rr[kept], np.zeros(2)]))
+    expect = np.tensordot(rr[kept], acc[kept], 1) / (2 * sigma)
+    np.testing.assert_allclose(np.asarray(K1 - K), expect, rtol=1e-10)
+    assert int(n) == 4 * H + H  # the base rollout runs (for x_t) and is counted
+    with pytest.raises(ValueError, match="one-point"):
+        ExActCoordinate(hp, one_point=False, zero_baseline=True)
 
 
 def test_ars_one_point_uses_the_unperturbed_return(system):

@@ -57,7 +57,7 @@ def _reinforce(problem, hp: ReinforceParams, protocol):
     adam = optax.adam(hp.lr, b1=0.9, b2=0.999, eps=1e-8)  # PROTOCOL 0.4
     if problem.discrete_actions:
         return CategoricalReinforce(hp, protocol.reinforce_baseline), adam
-    return Reinforce(hp, protocol), adam
+    return Reinforce(hp, protocol.reinforce_score, protocol.reinforce_baseline), adam
 
 
 def _natural(problem, hp: NaturalReinforceParams, protocol):
@@ -68,7 +68,8 @@ def _natural(problem, hp: NaturalReinforceParams, protocol):
     else:
         def rate(count):  # the paper's text: an O(1/sqrt(T)) learning rate
             return hp.lr / jnp.sqrt(count + 1.0)
-    return NaturalReinforce(hp, protocol), optax.sgd(rate)
+    return NaturalReinforce(hp, protocol.reinforce_score, protocol.reinforce_baseline,
+                            protocol.natural_fisher, protocol.natural_step), optax.sgd(rate)
 
 
 def _ars(use_filter: bool, top: bool):
@@ -137,15 +138,17 @@ def _ep_ars(top: bool, one_point: bool, use_filter: bool = False):
 def _ep_reinforce(hp, protocol, policy):
     from .estimators.episodic import Reinforce as EpisodicReinforce
 
-    return EpisodicReinforce(hp, protocol, policy)
+    return EpisodicReinforce(hp, policy, protocol.reinforce_score, protocol.reinforce_return,
+                             protocol.reinforce_baseline, protocol.reinforce_average)
 
 
-def _ep_exact(one_point: bool, coordinate: bool = False):
+def _ep_exact(one_point: bool, coordinate: bool = False, zero_baseline: bool = False):
     def build(hp, protocol, policy):
         from .estimators.episodic import ExAct, ExActCoordinate
 
-        cls = ExActCoordinate if coordinate else ExAct
-        return cls(hp, protocol, one_point=one_point, policy=policy)
+        if coordinate:
+            return ExActCoordinate(hp, one_point, policy, zero_baseline)
+        return ExAct(hp, one_point, policy, protocol.exact_replay, protocol.exact_noise)
 
     return build
 
@@ -178,6 +181,9 @@ EPISODIC_METHODS: dict[str, EpisodicSpec] = {
         EpisodicSpec("exact_coord_onepoint", ExActParams, "exact", _ep_exact(True, True),
                      "the one-step ExAct, one-point: r+ against the base rollout's return "
                      "(the point count of the follow-up's committed MuJoCo runs)"),
+        EpisodicSpec("exact_coord_zero", ExActParams, "exact", _ep_exact(True, True, True),
+                     "the one-step ExAct, one-point against 0: r+ delta phi' / sigma_R over "
+                     "{r+, 0}, no baseline (the follow-up's MuJoCo worker's estimate)"),
     ]
 }
 

@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import rng
-from ..config import LinRegProtocol, NaturalReinforceParams, ReinforceParams
+from ..config import NaturalReinforceParams, ReinforceParams
 from .base import Stateless
 from .linalg import solve_gram
 
@@ -39,17 +39,19 @@ def gaussian_policy_gradient(key, params, oracle, batch: int, beta: float, exact
 
 
 class Reinforce(Stateless):
-    """Gaussian REINFORCE without baseline (PROTOCOL 2.5); pair it with Adam."""
+    """Gaussian REINFORCE (PROTOCOL 2.5); pair it with Adam.  ``score``: "exact" (the
+    1/beta^2 of the score) or "code" (without it, Q14); ``baseline``: "none" or
+    "batch_mean"."""
 
     level = "action"
 
-    def __init__(self, hp: ReinforceParams, protocol: LinRegProtocol):
-        self.hp, self.protocol = hp, protocol
+    def __init__(self, hp: ReinforceParams, score: str = "exact", baseline: str = "none"):
+        self.hp, self.score, self.baseline = hp, score, baseline
 
     def estimate(self, key, params, state, oracle):
         g, _, fb = gaussian_policy_gradient(
             key, params, oracle, self.hp.batch_size, self.hp.exploration_std,
-            self.protocol.reinforce_score == "exact", self.protocol.reinforce_baseline)
+            self.score == "exact", self.baseline)
         return g, state, fb.samples
 
 
@@ -88,25 +90,27 @@ class NaturalReinforce(Stateless):
     """Natural REINFORCE: u = F^-1 g with the Gaussian policy's Fisher (PROTOCOL 2.6, Q15).
 
     F = X'X/(n beta^2) + damping I ("exact"; "code" drops 1/beta^2), i.e. whitening of
-    the input features.  ``natural_step="kl"`` (code) returns u / sqrt(g'u), so the
+    the input features.  ``step="kl"`` (code) returns u / sqrt(g'u), so the
     optimizer's rate sqrt(lr/sqrt(t)) gives the code's step sqrt(kappa_t/(g'u)) u
     with kappa_t = lr/sqrt(t); ``"sgd"`` (paper's text) returns u for the rate lr/sqrt(t).
+    ``score`` and ``baseline`` as :class:`Reinforce`; ``fisher``: "exact" or "code".
     """
 
     level = "action"
 
-    def __init__(self, hp: NaturalReinforceParams, protocol: LinRegProtocol):
-        self.hp, self.protocol = hp, protocol
+    def __init__(self, hp: NaturalReinforceParams, score: str = "exact",
+                 baseline: str = "none", fisher: str = "exact", step: str = "kl"):
+        self.hp, self.score, self.baseline = hp, score, baseline
+        self.fisher, self.step = fisher, step
 
     def estimate(self, key, params, state, oracle):
         hp, beta = self.hp, self.hp.exploration_std
         g, weights, fb = gaussian_policy_gradient(
-            key, params, oracle, hp.batch_size, beta,
-            self.protocol.reinforce_score == "exact", self.protocol.reinforce_baseline)
+            key, params, oracle, hp.batch_size, beta, self.score == "exact", self.baseline)
         n = fb.x.shape[0]
-        fisher_scale = 1.0 / (n * (beta**2 if self.protocol.natural_fisher == "exact" else 1.0))
+        fisher_scale = 1.0 / (n * (beta**2 if self.fisher == "exact" else 1.0))
         # F u = g with g = X' weights (linear model: the Jacobian is X), solved exactly
         u = solve_gram(fb.x, weights, fisher_scale, hp.damping)
-        if self.protocol.natural_step == "kl":
+        if self.step == "kl":
             u = u / jnp.sqrt(g @ u)
         return u, state, fb.samples

@@ -98,12 +98,18 @@ class Reinforce:
     G_{n,t} = the trajectory's whole return (code) or its reward to go, b_t = 0 (code) or
     the batch mean of G_{., t}; divided by all steps taken (code) or by trajectories.
     The terms accumulate step by step (:meth:`observe`): no trajectory is stored.
+    The variants are its own arguments: ``score`` "exact" / "code", ``returns``
+    "total" / "to_go", ``baseline`` "none" / "batch_mean", ``average`` "trajectories" /
+    "steps".
     """
 
     level = "action"
 
-    def __init__(self, hp: LQRReinforceParams, protocol, policy: LinearPolicy = STATE_POLICY):
-        self.hp, self.p, self.policy = hp, protocol, policy
+    def __init__(self, hp: LQRReinforceParams, policy: LinearPolicy = STATE_POLICY,
+                 score: str = "exact", returns: str = "total", baseline: str = "none",
+                 average: str = "trajectories"):
+        self.hp, self.policy = hp, policy
+        self.score, self.returns, self.baseline, self.average = score, returns, baseline, average
         self.opt = optax.adam(hp.lr, b1=0.9, b2=0.999, eps=1e-8)  # PROTOCOL 0.4
 
     def samples_per_update(self, H):
@@ -131,8 +137,7 @@ class Reinforce:
         products with the reward before t.  ``alive`` (n,) masks ended episodes."""
         K, std = params
         G, C, sK, ss, cK, cs = c
-        p = self.p
-        minus_one = 1.0 if p.reinforce_score == "exact" else 0.0
+        minus_one = 1.0 if self.score == "exact" else 0.0
         phi = self.policy.features(x)
         score_K = (eps / std)[:, :, None] * phi[:, None, :]  # (n, m, d)
         score_s = eps**2 - minus_one  # (n, m)
@@ -140,8 +145,8 @@ class Reinforce:
             r, score_K, score_s = r * alive, score_K * alive[:, None, None], \
                 score_s * alive[:, None]
         sK, ss = sK + score_K, ss + score_s
-        if p.reinforce_return == "to_go":  # G_{n,t} = G_n - C_{n,t}, centred if baseline
-            Cc = C - jnp.mean(C) if p.reinforce_baseline == "batch_mean" else C
+        if self.returns == "to_go":  # G_{n,t} = G_n - C_{n,t}, centred if baseline
+            Cc = C - jnp.mean(C) if self.baseline == "batch_mean" else C
             cK = cK + Cc[:, None, None] * score_K
             cs = cs + Cc[:, None] * score_s
         return G + r, C + r, sK, ss, cK, cs
@@ -161,13 +166,13 @@ class Reinforce:
     @host_jit
     def batch_gradient(self, acc, samples):
         """(g_K, g_log_std) from the accumulated terms of one batch (eq. J(theta))."""
-        p, n = self.p, self.hp.trajectories
+        n = self.hp.trajectories
         G, _, sK, ss, cK, cs = acc
-        to_go = p.reinforce_return == "to_go"
-        w = G - jnp.mean(G) if p.reinforce_baseline == "batch_mean" else G
+        to_go = self.returns == "to_go"
+        w = G - jnp.mean(G) if self.baseline == "batch_mean" else G
         gK = jnp.einsum("n,nmd->md", w, sK) - (jnp.sum(cK, 0) if to_go else 0.0)
         gs = jnp.einsum("n,nm->m", w, ss) - (jnp.sum(cs, 0) if to_go else 0.0)
-        denom = samples if p.reinforce_average == "steps" else n
+        denom = samples if self.average == "steps" else n
         return gK / denom, gs / denom
 
     @host_jit
@@ -194,16 +199,17 @@ class ExAct:
     The action-space estimate g_a = sum_top (r+ - r-) delta_k / (b sigma_R) is chained
     through the policy Jacobian at the visited states (the paper's X u_H):
         K <- K + alpha sum_t g_a,t phi(x_t)'.
-    Two-point: 2NH + H samples; one-point (r+ - r_0): NH + H.
+    Two-point: 2NH + H samples; one-point (r+ - r_0): NH + H.  ``replay``:
+    "closed_loop" / "open_loop"; ``noise``: "common" / "fresh".
     """
 
     level = "replay"
 
-    def __init__(self, hp: ExActParams, protocol, one_point: bool,
-                 policy: LinearPolicy = STATE_POLICY):
+    def __init__(self, hp: ExActParams, one_point: bool, policy: LinearPolicy = STATE_POLICY,
+                 replay: str = "closed_loop", noise: str = "common"):
         self.hp, self.one_point, self.policy = hp, one_point, policy
-        self.closed = protocol.exact_replay == "closed_loop"
-        self.common = protocol.exact_noise == "common"
+        self.closed = replay == "closed_loop"
+        self.common = noise == "common"
 
     def samples_per_update(self, H):
         N = self.hp.num_directions
@@ -267,12 +273,28 @@ class ExActCoordinate(ExAct):
         K <- K + alpha / (b sigma_R) sum_top (r+_k - r-_k) delta_k phi(x_t_k)'.
     The replays start from the base rollout's seed, so up to t_k they retrace it, and
     phi(x_t_k) is the base's.  Samples as ExAct: 2NH + H (one-point NH + H).
+
+    ``zero_baseline`` (one-point only): r-_k = 0 in place of the base's return, ranked
+    by max(r+, 0) with sigma_R the std of the 2b values {r+_k, 0}: the one-point
+    estimate of the follow-up's MuJoCo worker, which runs no base rollout (its count
+    is NH; here the base still runs, for phi(x_t_k), and is counted: NH + H).
     """
 
-    def __init__(self, hp: ExActParams, protocol, one_point: bool,
-                 policy: LinearPolicy = STATE_POLICY):
-        super().__init__(hp, protocol, one_point, policy)
-        self.closed = True  # the follow-up's replays act with the policy after t_k
+    def __init__(self, hp: ExActParams, one_point: bool, policy: LinearPolicy = STATE_POLICY,
+                 zero_baseline: bool = False):
+        super().__init__(hp, one_point, policy, replay="closed_loop")
+        # the follow-up's replays act with the policy after t_k, with common noise
+        if zero_baseline and not one_point:
+            raise ValueError("zero_baseline is a one-point variant")
+        self.zero_baseline = zero_baseline
+
+    @host_jit
+    def combine(self, K, rr, r0, acc):
+        if not self.zero_baseline:
+            return ExAct.combine.__wrapped__(self, K, rr, r0, acc)
+        # K + alpha / (b sigma_R) sum_top (r+ - 0) delta phi(x_t)', sigma_R over {r+, 0}
+        step = top_b_step(rr, jnp.zeros_like(rr), acc, self.hp.num_top_directions, True)
+        return K + self.hp.step_size * step
 
     def draw(self, params, t):
         """delta_k at t = t_k, zero at every other step."""

@@ -36,7 +36,7 @@ import pandas as pd
 from jax import lax
 
 from .. import rng
-from ..config import ConfigError, EpisodicProtocol, ExActParams
+from ..config import ConfigError, ExActParams
 from ..estimators.episodic import STATE_POLICY, ExAct
 from ..problems.episodic import Episodic
 from ..store import atomic_write_text, check_out_dir
@@ -127,7 +127,7 @@ def cell(key, d: int, m: int, h_max: int, draws: int, H, rho, delta):
     V = _sphere_masked(jax.random.fold_in(key, 2), draws, h_max, m, H)
     ex = ExAct(ExActParams(perturbation=delta, num_directions=draws,
                            num_top_directions=draws),
-               EpisodicProtocol(exact_replay="open_loop"), one_point=True)
+               one_point=True, replay="open_loop")
     fb = oracle.replays(ex.base, lambda params, t: params[1][:, t], ex.perturb, ex.observe,
                         jnp.zeros((draws, m, d)), (w, V), draws, unused, H, True)
     Ja = -fb.rr

@@ -631,6 +631,7 @@ def load_run_preset(name: str, experiment: str, protocol_cls: type) -> dict[str,
     from .experiments import experiment as spec_of
 
     per_dim = spec_of(experiment).per_dim_presets
+    per_horizon = spec_of(experiment).per_horizon_presets
     p = load_preset(name)
     where = "preset" if not name.endswith(".toml") else f"preset {name}"
 
@@ -659,7 +660,7 @@ def load_run_preset(name: str, experiment: str, protocol_cls: type) -> dict[str,
     dims = [k for k in p if k.startswith("d") and k[1:].isdigit()]
     allowed = {"experiment", "protocol", "protocol_overrides", "tuning", "figure"}
     allowed |= set(dims) if per_dim else {"methods"}
-    if experiment == "gym":  # `tune gym` writes the values chosen at each horizon
+    if per_horizon:  # `tune gym` writes the values chosen at each horizon
         allowed.add("horizons")
     for k in p:
         if k not in allowed:

@@ -27,6 +27,8 @@ class Experiment:
     # "module:Class" of a bandit experiment's Problem: it builds itself from a RunConfig
     # (``from_config``) and says its run id, its parameter count and its memory needs
     problem: str | None = None
+    # preset tables per horizon ([horizons.H.METHOD], which ``tune gym`` writes)
+    per_horizon_presets: bool = False
 
     def problem_class(self):
         """The experiment's Problem class (imported now: JAX comes with it)."""
@@ -45,7 +47,8 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
                "actionspace.problems.mnist:MNIST"),
     Experiment("lqr", "episodic", "threshold", "cost", False, False, ("ars_v1t", "reinforce"),
                2),
-    Experiment("gym", "episodic", "grid", "return", True, False, None, None),
+    Experiment("gym", "episodic", "grid", "return", True, False, None, None,
+               per_horizon_presets=True),
 ]}
 
 

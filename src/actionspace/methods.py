@@ -180,7 +180,7 @@ EPISODIC_METHODS: dict[str, EpisodicSpec] = {
                      "MuJoCo variant), two-point"),
         EpisodicSpec("exact_coord_onepoint", ExActParams, "exact", _ep_exact(True, True),
                      "the one-step ExAct, one-point: r+ against the base rollout's return "
-                     "(the point count of the follow-up's committed MuJoCo runs)"),
+                     "(NH + H samples an update)"),
         EpisodicSpec("exact_coord_zero", ExActParams, "exact", _ep_exact(True, True, True),
                      "the one-step ExAct, one-point against 0: r+ delta phi' / sigma_R over "
                      "{r+, 0}, no baseline (the follow-up's MuJoCo worker's estimate)"),

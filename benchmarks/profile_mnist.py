@@ -32,6 +32,7 @@ from actionspace import rng
 from actionspace.api import make_problem, mnist_config
 from actionspace.methods import get_method
 from actionspace.problems import mnist as M
+from actionspace.train import own_step
 
 COLUMNS = ["method", "piece", "ms", "of_update", "gflop", "mbytes", "gflop_s", "gbyte_s",
            "of_flop_peak", "of_byte_peak"]
@@ -105,7 +106,7 @@ def _method_pieces(method: str, mnist_dir) -> list:
                 return z @ p["fc2"]["w"] + p["fc2"]["b"]
 
             def update(k, th):
-                if getattr(est, "own_step", False):  # ARS: one update of its own state
+                if own_step(est):  # ARS: one update of its own state
                     k_alg, k_env = jax.random.split(k)
                     st = state._replace(params=th)
                     return est.update(st, oracle, k_alg, k_env, 1, k)[0].params

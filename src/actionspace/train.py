@@ -55,6 +55,11 @@ class Carry(NamedTuple):
     ref_metric: jax.Array
 
 
+def own_step(estimator) -> bool:
+    """Whether the estimator takes its own step (ARS: ``update``, no optimizer)."""
+    return getattr(estimator, "own_step", False)
+
+
 def samples_per_update(problem, estimator, inst, params) -> int:
     """The samples one update draws, as counted by its oracle (traced abstractly)."""
     seen: list[int] = []
@@ -63,7 +68,7 @@ def samples_per_update(problem, estimator, inst, params) -> int:
     def one(inst_, params_):
         oracle = problem.oracle(estimator.level, problem.bind(shared, inst_))
         state = estimator.init(params_)
-        if getattr(estimator, "own_step", False):
+        if own_step(estimator):
             g, n = estimator.update(state, oracle, *jax.random.split(jax.random.key(0)), 1)
         else:
             g, _, n = estimator.estimate(jax.random.key(0), params_, state, oracle)
@@ -138,8 +143,8 @@ class Runner:
     def _init_one(self, params, hpv):
         est, opt = self._method(hpv)
         zero = jnp.zeros((), jnp.int64)
-        own = getattr(est, "own_step", False)  # its state holds the parameters
-        return Carry(() if own else params, est.init(params),
+        # an own-step estimator's state holds the parameters
+        return Carry(() if own_step(est) else params, est.init(params),
                      () if opt is None else opt.init(params), zero, zero,
                      jnp.zeros((), bool), zero - 1, jnp.full((), jnp.nan, self.problem.dtype))
 
@@ -147,7 +152,7 @@ class Runner:
         params, est_state, opt_state, samples = state
         oracle = self.problem.oracle(est.level, inst)
         key = jax.random.fold_in(alg_key, i)
-        if getattr(est, "own_step", False):
+        if own_step(est):
             # an estimator that takes its own step (ARS): the update's key split into the
             # learner's and the oracle's, a third derived for ARS's random tie order
             k_alg, k_env = jax.random.split(key)
@@ -182,7 +187,7 @@ class Runner:
             """Evaluate one point after a segment and check it for divergence."""
             est, _ = self._method(h)
             held = params
-            if getattr(est, "own_step", False):
+            if own_step(est):
                 params = est.gain(est_state)
             metric = self.problem.evaluate(inst, jax.random.fold_in(eval_key, j), params,
                                            est.obs_norm(est_state), est.test_batch)

@@ -204,6 +204,7 @@ class ExAct:
     """
 
     level = "replay"
+    zero_baseline = False  # ExActCoordinate's one-point variant against r- = 0
 
     def __init__(self, hp: ExActParams, one_point: bool, policy: LinearPolicy = STATE_POLICY,
                  replay: str = "closed_loop", noise: str = "common"):
@@ -259,9 +260,13 @@ class ExAct:
         """K + alpha sum_top (r+ - r-) sum_t delta_t phi(x_t)' / (b sigma_R) (the
         action-space step chained through the policy: eq. action_space_rl)."""
         N = self.hp.num_directions
-        r_plus, r_minus = (rr, r0) if self.one_point else (rr[:N], rr[N:])
+        if self.zero_baseline:  # r- = 0: ranked by max(r+, 0), sigma_R over {r+, 0}
+            r_plus, r_minus, one = rr, jnp.zeros_like(rr), False
+        else:
+            r_plus, r_minus = (rr, r0) if self.one_point else (rr[:N], rr[N:])
+            one = self.one_point
         step = top_b_step(r_plus, r_minus, acc, self.hp.num_top_directions, True,
-                          one_point=self.one_point)
+                          one_point=one)
         return K + self.hp.step_size * step
 
 
@@ -287,14 +292,6 @@ class ExActCoordinate(ExAct):
         if zero_baseline and not one_point:
             raise ValueError("zero_baseline is a one-point variant")
         self.zero_baseline = zero_baseline
-
-    @host_jit
-    def combine(self, K, rr, r0, acc):
-        if not self.zero_baseline:
-            return ExAct.combine.__wrapped__(self, K, rr, r0, acc)
-        # K + alpha / (b sigma_R) sum_top (r+ - 0) delta phi(x_t)', sigma_R over {r+, 0}
-        step = top_b_step(rr, jnp.zeros_like(rr), acc, self.hp.num_top_directions, True)
-        return K + self.hp.step_size * step
 
     def draw(self, params, t):
         """delta_k at t = t_k, zero at every other step."""

@@ -136,6 +136,15 @@ def test_ars_without_top_b_uses_every_direction():
 def test_methods_lists_levels_and_presets(capsys):
     assert main(["methods", "--dim", "1000", "--protocol", "corrected"]) == 0
     out = capsys.readouterr().out
-    assert "ars_v2t             parameter" in out
+    table = out.split("\n\n")[0].splitlines()[1:]  # the registry's table, before the legend
+    rows = {line.split()[0]: line.split(None, 2)[1:] for line in table}
+    # one registry: each method once, with its level and every world it runs in
+    assert rows["ars_v2t"][0] == "parameter" and rows["ars_v2t"][1].startswith(
+        "linreg, mnist, gym ")
+    assert rows["ars_v1t"][1].startswith("linreg, mnist, lqr, gym ")
+    assert rows["exact_coord"][0] == "replay" and rows["exact_coord"][1].startswith("lqr, gym ")
+    assert rows["natural_reinforce"][1].startswith("linreg ")  # MNIST refuses it
+    assert rows["bgd"][1].startswith("regret ") and rows["ogd"][0] == "full"
+    assert [line.split()[0] for line in table].count("reinforce") == 1
     assert "sgd                 lr=0.01, batch_size=64" in out  # Q17 under corrected
     assert "num_directions=200" in out

@@ -39,7 +39,7 @@ from .config import (
     require_protocol,
 )
 from .experiments import EXPERIMENTS
-from .methods import METHODS, get_method
+from .methods import get_method, methods_in
 from .store import Store, check_out_dir
 from .train import KEY_INSTANCE, Runner, sample_grid, samples_per_update, seed_key, stack_instances
 
@@ -57,13 +57,13 @@ def _method_list(methods, default: Sequence[str], unsupported: Sequence[str] = (
         methods = list(default)
     if isinstance(methods, str):
         methods = [m.strip() for m in methods.split(",") if m.strip()]
+    bandit = methods_in("bandit")
     if not methods:
-        raise ConfigError("methods", "", "name at least one method; allowed: " + ", ".join(METHODS))
+        raise ConfigError("methods", "", "name at least one method; allowed: " + ", ".join(bandit))
     for m in methods:
-        if m not in METHODS:
-            raise ConfigError("methods", m, "unknown method; allowed: " + ", ".join(METHODS))
+        get_method(m)  # unknown here: says where it runs and what is allowed
         if m in unsupported:
-            ok = [k for k in METHODS if k not in unsupported]
+            ok = [k for k in bandit if k not in unsupported]
             raise ConfigError("methods", m, f"not available for {experiment}; allowed: "
                                             + ", ".join(ok))
     if len(set(methods)) != len(methods):
@@ -96,7 +96,7 @@ def _resolve(experiment: str, dim: int, table: dict, overrides: dict, fig: dict,
             hps[section] = replace_fields(hps[section], {key: value}, section)
         elif section == "run":
             top[key] = value
-        elif section in METHODS:
+        elif section in methods_in("bandit"):
             raise ConfigError(f"--set {section}.{key}", value,
                               f"method {section} is not in --methods ({', '.join(methods)})")
         else:

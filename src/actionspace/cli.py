@@ -763,35 +763,33 @@ def cmd_eval(args) -> int:
 
 
 def cmd_methods(args) -> int:
-    from .methods import METHODS
+    from .methods import METHODS, methods_in
 
-    print(f"{'method':<19} {'level':<10} summary")
+    print(f"{'method':<21} {'level':<10} {'runs on':<24} summary")
     for m in METHODS.values():
-        print(f"{m.name:<19} {m.level:<10} {m.summary}")
+        print(f"{m.name:<21} {m.level:<10} {m.runs_on():<24} {m.summary}")
     print("\nlevels: full = sees x and y; action = sees x and its own action's reward; "
-          "parameter = sees only the return of proposed parameters")
-    from .lqr import LQR_METHODS
-    from .methods import EPISODIC_METHODS
-
-    print(f"\n{'lqr / gym method':<19} summary")
-    for name, spec in EPISODIC_METHODS.items():
-        print(f"{name:<19} {spec.summary}")
+          "replay = also replays perturbed actions from the same start (common random "
+          "numbers); parameter = sees only the return of proposed parameters\n"
+          "runs on: linreg, mnist = `run linreg` / `run mnist`; lqr = `run lqr`; gym = "
+          "`run gym`; regret = `run regret`")
     if args.lqr:
         from .lqr import lqr_config
 
-        cfg = lqr_config(methods=list(LQR_METHODS), seeds=1, protocol=args.protocol)
+        cfg = lqr_config(methods=list(methods_in("episodic", compiled=True)), seeds=1,
+                         protocol=args.protocol)
         _print_presets(f"lqr d = {cfg.dim}, m = {cfg.action_dim} ({args.protocol})", cfg)
     if args.mnist:
         from .api import mnist_config
         from .problems.mnist import MNIST
 
-        ok = [m for m in METHODS if m not in MNIST.unsupported]
+        ok = [m for m in methods_in("bandit") if m not in MNIST.unsupported]
         cfg = mnist_config(ok, 1, None, args.protocol)
         _print_presets(f"mnist ({args.protocol}; {cfg.data})", cfg)
     if args.dim is not None:
         from .api import linreg_config
 
-        cfg = linreg_config(args.dim, list(METHODS), 1, None, args.protocol)
+        cfg = linreg_config(args.dim, list(methods_in("bandit")), 1, None, args.protocol)
         _print_presets(f"linreg d = {args.dim} ({args.protocol}; preset d = "
                        f"{cfg.extra['preset_dim']})", cfg)
     return 0

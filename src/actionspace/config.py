@@ -610,18 +610,16 @@ def _method_classes(experiment: str) -> dict[str, type]:
 
     spec = spec_of(experiment)
     if spec.kind == "episodic":
-        from .lqr import LQR_METHODS
-        from .methods import EPISODIC_METHODS
+        from .methods import methods_in
 
         # the compiled threshold loop runs the methods that need no visited states
-        specs = LQR_METHODS if spec.stop == "threshold" else EPISODIC_METHODS
-        out = {name: s.params_cls for name, s in specs.items()}
-        out.update({s.preset_key: s.params_cls for s in specs.values()})
-        return out
-    from .methods import METHODS
+        specs = methods_in("episodic", compiled=spec.stop == "threshold")
+    else:
+        from .methods import methods_in
 
-    out = {name: spec.params_cls for name, spec in METHODS.items()}
-    out.update({spec.preset_key: spec.params_cls for spec in METHODS.values()})
+        specs = methods_in("bandit")
+    out = {name: s.params_cls for name, s in specs.items()}
+    out.update({s.preset_key: s.params_cls for s in specs.values()})
     return out
 
 

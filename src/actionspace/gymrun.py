@@ -313,7 +313,7 @@ def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | No
     """Resolve the gym preset, the environment and ``--set`` overrides into a config."""
     from .api import check_tuning_seeds
     from .gymtune import horizon_values
-    from .methods import EPISODIC_METHODS, resolve_episodic
+    from .methods import methods_in, resolve_episodic
 
     if not isinstance(env, str) or not env:
         raise ConfigError("env", env, "a gymnasium id (e.g. Pendulum-v1) or module:Class")
@@ -325,7 +325,8 @@ def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | No
     if env_kwargs is not None and not isinstance(env_kwargs, dict):
         raise ConfigError("env-kwargs", env_kwargs, "a JSON object of keyword arguments")
     p, hps, proto, sets_run = resolve_episodic(preset, EXPERIMENT, EpisodicProtocol, protocol,
-                                               methods, EPISODIC_METHODS, sets, RUN_KEYS)
+                                               methods, methods_in("episodic"), sets,
+                                               RUN_KEYS)
     exp = p.get("experiment", {})
     run = {**{k: exp[k] for k in RUN_KEYS if k in exp}, **sets_run}
     types = {"bias": "bool", "eval_every": "int", "eval_episodes": "int", "threshold": "float",
@@ -357,13 +358,14 @@ def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | No
         hps = horizon_values(p, int(h), hps, f"preset {preset}")  # a tuned preset's H values
         check_tuning_seeds(seed_list, p.get("tuning"))
         if isinstance(e, JaxEpisodicEnv):
-            from .methods import EPISODIC_METHODS
+            from .methods import methods_in
 
+            compiled = methods_in("episodic", compiled=True)
             for m in hps:
-                if not EPISODIC_METHODS[m].compiled:
+                if m not in compiled:
                     raise ConfigError("methods", m, "needs the visited states (a gymnasium "
-                                      "env); a JAX episodic problem runs: " + ", ".join(
-                                          n for n, s in EPISODIC_METHODS.items() if s.compiled))
+                                      "env); a JAX episodic problem runs: "
+                                      + ", ".join(compiled))
     finally:
         e.close()
     cfg = GymConfig(env=env, env_kwargs=dict(env_kwargs or {}),
@@ -902,11 +904,11 @@ def crossover(table: pd.DataFrame, inputs: int, actions: int) -> list[dict]:
     parameter space wins once H m is past d).  Means alone can cross by chance: at the
     longest H the two means are given with ``apart_at_last`` (their 95% intervals do not
     overlap) when the table has ``ci_lo`` / ``ci_hi``."""
-    from .methods import EPISODIC_METHODS
+    from .methods import METHODS
 
     methods = list(dict.fromkeys(table.method))
-    par = [m for m in methods if EPISODIC_METHODS[m].level == "parameter"]
-    actn = [m for m in methods if EPISODIC_METHODS[m].level == "action"]
+    par = [m for m in methods if METHODS[m].space == "parameter"]
+    actn = [m for m in methods if METHODS[m].space == "action"]
     rows = []
     for p in par:
         for a in actn:

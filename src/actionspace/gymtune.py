@@ -70,7 +70,7 @@ def family(env: str) -> str:
 
 def load_gym_grid(grid: str, env: str, methods: Sequence[str]) -> dict[str, dict[str, list]]:
     """method -> {field: values} from the follow-up's grids (``code``) or a TOML file."""
-    from .methods import EPISODIC_METHODS
+    from .methods import METHODS
     from .tune import grid_tables
 
     if grid == "code":
@@ -86,7 +86,7 @@ def load_gym_grid(grid: str, env: str, methods: Sequence[str]) -> dict[str, dict
         tables, where = load_preset(grid), grid
     else:
         raise ConfigError("grid", grid, "allowed: code, or a FILE.toml")
-    return grid_tables(tables, where, grid, methods, lambda m: EPISODIC_METHODS[m].preset_key)
+    return grid_tables(tables, where, grid, methods, lambda m: METHODS[m].preset_key)
 
 
 def grid_points(method: str, base, fields: dict[str, list]) -> list[Any]:

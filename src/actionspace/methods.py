@@ -1,14 +1,19 @@
-"""Method registry: name -> estimator + hyperparameter class, for both kinds of problem.
+"""The method registry: every method once, with the worlds it runs in.
 
-Bandit problems (linear regression, MNIST; ``problems/base.py``): to add a method,
-write an estimator (``estimators/``), then register a :class:`MethodSpec` in
-:data:`METHODS` with a ``build(problem, hp, protocol)`` that returns the estimator and
-its optax optimizer.
+A :class:`Method` names the oracle it sees (its information level), the preset table
+of its hyperparameters, and one :class:`Build` per world:
 
-Episodic problems (LQR, any gymnasium environment; ``problems/episodic.py``): register
-an :class:`EpisodicSpec` in :data:`EPISODIC_METHODS` whose ``build(hp, protocol,
-policy)`` returns an estimator of ``estimators/episodic.py``'s shape.  Its defaults go
-in the presets (the LQR preset's ``[methods.*]`` tables).
+* ``bandit`` (linear regression, MNIST; ``problems/base.py``): ``build(problem, hp,
+  protocol)`` returns the estimator and its optax optimizer (None for an estimator that
+  takes its own step, ARS);
+* ``episodic`` (LQR's compiled loop and any gymnasium environment;
+  ``problems/episodic.py``): ``build(hp, protocol, policy)`` returns an estimator of
+  ``estimators/episodic.py``'s shape (``compiled=False``: gymnasium only);
+* ``online`` (the appendix's regret stream): an ``OnlineLearner``.
+
+To add a method: write its estimator (``estimators/``), add one :class:`Method` to
+:data:`METHODS`, and its defaults to the presets' ``[methods.PRESET_KEY]`` tables.
+:func:`get_method` / :func:`methods_in` give one world's view of the registry.
 """
 
 from __future__ import annotations
@@ -31,17 +36,78 @@ from .config import (
     SGDParams,
 )
 from .estimators import ARS, SGD, CategoricalReinforce, NaturalReinforce, Newton, Reinforce
+from .estimators.online import ONLINE_LEARNERS, OnlineLearner
 from .estimators.parameter import BanditPolicy
 
 
 @dataclass(frozen=True)
-class MethodSpec:
-    name: str
-    level: str  # the oracle it gets: "full", "action" or "parameter"
+class Build:
+    """How a method is made in one world: its hyperparameter class and its builder."""
+
     params_cls: type
+    build: Callable
+    compiled: bool = True  # episodic: runs in the compiled LQR loop (False: gymnasium only)
+
+
+@dataclass(frozen=True)
+class Method:
+    """One method, once: the oracle it sees, and how it is built in each world it runs in.
+
+    Worlds: ``bandit`` (linear regression, MNIST: ``build(problem, hp, protocol) ->
+    (estimator, optax optimizer or None)``), ``episodic`` (LQR's compiled loop and any
+    gymnasium environment: ``build(hp, protocol, policy) -> estimator``) and ``online``
+    (the appendix's regret stream: an :class:`~actionspace.estimators.online.OnlineLearner`).
+    """
+
+    name: str
+    level: str  # the oracle it gets: "full", "action", "replay" or "parameter"
     preset_key: str  # the preset table its hyperparameters come from
-    build: Callable[[Any, Any, Any], tuple[Any, optax.GradientTransformation]]
     summary: str
+    bandit: Build | None = None
+    episodic: Build | None = None
+    online: OnlineLearner | None = None
+
+    @property
+    def space(self) -> str:
+        """Where it explores: "parameter", "action", or "none" (full information)."""
+        return {"full": "none", "parameter": "parameter"}.get(self.level, "action")
+
+    @property
+    def worlds(self) -> tuple[str, ...]:
+        return tuple(w for w in WORLDS if getattr(self, w) is not None)
+
+    def runs_on(self) -> str:
+        """Where it runs, in words (``actionspace methods``)."""
+        from .problems.mnist import MNIST
+
+        where = []
+        if self.bandit:
+            where.append("linreg" if self.name in MNIST.unsupported else "linreg, mnist")
+        if self.episodic:
+            where.append("lqr, gym" if self.episodic.compiled else "gym")
+        if self.online:
+            where.append("regret")
+        return ", ".join(where)
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """A method as one world builds it (:func:`get_method`, :func:`methods_in`)."""
+
+    name: str
+    level: str
+    preset_key: str
+    params_cls: type
+    build: Callable
+    summary: str
+    compiled: bool = True
+
+    @property
+    def space(self) -> str:
+        return {"full": "none", "parameter": "parameter"}.get(self.level, "action")
+
+
+WORLDS = ("bandit", "episodic", "online")
 
 
 def _sgd(problem, hp: SGDParams, protocol):
@@ -81,50 +147,6 @@ def _ars(use_filter: bool, top: bool):
     return build
 
 
-METHODS: dict[str, MethodSpec] = {
-    m.name: m
-    for m in [
-        MethodSpec("sgd", "full", SGDParams, "sgd", _sgd,
-                   "supervised minibatch SGD on the mean loss"),
-        MethodSpec("newton", "full", NewtonParams, "newton", _newton,
-                   "supervised Newton steps on a minibatch (ridge-regularised)"),
-        MethodSpec("reinforce", "action", ReinforceParams, "reinforce", _reinforce,
-                   "REINFORCE in action space (Gaussian or softmax policy), Adam"),
-        MethodSpec("natural_reinforce", "action", NaturalReinforceParams, "natural_reinforce",
-                   _natural, "natural REINFORCE (Fisher solve, decaying step)"),
-        MethodSpec("ars_v1", "parameter", ARSParams, "ars", _ars(False, False),
-                   "ARS V1: all directions, reward-std scaling, no filter"),
-        MethodSpec("ars_v1t", "parameter", ARSParams, "ars", _ars(False, True),
-                   "ARS V1-t: top-b directions, no filter"),
-        MethodSpec("ars_v2", "parameter", ARSParams, "ars", _ars(True, False),
-                   "ARS V2: all directions, running input filter"),
-        MethodSpec("ars_v2t", "parameter", ARSParams, "ars", _ars(True, True),
-                   "ARS V2-t: top-b directions, running input filter"),
-    ]
-}
-
-
-def get_method(name: str) -> MethodSpec:
-    if name not in METHODS:
-        raise ConfigError("method", name, "unknown method; allowed: " + ", ".join(METHODS))
-    return METHODS[name]
-
-
-@dataclass(frozen=True)
-class EpisodicSpec:
-    name: str
-    params_cls: type
-    preset_key: str  # the preset table its hyperparameters come from
-    build: Callable[[Any, Any, Any], Any]  # (hp, protocol, LinearPolicy) -> estimator
-    summary: str
-    compiled: bool = True  # runs in the compiled LQR loop (False: needs visited states)
-
-    @property
-    def level(self) -> str:
-        """Where it explores: "parameter" (ARS perturbs the gain) or "action"."""
-        return "parameter" if self.preset_key == "ars" else "action"
-
-
 def _ep_ars(top: bool, one_point: bool, use_filter: bool = False):
     def build(hp, protocol, policy):
         from .estimators.episodic import PerRowPolicy
@@ -153,49 +175,111 @@ def _ep_exact(one_point: bool, coordinate: bool = False, zero_baseline: bool = F
     return build
 
 
-EPISODIC_METHODS: dict[str, EpisodicSpec] = {
+def _ars_method(name: str, summary: str, top: bool, use_filter: bool) -> Method:
+    # bandit: every ARS variant; episodic: the filter needs visited states (gymnasium)
+    return Method(name, "parameter", "ars", summary,
+                  bandit=Build(ARSParams, _ars(use_filter, top)),
+                  episodic=Build(ARSParams, _ep_ars(top, False, use_filter),
+                                 compiled=not use_filter))
+
+
+def _exact_method(name: str, summary: str, *variant) -> Method:
+    return Method(name, "replay", "exact", summary, episodic=Build(ExActParams,
+                                                                   _ep_exact(*variant)))
+
+
+_ONLINE = {learner.name: learner for learner in ONLINE_LEARNERS}
+
+# the one registry: every method once, with each world it runs in
+METHODS: dict[str, Method] = {
     m.name: m
     for m in [
-        EpisodicSpec("ars_v1", ARSParams, "ars", _ep_ars(False, False),
-                     "ARS V1 on the gain: all N directions, two-point, no filter"),
-        EpisodicSpec("ars_v1t", ARSParams, "ars", _ep_ars(True, False),
-                     "ARS V1-t on the gain: top-b directions, two-point (the paper's)"),
-        EpisodicSpec("ars_v1t_onepoint", ARSParams, "ars", _ep_ars(True, True),
-                     "ARS V1-t, one-point: K + nu delta against one rollout of K"),
-        EpisodicSpec("ars_v2", ARSParams, "ars", _ep_ars(False, False, True),
-                     "ARS V2: all directions, running state filter (gymnasium only)",
-                     compiled=False),
-        EpisodicSpec("ars_v2t", ARSParams, "ars", _ep_ars(True, False, True),
-                     "ARS V2-t: top-b directions, running state filter (gymnasium only)",
-                     compiled=False),
-        EpisodicSpec("reinforce", LQRReinforceParams, "reinforce", _ep_reinforce,
-                     "Gaussian REINFORCE with Adam (the paper's)"),
-        EpisodicSpec("exact", ExActParams, "exact", _ep_exact(False),
-                     "ExAct: action-sequence search chained through the visited states, "
-                     "two-point"),
-        EpisodicSpec("exact_onepoint", ExActParams, "exact", _ep_exact(True),
-                     "ExAct, one-point: a + nu delta against the base rollout"),
-        EpisodicSpec("exact_coord", ExActParams, "exact", _ep_exact(False, True),
-                     "ExAct perturbing one random time step, closed loop (the follow-up's "
-                     "MuJoCo variant), two-point"),
-        EpisodicSpec("exact_coord_onepoint", ExActParams, "exact", _ep_exact(True, True),
-                     "the one-step ExAct, one-point: r+ against the base rollout's return "
-                     "(NH + H samples an update)"),
-        EpisodicSpec("exact_coord_zero", ExActParams, "exact", _ep_exact(True, True, True),
-                     "the one-step ExAct, one-point against 0: r+ delta phi' / sigma_R over "
-                     "{r+, 0}, no baseline (the follow-up's MuJoCo worker's estimate)"),
+        Method("sgd", "full", "sgd", "supervised minibatch SGD on the mean loss",
+               bandit=Build(SGDParams, _sgd)),
+        Method("newton", "full", "newton",
+               "supervised Newton steps on a minibatch (ridge-regularised)",
+               bandit=Build(NewtonParams, _newton)),
+        Method("ogd", "full", "ogd", "online gradient descent, the theorem's step sizes",
+               online=_ONLINE["ogd"]),
+        Method("reinforce", "action", "reinforce",
+               "REINFORCE in action space with Adam: a Gaussian (fixed std) or softmax "
+               "policy on a bandit, a Gaussian with a learned std on an episodic task",
+               bandit=Build(ReinforceParams, _reinforce),
+               episodic=Build(LQRReinforceParams, _ep_reinforce)),
+        Method("natural_reinforce", "action", "natural_reinforce",
+               "natural REINFORCE (Fisher solve, decaying step)",
+               bandit=Build(NaturalReinforceParams, _natural)),
+        Method("rsas", "action", "rsas",
+               "random search in action space: play w'x + delta e, e = +-1, one loss",
+               online=_ONLINE["rsas"]),
+        _exact_method("exact", "ExAct: action-sequence search chained through the visited "
+                      "states, two-point", False),
+        _exact_method("exact_onepoint", "ExAct, one-point: a + nu delta against the base "
+                      "rollout", True),
+        _exact_method("exact_coord", "ExAct perturbing one random time step, closed loop "
+                      "(the follow-up's MuJoCo variant), two-point", False, True),
+        _exact_method("exact_coord_onepoint", "the one-step ExAct, one-point: r+ against the "
+                      "base rollout's return (NH + H samples an update)", True, True),
+        _exact_method("exact_coord_zero", "the one-step ExAct, one-point against 0: r+ delta "
+                      "phi' / sigma_R over {r+, 0}, no baseline (the follow-up's MuJoCo "
+                      "worker's estimate)", True, True, True),
+        _ars_method("ars_v1", "ARS V1: all directions, reward-std scaling, no filter",
+                    False, False),
+        _ars_method("ars_v1t", "ARS V1-t: top-b directions, no filter (the paper's on LQR)",
+                    True, False),
+        Method("ars_v1t_onepoint", "parameter", "ars",
+               "ARS V1-t, one-point: K + nu delta against one rollout of K",
+               episodic=Build(ARSParams, _ep_ars(True, True))),
+        _ars_method("ars_v2", "ARS V2: all directions, running input / state filter",
+                    False, True),
+        _ars_method("ars_v2t", "ARS V2-t: top-b directions, running input / state filter",
+                    True, True),
+        Method("bgd", "parameter", "bgd",
+               "one-point bandit gradient descent (Flaxman et al.): play w + delta u",
+               online=_ONLINE["bgd"]),
     ]
 }
+
+
+def _spec(m: Method, world: str) -> MethodSpec:
+    b = getattr(m, world)
+    return MethodSpec(m.name, m.level, m.preset_key, b.params_cls, b.build, m.summary,
+                      b.compiled)
+
+
+def methods_in(world: str, compiled: bool = False) -> dict[str, MethodSpec]:
+    """The methods of one world, as it builds them (``compiled``: only those the compiled
+    LQR loop runs)."""
+    if world not in ("bandit", "episodic"):
+        raise ValueError(f"world = {world!r}: 'bandit' or 'episodic'")
+    return {n: _spec(m, world) for n, m in METHODS.items()
+            if getattr(m, world) is not None and (getattr(m, world).compiled or not compiled)}
+
+
+def online_learners() -> dict[str, OnlineLearner]:
+    """The regret stream's learners (``theory/online.py``), by name, in the order of
+    ``estimators/online.py`` (the order of the regret tables' rows)."""
+    return {learner.name: METHODS[learner.name].online for learner in ONLINE_LEARNERS}
+
+
+def get_method(name: str, world: str = "bandit") -> MethodSpec:
+    """The method ``name`` as ``world`` builds it; a clear error if it does not run there."""
+    specs = methods_in(world)
+    if name not in specs:
+        what = (f"runs on {METHODS[name].runs_on()} only" if name in METHODS
+                else "unknown method")
+        raise ConfigError("methods", name, f"{what}; allowed: " + ", ".join(specs))
+    return specs[name]
 
 
 def build_episodic(name: str, hp, protocol, policy=None, compiled: bool = True):
     """The episodic estimator ``name`` (``compiled``: for the compiled LQR loop)."""
     from .estimators.episodic import LinearPolicy
 
-    allowed = [m for m, s in EPISODIC_METHODS.items() if s.compiled or not compiled]
+    allowed = methods_in("episodic", compiled)
     if name not in allowed:
         raise ConfigError("methods", name, "unknown method here; allowed: " + ", ".join(allowed))
-    return EPISODIC_METHODS[name].build(hp, protocol, policy or LinearPolicy())
+    return allowed[name].build(hp, protocol, policy or LinearPolicy())
 
 
 def resolve_episodic(preset: str, experiment: str, protocol_cls: type, protocol: str,

@@ -363,17 +363,16 @@ class _Plan:
 def _plans(experiment, dim, horizon, methods, grid, seeds, threshold, protocol, sets,
            preset) -> list[_Plan]:
     from .api import _method_list, linreg_config, mnist_config
-    from .lqr import LQR_METHODS
     from .lqr.experiment import lqr_config
     from .methods import METHODS
+
+    def pkey(m):  # the preset table a method's grid comes from
+        return METHODS[m].preset_key if m in METHODS else m
 
     if _threshold(experiment):
         methods = methods or DEFAULT_METHODS["lqr"]  # lqr_config splits a comma string
         cfg = lqr_config([horizon], dim, None, methods, seeds, threshold, protocol, sets,
                          preset=preset or "lqr")
-
-        def pkey(m):
-            return LQR_METHODS[m].preset_key if m in LQR_METHODS else m
     else:
         methods = _method_list(methods, DEFAULT_METHODS[experiment])
         if not EXPERIMENTS[experiment].per_dim_presets:
@@ -382,9 +381,6 @@ def _plans(experiment, dim, horizon, methods, grid, seeds, threshold, protocol, 
         else:
             cfg = linreg_config(dim, methods, seeds, threshold, protocol, sets,
                                 preset=preset or "linreg")
-
-        def pkey(m):
-            return METHODS[m].preset_key
     grids = load_grid(grid, experiment, list(cfg.methods), pkey)
     for section, key, value in parse_sets([s for s in sets if not isinstance(s, tuple)]) + [
             s for s in sets if isinstance(s, tuple)]:

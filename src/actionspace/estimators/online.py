@@ -58,8 +58,8 @@ def _rsas_schedule(p, d, T):
     return p.radius * delta / ((p.C**2 + 1) * p.feature_norm * math.sqrt(T)), delta
 
 
-ONLINE_LEARNERS: dict[str, OnlineLearner] = {
-    m.name: m for m in [
+# registered in ``methods.METHODS`` (the ``online`` world)
+ONLINE_LEARNERS: tuple[OnlineLearner, ...] = (
         # regret <= W C X sqrt(T); mu_1 = W / (C X), no exploration
         OnlineLearner("ogd", "full", "none", _ogd,
                       lambda p, d, T: (p.radius / (p.C * p.feature_norm), 0.0),
@@ -75,5 +75,4 @@ ONLINE_LEARNERS: dict[str, OnlineLearner] = {
                       lambda p, d, T: math.sqrt(p.radius * (p.C**2 + 1) * p.feature_norm
                                                 * p.C) * T**0.75,
                       {"T": 0.75, "d": 0.0, "rounds": 0.0}),
-    ]
-}
+)

@@ -47,7 +47,7 @@ from ..config import (
     lqr_seeds,
     validate_run_parts,
 )
-from ..methods import EPISODIC_METHODS, build_episodic, resolve_episodic
+from ..methods import build_episodic, methods_in, resolve_episodic
 from ..problems.lqr import LQR, make_system, optimal_costs, policy_cost, spectral_radius
 from ..store import Store, atomic_write_text, check_out_dir
 
@@ -56,8 +56,8 @@ from ..store import Store, atomic_write_text, check_out_dir
 KEY_SYSTEM, KEY_ENV, KEY_ALG = 0, 1, 2
 STATUSES = ("reached", "censored", "diverged")
 EXPERIMENT = "lqr"  # its name in the registry (experiments.py) and in stored runs
-# the episodic methods the compiled loop runs (the registry is methods.EPISODIC_METHODS)
-LQR_METHODS = {n: s for n, s in EPISODIC_METHODS.items() if s.compiled}
+# the episodic methods the compiled loop runs (a view of the one registry, methods.METHODS)
+LQR_METHODS = methods_in("episodic", compiled=True)
 
 
 @dataclass(frozen=True)

@@ -38,8 +38,9 @@ import numpy as np
 from jax import lax
 
 from .. import rng
-from ..estimators.online import ONLINE_LEARNERS
+from ..methods import online_learners
 
+ONLINE_LEARNERS = online_learners()  # the registry's ``online`` world
 LEARNERS = tuple(ONLINE_LEARNERS)
 # the theorems' exponents: regret ~ T^a; regret at fixed T ~ d^b; rounds to reach an
 # average regret eps ~ d^c (PROTOCOL 3: O(d^2 / eps^4) for BGD, O(1 / eps^4) for RSAS)

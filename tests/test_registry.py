@@ -1,0 +1,36 @@
+"""The one method registry: each method once, each world's view built from it."""
+
+import pytest
+
+from actionspace.config import ConfigError
+from actionspace.methods import METHODS, get_method, methods_in, online_learners
+from actionspace.theory.online import LEARNERS
+
+
+def test_every_method_once_with_its_worlds():
+    bandit, episodic = methods_in("bandit"), methods_in("episodic")
+    compiled = methods_in("episodic", compiled=True)
+    assert set(bandit) | set(episodic) | set(online_learners()) == set(METHODS)
+    assert set(compiled) == set(episodic) - {"ars_v2", "ars_v2t"}  # the filter needs states
+    # a method in two worlds is one row: the same level and preset table in both
+    for name in set(bandit) & set(episodic):
+        assert bandit[name].level == episodic[name].level == METHODS[name].level
+        assert bandit[name].preset_key == episodic[name].preset_key
+    assert {"sgd", "newton", "natural_reinforce", "ars_v2t"} <= set(bandit)
+    assert {"reinforce", "ars_v1t", "exact", "exact_coord_zero"} <= set(compiled)
+    assert tuple(online_learners()) == LEARNERS == ("ogd", "bgd", "rsas")
+    for name, m in METHODS.items():
+        assert m.worlds and m.space == {"full": "none", "parameter": "parameter"}.get(
+            m.level, "action"), name
+        for w in ("bandit", "episodic"):
+            if getattr(m, w) is not None:
+                getattr(m, w).params_cls().validate(name)  # the defaults are valid
+
+
+def test_a_method_asked_of_a_world_it_does_not_run_in_says_where_it_runs():
+    with pytest.raises(ConfigError, match="runs on lqr, gym only"):
+        get_method("exact")  # the bandit world
+    with pytest.raises(ConfigError, match="unknown method; allowed: sgd, newton"):
+        get_method("nope")
+    with pytest.raises(ConfigError, match="runs on linreg only"):
+        get_method("natural_reinforce", "episodic")

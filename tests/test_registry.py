@@ -34,3 +34,30 @@ def test_a_method_asked_of_a_world_it_does_not_run_in_says_where_it_runs():
         get_method("nope")
     with pytest.raises(ConfigError, match="runs on linreg only"):
         get_method("natural_reinforce", "episodic")
+
+
+def test_an_episodic_estimator_is_built_once_per_configuration():
+    import dataclasses
+
+    import jax
+
+    from actionspace import rng
+    from actionspace.config import ARSParams, EpisodicProtocol
+    from actionspace.methods import build_episodic
+
+    hp, proto = ARSParams(num_directions=2, num_top_directions=1), EpisodicProtocol()
+    a = build_episodic("ars_v1t", hp, proto, compiled=False)
+    # equal arguments: the same estimator, so its compiled functions serve every run
+    assert build_episodic("ars_v1t", ARSParams(num_directions=2, num_top_directions=1),
+                          EpisodicProtocol(), compiled=False) is a
+    assert build_episodic("ars_v1t", dataclasses.replace(hp, step_size=0.5), proto,
+                          compiled=False) is not a
+    with rng.use("threefry"):  # the generator is read when tracing: its own estimator
+        assert build_episodic("ars_v1t", hp, proto, compiled=False) is not a
+
+    def traced(step):  # traced hyperparameters (a tuning grid): built fresh, never kept
+        est = build_episodic("ars_v1t", dataclasses.replace(hp, step_size=step), proto)
+        assert est is not a
+        return step
+
+    jax.jit(traced)(0.1)

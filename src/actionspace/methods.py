@@ -272,14 +272,32 @@ def get_method(name: str, world: str = "bandit") -> MethodSpec:
     return specs[name]
 
 
+_BUILT: dict = {}  # (name, hp, protocol, policy, generator) -> the estimator built
+
+
 def build_episodic(name: str, hp, protocol, policy=None, compiled: bool = True):
-    """The episodic estimator ``name`` (``compiled``: for the compiled LQR loop)."""
+    """The episodic estimator ``name`` (``compiled``: for the compiled LQR loop).
+
+    An estimator holds only its configuration, so equal arguments return the one built
+    first: its compiled host-side functions (``host_jit``, the gymnasium oracle's) then
+    serve every run of that configuration in this process, instead of being compiled
+    again for each seed.  Traced hyperparameters (a tuning grid inside a compiled loop)
+    build a fresh one."""
+    from . import rng
     from .estimators.episodic import LinearPolicy
 
     allowed = methods_in("episodic", compiled)
     if name not in allowed:
         raise ConfigError("methods", name, "unknown method here; allowed: " + ", ".join(allowed))
-    return allowed[name].build(hp, protocol, policy or LinearPolicy())
+    policy = policy or LinearPolicy()
+    key = (name, hp, protocol, policy, rng.current())
+    try:
+        hash(key)
+    except TypeError:  # traced hyperparameter values
+        return allowed[name].build(hp, protocol, policy)
+    if key not in _BUILT:
+        _BUILT[key] = allowed[name].build(hp, protocol, policy)
+    return _BUILT[key]
 
 
 def resolve_episodic(preset: str, experiment: str, protocol_cls: type, protocol: str,

@@ -35,7 +35,14 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from .. import rng
 from .episodic import Replays, Returns
+
+# compiled functions by (function, static arguments, generator), for every oracle of the
+# process: the functions are the estimators' bound methods (``methods.build_episodic``
+# returns one estimator per configuration) and module functions, so a second run of a
+# configuration compiles nothing
+_COMPILED: dict[Any, Any] = {}
 
 
 class ReplayError(RuntimeError):
@@ -94,7 +101,7 @@ class GymOracle:
         self.reward_shift = float(reward_shift)  # subtracted from every step's reward
         self.obs_dim, self.action_dim, self.env_id = obs_dim, action_dim, env_id
         self._vecs: dict[int, Any] = {}
-        self._jit: dict[Any, Any] = {}
+        self._jit = _COMPILED  # shared by every oracle: the estimators' functions, compiled once
         self.check_steps = 0  # environment steps spent on replay checks (not samples)
         self._checked = False
 
@@ -110,7 +117,7 @@ class GymOracle:
         return self._vecs[n]
 
     def _compiled(self, fn, *static):
-        key = (fn, static)
+        key = (fn, static, rng.current())
         if key not in self._jit:
             self._jit[key] = jax.jit(fn, static_argnums=static)
         return self._jit[key]
@@ -196,7 +203,7 @@ class GymOracle:
     def _draws(self, draw, args: tuple, static: tuple, horizon: int) -> np.ndarray:
         """``draw(*args, t, *static)`` for t = 0 .. H-1 in one compiled call (the draws
         are pure functions of (key, t), so these are exactly the per-step values)."""
-        key = ("draws", draw, static, horizon)
+        key = ("draws", draw, static, horizon, rng.current())
         if key not in self._jit:
             def all_steps(*a):
                 return jax.vmap(lambda t: draw(*a, t, *static))(jnp.arange(horizon))

@@ -20,8 +20,11 @@ def test_every_method_once_with_its_worlds():
     assert {"reinforce", "ars_v1t", "exact", "exact_coord_zero"} <= set(compiled)
     assert tuple(online_learners()) == LEARNERS == ("ogd", "bgd", "rsas")
     for name, m in METHODS.items():
-        assert m.worlds and m.space == {"full": "none", "parameter": "parameter"}.get(
-            m.level, "action"), name
+        assert m.worlds, name
+    assert METHODS["bgd"].space == METHODS["ars_v2t"].space == "parameter"
+    assert METHODS["exact"].space == METHODS["rsas"].space == "action"
+    assert METHODS["sgd"].space == "none"
+    for name, m in METHODS.items():
         for w in ("bandit", "episodic"):
             if getattr(m, w) is not None:
                 getattr(m, w).params_cls().validate(name)  # the defaults are valid

@@ -70,7 +70,7 @@ class Method:
     @property
     def space(self) -> str:
         """Where it explores: "parameter", "action", or "none" (full information)."""
-        return {"full": "none", "parameter": "parameter"}.get(self.level, "action")
+        return space_of(self.level)
 
     @property
     def worlds(self) -> tuple[str, ...]:
@@ -104,7 +104,14 @@ class MethodSpec:
 
     @property
     def space(self) -> str:
-        return {"full": "none", "parameter": "parameter"}.get(self.level, "action")
+        return space_of(self.level)
+
+
+def space_of(level: str) -> str:
+    """Where a method of this oracle level explores: a parameter-level method in
+    parameter space, an action- or replay-level one in action space, a full-information
+    one nowhere ("none")."""
+    return {"full": "none", "parameter": "parameter"}.get(level, "action")
 
 
 WORLDS = ("bandit", "episodic", "online")

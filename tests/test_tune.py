@@ -382,6 +382,9 @@ def test_tune_gym_chooses_per_horizon_and_run_gym_applies_it(tmp_path):
     again = tune_gym("Pendulum-v1", out, **kw)  # everything stored: nothing reruns
     assert sorted((out / "runs").glob("*.json")) == runs and again.equals(t)
     tuned = str(out / "tuned.toml")
+    from actionspace.gymrun import gym_horizons
+
+    assert gym_horizons(tuned, None) == [2, 3]  # the preset runs the horizons it tuned
     for h in (2, 3):
         best = t[(t.horizon == h) & t.chosen].iloc[0]
         cfg = gym_config("Pendulum-v1", horizon=h, methods=["ars_v1t"], preset=tuned, budget=40)

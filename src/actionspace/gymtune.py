@@ -21,7 +21,9 @@ exact, reinforce).  A table that lists ``num_directions`` without
 Outputs in ``--out``: ``runs/`` (one JSON per run, so a rerun skips what is done),
 ``tuning.csv`` (every H, method and point: per-seed values, score, rank, chosen),
 ``tuning.md`` and ``tuned.toml``: the base preset plus ``[horizons.H.METHOD]`` tables of
-the chosen values, which ``run gym`` applies to its runs at that H, and ``[tuning]``.
+the chosen values, which ``run gym`` applies to its runs at that H, and ``[tuning]``; its
+``[experiment] horizons`` are the tuned ones, so ``run gym --preset tuned.toml`` runs
+exactly those.
 """
 
 from __future__ import annotations
@@ -255,6 +257,8 @@ def _write_preset(path: Path, preset: str, s: dict, methods: list[str]) -> None:
         if c is not None:
             tables.setdefault(h, {})[m] = c["values"]
     p["horizons"] = tables
+    if None not in s["horizons"]:  # `run gym --preset tuned.toml` runs the tuned horizons
+        p.setdefault("experiment", {})["horizons"] = list(s["horizons"])
     p["tuning"] = {"seeds": s["tuning_seeds"], "grid": s["grid"], "criterion": s["criterion"],
                    "protocol": s["protocol"], "tuning_samples": s["cost"]["samples"],
                    "command": s["command"], "methods": methods}

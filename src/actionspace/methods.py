@@ -102,10 +102,6 @@ class MethodSpec:
     summary: str
     compiled: bool = True
 
-    @property
-    def space(self) -> str:
-        return space_of(self.level)
-
 
 def space_of(level: str) -> str:
     """Where a method of this oracle level explores: a parameter-level method in

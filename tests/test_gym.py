@@ -374,6 +374,25 @@ def test_a_horizon_sweep_writes_the_table_the_crossover_and_the_figure(tmp_path)
     assert main(["run", "gym", "--env", env, "--horizons", "2", "--horizon", "3"]) == 2
 
 
+def test_a_horizon_sweep_is_one_pool_longest_runs_first_same_numbers(tmp_path):
+    """All horizons' runs go to one sweep: the longest H starts first (so the pool's
+    last jobs are short ones), and a pool of 2 workers gives the inline numbers."""
+    from actionspace.gymrun import run_gym_horizons
+
+    env = f"{ROOT / 'examples' / 'point_mass.py'}:PointMass"
+    cfgs = [gym_config(env, horizon=h, methods=["ars_v1t", "exact"], seeds=2,
+                       sets=["run.budget_per_step=60", "run.eval_episodes=2"]) for h in (2, 5)]
+    logs = []
+    a, _ = run_gym_horizons(cfgs, tmp_path / "inline", log=logs.append)
+    runs = [m for m in logs if ": finished," in m]
+    assert len(runs) == 8 and all(m.startswith("H = 5 ") for m in runs[:4]), runs
+    b, _ = run_gym_horizons(cfgs, tmp_path / "pool", executor="processes", workers=2)
+    pd.testing.assert_frame_equal(a, b)
+    logs.clear()
+    run_gym_horizons(cfgs, tmp_path / "inline", log=logs.append)  # a rerun runs nothing
+    assert sum("already finished, skipped" in m for m in logs) == 8
+
+
 def test_target_return_stops_a_run_and_counts_its_episodes():
     """run.target_return: "reached" at the first evaluation whose mean return is at least
     the target (with the training episodes up to it), "censored" at the budget."""

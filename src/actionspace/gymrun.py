@@ -796,54 +796,74 @@ def run_gym(cfg: GymConfig, out: str | Path, log: Callable[[str], None] | None =
     Each (method, seed) is one job of the sweep engine (``executor``: inline, processes,
     ray); a run is written as soon as it returns, so an interruption loses at most the
     runs in flight, and rerunning the same command resumes."""
+    _run_configs([cfg], out, log, executor, workers, ray_address)
+    return summary_table(Store(Path(out)), cfg)
+
+
+def _run_configs(cfgs: Sequence[GymConfig], out: str | Path, log, executor: str,
+                 workers: int | None, ray_address: str | None) -> None:
+    """The jobs of every config in ``cfgs`` (one per horizon, say) in ONE sweep: one
+    pool of workers for all of them, so a worker keeps its compiled functions from one
+    horizon to the next and no pool waits on its last job before the next horizon's
+    start; the longest runs go first, so the pool's last jobs are short ones.  Each job
+    is the same (config, method, seed) run wherever and whenever it runs."""
     import os
 
     from .sweep import Job, check_executor, execute
 
-    cfg.validate()
+    for cfg in cfgs:
+        cfg.validate()
     check_executor(executor, workers, ray_address)
     out = check_out_dir(out)
     say = log or (lambda s: None)
     store = Store(out)
-    fd = store.acquire(f"gym-{config_hash([cfg.env, cfg.env_kwargs, cfg.horizon])}", say)
+    locks = sorted({f"gym-{config_hash([c.env, c.env_kwargs, c.horizon])}" for c in cfgs})
+    fds = []
     try:
-        jobs = []
-        for method in cfg.methods:
-            chash = config_hash(cfg.method_config(method))
-            for seed in cfg.seeds:
-                key = (cfg.experiment_id, cfg.protocol_name, method, seed, chash)
-                if store.has_run(*key):
-                    say(f"{method} seed {seed}: already finished, skipped")
-                    rec = json.loads(store.run_path(*key).read_text())
-                    if not policy_path(out, rec).exists():  # a run from before policy files
-                        write_policy(out, cfg, rec)
-                    continue
-                if cfg.checkpoint_every and store.partial_path(
-                        checkpoint_id(cfg, method, seed)).exists():
-                    say(f"{method} seed {seed}: continues from its checkpoint")
-                jobs.append(Job(f"gym-{method}-{seed}-{chash}", "actionspace.gymrun:_gym_job",
-                                {"cfg": cfg, "method": method, "seed": seed,
-                                 "out": str(out)},
-                                samples=cfg.budget))
+        for name in locks:  # one order for every process: no two wait on each other
+            fds.append(store.acquire(name, say))
+        jobs, cfg_of = [], {}
+        for cfg in cfgs:
+            for method in cfg.methods:
+                chash = config_hash(cfg.method_config(method))
+                for seed in cfg.seeds:
+                    key = (cfg.experiment_id, cfg.protocol_name, method, seed, chash)
+                    tag = f"H = {cfg.horizon} " if len(cfgs) > 1 else ""
+                    if store.has_run(*key):
+                        say(f"{tag}{method} seed {seed}: already finished, skipped")
+                        rec = json.loads(store.run_path(*key).read_text())
+                        if not policy_path(out, rec).exists():  # a run from before policy files
+                            write_policy(out, cfg, rec)
+                        continue
+                    if cfg.checkpoint_every and store.partial_path(
+                            checkpoint_id(cfg, method, seed)).exists():
+                        say(f"{tag}{method} seed {seed}: continues from its checkpoint")
+                    job = Job(f"gym-{method}-{seed}-{chash}", "actionspace.gymrun:_gym_job",
+                              {"cfg": cfg, "method": method, "seed": seed, "out": str(out)},
+                              samples=cfg.budget)
+                    jobs.append(job)
+                    cfg_of[job.key] = cfg
+        jobs.sort(key=lambda j: -j.samples)  # stable: one config's jobs keep their order
 
         def write(job, rec):
+            cfg = cfg_of[job.key]
             store.write_run(rec)
             write_policy(out, cfg, rec)
             store.drop_partial(checkpoint_id(cfg, rec["method"], rec["seed"]))
             last = next((v for v in reversed(rec["values"]) if v is not None), math.nan)
-            say(f"{rec['method']} seed {rec['seed']}: {rec['status']}, "
+            tag = f"H = {cfg.horizon} " if len(cfgs) > 1 else ""
+            say(f"{tag}{rec['method']} seed {rec['seed']}: {rec['status']}, "
                 f"{rec['samples_used']:,} samples, {rec['metric']} {last:.4g}, "
                 f"{rec['wall_s']:.1f}s")
 
         execute(jobs, write, "inline" if len(jobs) <= 1 else executor, workers, ray_address,
                 progress=False, title="gym")
         store.write_tables()
-        summary = summary_table(store)
-        atomic_write_text(out / "summary.csv", summary.to_csv(index=False))
+        atomic_write_text(out / "summary.csv", summary_table(store).to_csv(index=False))
         plot_gym(out)
     finally:
-        os.close(fd)
-    return summary_table(store, cfg)
+        for fd in fds:
+            os.close(fd)
 
 
 # ---------------------------------------------------------------------------------------
@@ -863,7 +883,7 @@ def run_gym_horizons(cfgs: Sequence[GymConfig], out: str | Path,
     for c in cfgs:
         if log:
             log(f"== H = {c.horizon}: budget {c.budget:,} steps, {len(c.seeds)} seeds")
-        run_gym(c, out, log=log, executor=executor, workers=workers, ray_address=ray_address)
+    _run_configs(cfgs, out, log, executor, workers, ray_address)  # one sweep for all H
     out = Path(out)
     store = Store(out)
     summary = pd.concat([summary_table(store, c) for c in cfgs], ignore_index=True)

@@ -159,6 +159,7 @@ def tune_gym(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
                         continue
                     jobs.append(Job(key, "actionspace.gymtune:_job",
                                     {"cfg": c, "method": m, "seed": s}, samples=c.budget))
+    jobs.sort(key=lambda j: -j.samples)  # the longest runs first: the pool's last are short
     say(f"tune gym {env}: {len(hs)} horizon(s), "
         + ", ".join(f"{m} {len(p)} points" for m, p in points.items())
         + f", {len(chosen_seeds)} tuning seeds: {len(jobs)} runs to do, {len(done)} done")

@@ -803,10 +803,10 @@ def run_gym(cfg: GymConfig, out: str | Path, log: Callable[[str], None] | None =
 def _run_configs(cfgs: Sequence[GymConfig], out: str | Path, log, executor: str,
                  workers: int | None, ray_address: str | None) -> None:
     """The jobs of every config in ``cfgs`` (one per horizon, say) in ONE sweep: one
-    pool of workers for all of them, so a worker keeps its compiled functions from one
-    horizon to the next and no pool waits on its last job before the next horizon's
-    start; the longest runs go first, so the pool's last jobs are short ones.  Each job
-    is the same (config, method, seed) run wherever and whenever it runs."""
+    pool of workers for all of them, so no pool is started per horizon and none waits on
+    its last job before the next horizon's start; the longest runs go first, so the
+    pool's last jobs are short ones.  Each job is the same (config, method, seed) run
+    wherever and whenever it runs."""
     import os
 
     from .sweep import Job, check_executor, execute
@@ -816,6 +816,10 @@ def _run_configs(cfgs: Sequence[GymConfig], out: str | Path, log, executor: str,
     check_executor(executor, workers, ray_address)
     out = check_out_dir(out)
     say = log or (lambda s: None)
+
+    def tag(c):  # which horizon a line is about, when there are several
+        return f"H = {c.horizon} " if len(cfgs) > 1 else ""
+
     store = Store(out)
     locks = sorted({f"gym-{config_hash([c.env, c.env_kwargs, c.horizon])}" for c in cfgs})
     fds = []
@@ -828,16 +832,15 @@ def _run_configs(cfgs: Sequence[GymConfig], out: str | Path, log, executor: str,
                 chash = config_hash(cfg.method_config(method))
                 for seed in cfg.seeds:
                     key = (cfg.experiment_id, cfg.protocol_name, method, seed, chash)
-                    tag = f"H = {cfg.horizon} " if len(cfgs) > 1 else ""
                     if store.has_run(*key):
-                        say(f"{tag}{method} seed {seed}: already finished, skipped")
+                        say(f"{tag(cfg)}{method} seed {seed}: already finished, skipped")
                         rec = json.loads(store.run_path(*key).read_text())
                         if not policy_path(out, rec).exists():  # a run from before policy files
                             write_policy(out, cfg, rec)
                         continue
                     if cfg.checkpoint_every and store.partial_path(
                             checkpoint_id(cfg, method, seed)).exists():
-                        say(f"{tag}{method} seed {seed}: continues from its checkpoint")
+                        say(f"{tag(cfg)}{method} seed {seed}: continues from its checkpoint")
                     job = Job(f"gym-{method}-{seed}-{chash}", "actionspace.gymrun:_gym_job",
                               {"cfg": cfg, "method": method, "seed": seed, "out": str(out)},
                               samples=cfg.budget)
@@ -851,8 +854,7 @@ def _run_configs(cfgs: Sequence[GymConfig], out: str | Path, log, executor: str,
             write_policy(out, cfg, rec)
             store.drop_partial(checkpoint_id(cfg, rec["method"], rec["seed"]))
             last = next((v for v in reversed(rec["values"]) if v is not None), math.nan)
-            tag = f"H = {cfg.horizon} " if len(cfgs) > 1 else ""
-            say(f"{tag}{rec['method']} seed {rec['seed']}: {rec['status']}, "
+            say(f"{tag(cfg)}{rec['method']} seed {rec['seed']}: {rec['status']}, "
                 f"{rec['samples_used']:,} samples, {rec['metric']} {last:.4g}, "
                 f"{rec['wall_s']:.1f}s")
 

@@ -37,6 +37,26 @@ def test_run_writes_every_output_and_a_second_run_does_no_work(tmp_path, capsys)
     assert {p: p.stat().st_mtime_ns for p in runs} == mtimes
 
 
+def test_a_run_is_reused_only_by_the_code_that_made_it(tmp_path, capsys, monkeypatch):
+    """The run id hashes the package's code fingerprint: other code reruns every run, and
+    the old files stay beside the new ones, told apart by their config's ``code``."""
+    from actionspace import config
+
+    small = SMALL[:10] + ["--methods", "sgd", "--out", str(tmp_path / "o")]
+    assert main(small) == 0
+    first = {p.name for p in (tmp_path / "o" / "runs").rglob("*.json")}
+    code = json.loads(next((tmp_path / "o" / "runs").rglob("*.json")).read_text())["config"]
+    assert code["code"] == config.code_fingerprint() and len(code["code"]) == 12
+    monkeypatch.setattr(config, "code_fingerprint", lambda: "0123456789ab")
+    capsys.readouterr()
+    assert main(small) == 0
+    assert "already finished" not in capsys.readouterr().err
+    runs = list((tmp_path / "o" / "runs").rglob("*.json"))
+    assert len(runs) == 2 * len(first)
+    assert {json.loads(p.read_text())["config"]["code"] for p in runs} == \
+        {code["code"], "0123456789ab"}
+
+
 def test_interrupted_run_resumes_exactly(tmp_path):
     cfg = linreg_config(6, ["ars_v2t"], [21, 22], 6000, "faithful", grid_points=40)
     ref = run_config(cfg, tmp_path / "ref")

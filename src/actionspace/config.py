@@ -8,6 +8,7 @@ setting, the value and what is allowed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -531,11 +532,10 @@ class RunConfig:
     def method_config(self, method: str) -> dict[str, Any]:
         """Everything that determines one method's curves (hashed into run ids).
 
-        The package version is part of it, so a new release never reuses old runs."""
-        from . import __version__
-
+        The package version and the code fingerprint are part of it
+        (:func:`code_identity`), so runs are reused only by the code that made them."""
         return {
-            "actionspace_version": __version__,
+            **code_identity(),
             "experiment": self.experiment,
             "dim": self.dim,
             "protocol_name": self.protocol_name,
@@ -550,6 +550,29 @@ class RunConfig:
             "rng": self.rng,
             "data": self.data,
         }
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """The first 12 hex digits of a SHA-256 over every Python source of the installed
+    package (relative path and bytes, in path order).
+
+    Any edit to the package changes it, a docstring's included: it is there so that a
+    stored run is never reused by code other than the code that made it."""
+    root = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
+        digest.update(path.read_bytes() + b"\0")
+    return digest.hexdigest()[:12]
+
+
+def code_identity() -> dict[str, str]:
+    """What every run's config carries about the code that made it: the package version
+    and :func:`code_fingerprint`."""
+    from . import __version__
+
+    return {"actionspace_version": __version__, "code": code_fingerprint()}
 
 
 def config_hash(cfg: dict[str, Any]) -> str:

@@ -60,6 +60,7 @@ from .config import (
     _choice,
     _positive,
     check_budget,
+    code_identity,
     coerce,
     config_hash,
     validate_run_parts,
@@ -282,9 +283,7 @@ class GymConfig:
                                   f"samples per update at H = {self.horizon}")
 
     def method_config(self, method: str) -> dict[str, Any]:
-        from . import __version__
-
-        return {"actionspace_version": __version__, "experiment": EXPERIMENT, "env": self.env,
+        return {**code_identity(), "experiment": EXPERIMENT, "env": self.env,
                 "env_kwargs": self.env_kwargs, "horizon": self.horizon,
                 "protocol_name": self.protocol_name,
                 "protocol": dataclasses.asdict(self.protocol), "method": method,

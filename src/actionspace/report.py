@@ -1183,7 +1183,8 @@ def _lqr_finals(summary: pd.DataFrame, method: str, chash: str) -> dict[int, flo
 def _complete(vals: dict, seeds) -> dict | None:
     """``vals`` ({method: {seed: value}}) if it holds every seed of every method, else None:
     runs with the same config hash and seed are the same runs (the hash covers the
-    package version, method, its settings, the protocol and the sizes)."""
+    package version and code fingerprint, method, its settings, the protocol and the
+    sizes)."""
     want = set(int(s) for s in seeds)
     return vals if all(set(v) >= want for v in vals.values()) else None
 

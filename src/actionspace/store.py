@@ -7,7 +7,9 @@ Layout under the output directory::
     curves.csv                                                            the tidy table
     runs.csv                                                              one row per run
 
-A run file holds the full resolved config, the curve, its status (``finished`` or
+A run file holds the full resolved config (with the code fingerprint of
+:func:`actionspace.config.code_fingerprint`, so other code files its runs under other
+ids and never reuses these), the curve, its status (``finished`` or
 ``diverged`` with the sample count) and provenance.  ``curves.csv`` is rebuilt from
 the run files, so it never disagrees with them.
 
@@ -314,7 +316,7 @@ def _flat_settings(config: dict) -> dict[str, Any]:
             out.update({f"hp.{a}": b for a, b in v.items()})
         elif k == "protocol" and isinstance(v, dict):
             out.update({f"protocol.{a}": b for a, b in v.items()})
-        elif k not in ("actionspace_version", "experiment", "method", "protocol_name") \
+        elif k not in ("actionspace_version", "code", "experiment", "method", "protocol_name") \
                 and not isinstance(v, (dict, list)):
             out[f"run.{k}"] = v
     return out

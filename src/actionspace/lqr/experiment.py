@@ -41,6 +41,7 @@ from ..config import (
     _positive,
     check_budget,
     check_memory,
+    code_identity,
     coerce,
     coerce_top,
     config_hash,
@@ -108,10 +109,8 @@ class LQRConfig:
                                       f"per update at H = {h}: raise the budget or drop H")
 
     def method_config(self, method: str, horizon: int) -> dict[str, Any]:
-        from .. import __version__
-
         return {
-            "actionspace_version": __version__, "experiment": EXPERIMENT, "dim": self.dim,
+            **code_identity(), "experiment": EXPERIMENT, "dim": self.dim,
             "action_dim": self.action_dim, "horizon": horizon,
             "protocol_name": self.protocol_name,
             "protocol": dataclasses.asdict(self.protocol), "method": method,

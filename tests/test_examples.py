@@ -81,3 +81,72 @@ def test_jax_example_main(tmp_path):
     assert module.main(["--budget", "1000", "--seeds", "1", "--out", str(tmp_path)]) == 0
     s = pd.read_csv(tmp_path / "summary.csv")
     assert set(s.method) == {"ars_v1t", "reinforce", "exact"} and s.final.notna().all()
+
+
+def test_own_method_through_the_api_and_the_cli_with_workers(tmp_path):
+    """examples/hill_climb.py registers a method of its own: its main (the API, inline)
+    and the CLI with --plugin on two spawned workers give the same curves; editing the
+    file reruns its runs (their config carries the file's digest), not ARS's."""
+    import json
+    import shutil
+
+    subprocess.run([sys.executable, str(ROOT / "examples" / "hill_climb.py"), "--budget",
+                    "3000", "--seeds", "2", "--out", str(tmp_path / "api")], check=True,
+                   cwd=ROOT, env=_env(), timeout=300, capture_output=True)
+    plugin = tmp_path / "hill_climb.py"
+    shutil.copy(ROOT / "examples" / "hill_climb.py", plugin)
+    cli = Path(sys.executable).with_name("actionspace")
+    cmd = [str(cli), "run", "gym", "--env", "examples/point_mass.py:PointMass", "--plugin",
+           str(plugin), "--methods", "ars_v1t,hill_climb", "--budget", "3000", "--seeds", "2",
+           "--set", "ars_v1t.perturbation=0.5", "--set", "ars_v1t.step_size=0.05",
+           "--set", "run.eval_every=1000", "--executor", "processes", "--workers", "2",
+           "--out", str(tmp_path / "cli")]
+    subprocess.run(cmd, check=True, cwd=ROOT, env=_env(), timeout=300, capture_output=True)
+    key = ["method", "seed", "samples"]
+    a, b = (pd.read_csv(tmp_path / d / "curves.csv").sort_values(key).reset_index(drop=True)
+            for d in ("api", "cli"))
+    assert set(a.method) == {"ars_v1t", "hill_climb"}
+    pd.testing.assert_frame_equal(a[key + ["value"]], b[key + ["value"]])
+    recs = [json.loads(p.read_text()) for p in (tmp_path / "cli" / "runs").rglob("*.json")]
+    codes = {r["method"]: r["config"].get("method_code") for r in recs}
+    assert codes["ars_v1t"] is None and len(codes["hill_climb"]) == 12
+    assert all(len(r["config"]["env_code"]) == 12 for r in recs)  # the point mass's file
+    plugin.write_text(plugin.read_text() + "\n# edited\n")
+    err = subprocess.run(cmd, check=True, cwd=ROOT, env=_env(), timeout=300,
+                         capture_output=True, text=True).stderr
+    assert err.count("ars_v1t seed") == err.count("already finished") == 2
+    assert "hill_climb seed 0: finished" in err
+    assert len(list((tmp_path / "cli" / "runs").rglob("*.json"))) == 6
+    bad = subprocess.run([str(cli), "run", "gym", "--env", "examples/point_mass.py:PointMass",
+                          "--methods", "hill_climb", "--out", str(tmp_path / "x")],
+                         cwd=ROOT, env=_env(), timeout=300, capture_output=True, text=True)
+    assert bad.returncode == 2 and "--plugin" in bad.stderr
+
+
+def test_register_refuses_what_it_cannot_run():
+    import pytest
+
+    from actionspace.config import ARSParams, ConfigError
+    from actionspace.methods import METHODS, Build, Method, method_code, register
+
+    def build(hp, protocol, policy):
+        return None
+
+    ok = Method("my_search", "parameter", "my_search", "a test method",
+                episodic=Build(ARSParams, build, compiled=False))
+    for bad, what in [(Method("ars_v1t", "parameter", "ars", "", episodic=ok.episodic),
+                       "already registered"),
+                      (Method("My-Search", "parameter", "x", "", episodic=ok.episodic),
+                       "lower-case"),
+                      (Method("my_search", "telepathy", "x", "", episodic=ok.episodic),
+                       "allowed: full, action, replay, parameter"),
+                      (Method("my_search", "parameter", "x", ""), "bandit and / or")]:
+        with pytest.raises(ConfigError, match=what):
+            register(bad)
+    assert method_code("ars_v1t") == {}
+    try:
+        assert register(ok) is ok and METHODS["my_search"] is ok
+        assert register(ok) is ok  # the same file's method again: replaced
+        assert len(method_code("my_search")["method_code"]) == 12  # this test file's digest
+    finally:
+        METHODS.pop("my_search", None)

@@ -204,8 +204,10 @@ def versions() -> dict[str, str]:
     import optax
 
     from . import __version__
+    from .config import code_fingerprint
 
-    return {"actionspace": __version__, "python": sys.version.split()[0], "jax": jax.__version__,
+    return {"actionspace": __version__, "actionspace_code": code_fingerprint(),
+            "python": sys.version.split()[0], "jax": jax.__version__,
             "optax": optax.__version__, "numpy": np.__version__, "pandas": pd.__version__,
             "matplotlib": matplotlib.__version__, "machine": platform.machine(),
             "processor": platform.processor() or platform.machine()}

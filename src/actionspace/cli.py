@@ -79,6 +79,14 @@ def _executor_flags(parser, default: str = "processes") -> None:
                              "--head`); default: start a local one for the sweep")
 
 
+def _plugin_flag(parser) -> None:
+    parser.add_argument("--plugin", dest="plugins", action="append", default=[],
+                        metavar="FILE.py|module",
+                        help="import your own code first: a file or module that registers "
+                             "methods with actionspace.methods.register (then name them in "
+                             "--methods); repeatable")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="actionspace",
@@ -166,6 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="hyperparameters from this preset file, e.g. the tuned.toml that "
                         "`actionspace tune` writes (default: the shipped preset)")
     _executor_flags(r, default="inline")
+    _plugin_flag(r)
     r.add_argument("--quiet", action="store_true", help="no progress display or log lines")
 
     t = sub.add_parser("tune", help="grid-search hyperparameters on tuning seeds (the paper's "
@@ -209,6 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="grid points per job (default: as many as fit in 1 GiB of "
                         "perturbed parameters)")
     _executor_flags(t)
+    _plugin_flag(t)
     t.add_argument("--out", default=None, help="output directory (default results/tune-EXP)")
     t.add_argument("--quiet", action="store_true", help="no progress display or log lines")
 
@@ -295,6 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     me.add_argument("--lqr", action="store_true",
                     help="also print the LQR preset hyperparameters and protocol")
     me.add_argument("--protocol", default="faithful", choices=["faithful", "corrected"])
+    _plugin_flag(me)
     return p
 
 
@@ -827,6 +838,9 @@ def main(argv: list[str] | None = None) -> int:
     handlers = {"run": cmd_run, "tune": cmd_tune, "plot": cmd_plot, "reproduce": cmd_reproduce,
                 "data": cmd_data, "methods": cmd_methods, "eval": cmd_eval}
     try:
+        from .plugins import load_plugins
+
+        load_plugins(getattr(args, "plugins", ()))
         return handlers[args.command](args)
     except ConfigError as err:
         print(f"actionspace: error: {err}", file=sys.stderr)

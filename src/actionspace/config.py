@@ -535,7 +535,7 @@ class RunConfig:
         The package version and the code fingerprint are part of it
         (:func:`code_identity`), so runs are reused only by the code that made them."""
         return {
-            **code_identity(),
+            **code_identity(method),
             "experiment": self.experiment,
             "dim": self.dim,
             "protocol_name": self.protocol_name,
@@ -567,12 +567,18 @@ def code_fingerprint() -> str:
     return digest.hexdigest()[:12]
 
 
-def code_identity() -> dict[str, str]:
+def code_identity(method: str | None = None) -> dict[str, str]:
     """What every run's config carries about the code that made it: the package version
-    and :func:`code_fingerprint`."""
+    and :func:`code_fingerprint`, and for a ``method`` of yours (registered from a file
+    of yours) that file's digest."""
     from . import __version__
 
-    return {"actionspace_version": __version__, "code": code_fingerprint()}
+    out = {"actionspace_version": __version__, "code": code_fingerprint()}
+    if method is not None:
+        from .methods import method_code
+
+        out.update(method_code(method))
+    return out
 
 
 def config_hash(cfg: dict[str, Any]) -> str:

@@ -164,7 +164,9 @@ def env_class(spec: str):
     if not name.isidentifier():
         return None  # gymnasium's own "module:env-id" form
     if mod.endswith(".py"):
-        module = _load_file(spec, mod)
+        from .plugins import load_file
+
+        module = load_file(mod, "env", spec)
     else:
         try:
             module = importlib.import_module(mod)
@@ -179,25 +181,15 @@ def env_class(spec: str):
     return cls
 
 
-def _load_file(spec: str, path: str):
-    """The module of a Python file (``path/to/file.py:Class``), loaded once."""
-    import importlib.util
-    import sys
+def env_code(spec: str) -> dict[str, str]:
+    """``{"env_code": DIGEST}`` for an environment class of yours (the SHA-256 of its
+    file), so that editing it reruns its runs; ``{}`` for a gymnasium id or a class of
+    actionspace's own."""
+    from .plugins import source_digest
 
-    file = Path(path).resolve()
-    if not file.is_file():
-        raise ConfigError("env", spec, f"no file {path}")
-    name = "actionspace_user_env_" + re.sub(r"\W", "_", str(file))
-    if name not in sys.modules:
-        loader = importlib.util.spec_from_file_location(name, file)
-        module = importlib.util.module_from_spec(loader)
-        sys.modules[name] = module
-        try:
-            loader.loader.exec_module(module)
-        except Exception:
-            del sys.modules[name]
-            raise
-    return sys.modules[name]
+    cls = env_class(spec)
+    digest = None if cls is None else source_digest(cls)
+    return {} if digest is None else {"env_code": digest}
 
 
 def make_env(spec: str, kwargs: dict | None = None):
@@ -283,7 +275,8 @@ class GymConfig:
                                   f"samples per update at H = {self.horizon}")
 
     def method_config(self, method: str) -> dict[str, Any]:
-        return {**code_identity(), "experiment": EXPERIMENT, "env": self.env,
+        return {**code_identity(method), **env_code(self.env), "experiment": EXPERIMENT,
+                "env": self.env,
                 "env_kwargs": self.env_kwargs, "horizon": self.horizon,
                 "protocol_name": self.protocol_name,
                 "protocol": dataclasses.asdict(self.protocol), "method": method,

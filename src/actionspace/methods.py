@@ -12,7 +12,9 @@ of its hyperparameters, and one :class:`Build` per world:
 * ``online`` (the appendix's regret stream): an ``OnlineLearner``.
 
 To add a method: write its estimator (``estimators/``), add one :class:`Method` to
-:data:`METHODS`, and its defaults to the presets' ``[methods.PRESET_KEY]`` tables.
+:data:`METHODS`, and its defaults to the presets' ``[methods.PRESET_KEY]`` tables.  A
+method of your own, outside the package, is one file that calls :func:`register`
+(``examples/hill_climb.py``; on the command line ``--plugin FILE.py``).
 :func:`get_method` / :func:`methods_in` give one world's view of the registry.
 """
 
@@ -244,6 +246,74 @@ METHODS: dict[str, Method] = {
 }
 
 
+BUILTIN = frozenset(METHODS)  # the methods that ship with actionspace
+LEVELS = ("full", "action", "replay", "parameter")
+
+
+def _builder_file(m: Method) -> str | None:
+    import inspect
+
+    for b in (m.bandit, m.episodic):
+        if b is not None:
+            try:
+                return inspect.getsourcefile(b.build)
+            except TypeError:
+                return None
+    return None
+
+
+def register(method: Method) -> Method:
+    """Add a method of your own to :data:`METHODS`: the API, the CLI (with ``--plugin
+    FILE.py``), tuning, the store and the plots then treat it as a built-in one.
+
+    It needs a new name (lower-case letters, digits, ``_``), an oracle ``level`` (full,
+    action, replay or parameter) and a ``bandit`` and / or ``episodic``
+    :class:`Build`; its hyperparameters come from a preset table named by
+    ``preset_key`` where the preset has one, else from its dataclass's defaults, then
+    ``--set NAME.KEY=VALUE``.  Registering the same file's method again (a module
+    imported twice) replaces it; any other clash is a ConfigError."""
+    import re
+
+    if not isinstance(method, Method):
+        raise TypeError(f"register takes a Method, not {type(method).__name__}")
+    name = method.name
+    if not isinstance(name, str) or not re.fullmatch(r"[a-z][a-z0-9_]*", name):
+        raise ConfigError("method", name, "a name of lower-case letters, digits and _, "
+                                          "starting with a letter")
+    if method.level not in LEVELS:
+        raise ConfigError(f"{name}.level", method.level, "allowed: " + ", ".join(LEVELS))
+    if method.online is not None or (method.bandit is None and method.episodic is None):
+        raise ConfigError(name, "online" if method.online else "no world",
+                          "give it a bandit and / or an episodic Build (the regret stream "
+                          "takes built-in learners only)")
+    for world in ("bandit", "episodic"):
+        b = getattr(method, world)
+        if b is not None and not (isinstance(b, Build) and callable(b.build)):
+            raise ConfigError(f"{name}.{world}", b, "a Build(params_cls, build)")
+    old = METHODS.get(name)
+    if old is not None and (name in BUILTIN or _builder_file(old) != _builder_file(method)):
+        raise ConfigError("method", name, "already registered; choose another name")
+    METHODS[name] = method
+    return method
+
+
+def method_code(name: str) -> dict[str, str]:
+    """``{"method_code": DIGEST}`` for a method of yours (the SHA-256 of the file that
+    defines its builder, :func:`~actionspace.plugins.source_digest`), so that editing
+    that file reruns its runs; ``{}`` for a built-in one."""
+    from .plugins import source_digest
+
+    m = METHODS.get(name)
+    if m is None or name in BUILTIN:
+        return {}
+    digests = sorted({d for b in (m.bandit, m.episodic) if b is not None
+                      for d in [source_digest(b.build)] if d is not None})
+    return {"method_code": ",".join(digests)} if digests else {}
+
+
+_OWN_HINT = " (a method of your own: load its file with --plugin FILE.py)"
+
+
 def _spec(m: Method, world: str) -> MethodSpec:
     b = getattr(m, world)
     return MethodSpec(m.name, m.level, m.preset_key, b.params_cls, b.build, m.summary,
@@ -271,7 +341,8 @@ def get_method(name: str, world: str = "bandit") -> MethodSpec:
     if name not in specs:
         what = (f"runs on {METHODS[name].runs_on()} only" if name in METHODS
                 else "unknown method")
-        raise ConfigError("methods", name, f"{what}; allowed: " + ", ".join(specs))
+        raise ConfigError("methods", name, f"{what}; allowed: " + ", ".join(specs)
+                          + ("" if name in METHODS else _OWN_HINT))
     return specs[name]
 
 
@@ -333,7 +404,7 @@ def resolve_episodic(preset: str, experiment: str, protocol_cls: type, protocol:
     for m in methods:
         if m not in registry:
             raise ConfigError("methods", m, f"unknown method for {experiment}; allowed: "
-                              + ", ".join(registry))
+                              + ", ".join(registry) + _OWN_HINT)
         spec = registry[m]
         values = dict(p.get("methods", {}).get(spec.preset_key, {}))
         values.update(p.get("methods", {}).get(m, {}) if m != spec.preset_key else {})

@@ -308,6 +308,11 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
+# config keys that name the run or its code, not a setting that tells runs apart
+_NOT_SETTINGS = ("actionspace_version", "code", "method_code", "env_code", "experiment",
+                 "method", "protocol_name")
+
+
 def _flat_settings(config: dict) -> dict[str, Any]:
     """A run's config as ``--set``-style names: ``hp.KEY``, ``protocol.KEY``, ``run.KEY``."""
     out = {}
@@ -316,8 +321,7 @@ def _flat_settings(config: dict) -> dict[str, Any]:
             out.update({f"hp.{a}": b for a, b in v.items()})
         elif k == "protocol" and isinstance(v, dict):
             out.update({f"protocol.{a}": b for a, b in v.items()})
-        elif k not in ("actionspace_version", "code", "experiment", "method", "protocol_name") \
-                and not isinstance(v, (dict, list)):
+        elif k not in _NOT_SETTINGS and not isinstance(v, (dict, list)):
             out[f"run.{k}"] = v
     return out
 

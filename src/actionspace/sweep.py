@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import importlib
 import os
+import pickle
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -29,6 +30,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .config import ConfigError
+from .plugins import PLUGINS, load_plugins
 
 EXECUTORS = ("inline", "processes", "ray")
 
@@ -135,10 +137,13 @@ def default_workers() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
-def _exit_with_parent(parent: int, every: float = 1.0) -> None:
-    """A pool worker ends itself once its driver is gone (killed, say), instead of
-    computing a job nobody will collect."""
+def _worker_start(parent: int, plugins: list[str], every: float = 1.0) -> None:
+    """A pool worker imports the driver's plugins (``--plugin``: its methods, and the
+    classes the jobs' payloads name), then ends itself once its driver is gone (killed,
+    say), instead of computing a job nobody will collect."""
     import threading
+
+    load_plugins(plugins)
 
     def watch():
         while True:
@@ -157,7 +162,7 @@ def _processes(jobs, on_result, workers, bar) -> None:
     n = min(workers or default_workers(), len(jobs))
     # spawn, not fork: a forked JAX runtime (threads, XLA state) is not safe
     pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_exit_with_parent, initargs=(os.getpid(),))
+                               initializer=_worker_start, initargs=(os.getpid(), PLUGINS))
     try:
         pending = {pool.submit(call, j.fn, j.payload): j for j in jobs}
         while pending:
@@ -195,10 +200,17 @@ def _ray_session(workers, address):
             ray.shutdown()
 
 
+def _call_with_plugins(plugins: list[str], fn: str, blob: bytes):
+    load_plugins(plugins)
+    return call(fn, pickle.loads(blob))
+
+
 def _ray(jobs, on_result, workers, address, bar) -> None:
     with _ray_session(workers, address) as ray:
-        remote = ray.remote(num_cpus=1)(call)
-        pending = {remote.remote(j.fn, j.payload): j for j in jobs}
+        remote = ray.remote(num_cpus=1)(_call_with_plugins)
+        # the payload travels pickled: a Ray worker imports the plugins before it reads it
+        pending = {remote.remote(list(PLUGINS), j.fn, pickle.dumps(j.payload)): j
+                   for j in jobs}
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
             for ref in done:

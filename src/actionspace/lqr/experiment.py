@@ -110,7 +110,7 @@ class LQRConfig:
 
     def method_config(self, method: str, horizon: int) -> dict[str, Any]:
         return {
-            **code_identity(), "experiment": EXPERIMENT, "dim": self.dim,
+            **code_identity(method), "experiment": EXPERIMENT, "dim": self.dim,
             "action_dim": self.action_dim, "horizon": horizon,
             "protocol_name": self.protocol_name,
             "protocol": dataclasses.asdict(self.protocol), "method": method,

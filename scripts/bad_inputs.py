@@ -225,6 +225,27 @@ def cases(tmp: Path):
         add(("run gym", name, argv + ["--out", out], None, "clean"))
     add(("run lqr", "--horizon 5 (gym only)", LQR + ["--horizon", "5", "--out", out], None,
          "clean"))
+    # your own code: plugins and environment files that are missing or do not import
+    broken, clash = tmp / "broken.py", tmp / "clash.py"
+
+    def own_files(t):
+        broken.write_text("import os\n\nx = undefined_name\n")
+        clash.write_text("from actionspace.methods import METHODS, register\n"
+                         "register(METHODS['ars_v1t'])\n")
+
+    for name, extra in [("--plugin missing file", ["--plugin", str(tmp / "nope.py")]),
+                        ("--plugin no such module", ["--plugin", "no_such_module_xyz"]),
+                        ("--plugin raises on import", ["--plugin", str(broken)]),
+                        ("--plugin syntax error", ["--plugin", str(a_file) + ".py"]),
+                        ("--plugin re-registers ars_v1t", ["--plugin", str(clash)]),
+                        ("--plugin empty", ["--plugin", ""]),
+                        ("--env file raises on import", ["--env", f"{broken}:Env"]),
+                        ("--methods own, no --plugin", ["--methods", "hill_climb"])]:
+        def setup(t, extra=extra):
+            own_files(t)
+            (tmp / "a_file.py").write_text("def f(:\n")
+        add(("run gym", name, GYM + ["--env-kwargs", SMALL_LQR] + extra + ["--out", out],
+             setup, "clean"))
     # eval: saved policies
     bad_npz = tmp / "bad.npz"
     for name, argv in [("no policy in the folder", ["eval", str(tmp / "empty")]),

@@ -150,3 +150,21 @@ def test_register_refuses_what_it_cannot_run():
         assert len(method_code("my_search")["method_code"]) == 12  # this test file's digest
     finally:
         METHODS.pop("my_search", None)
+
+
+def test_a_plugin_that_does_not_import_is_a_one_line_error(tmp_path):
+    import pytest
+
+    from actionspace.config import ConfigError
+    from actionspace.plugins import PLUGINS, load_plugin
+
+    bad = tmp_path / "mine.py"
+    bad.write_text("import os\n\nx = undefined_name\n")
+    with pytest.raises(ConfigError, match=r"NameError: .*undefined_name.* \(mine.py, line 3\)"):
+        load_plugin(str(bad))
+    bad.write_text("def f(:\n")
+    with pytest.raises(ConfigError, match=r"SyntaxError: invalid syntax \(mine.py, line 1\)$"):
+        load_plugin(str(bad))
+    with pytest.raises(ConfigError, match="no file"):
+        load_plugin(str(tmp_path / "none.py"))
+    assert str(bad) not in PLUGINS

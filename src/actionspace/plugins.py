@@ -43,10 +43,26 @@ def load_file(path: str | Path, setting: str, spec: str) -> ModuleType:
         sys.modules[name] = module
         try:
             loader.loader.exec_module(module)
-        except Exception:
+        except Exception as err:
             del sys.modules[name]
-            raise
+            raise ConfigError(setting, spec, f"importing it raised {_where(err, file)}") \
+                from None
     return sys.modules[name]
+
+
+def _where(err: Exception, file: Path) -> str:
+    """``Type: message (file.py, line N)``: the error and the last line of ``file`` it
+    passed through (a syntax error's own line)."""
+    import traceback
+
+    line = getattr(err, "lineno", None) if isinstance(err, SyntaxError) else None
+    if line is None:
+        frames = [f for f in traceback.extract_tb(err.__traceback__)
+                  if Path(f.filename).resolve() == file]
+        line = frames[-1].lineno if frames else None
+    text = err.msg if isinstance(err, SyntaxError) else str(err)
+    msg = text.splitlines()[0] if text else ""
+    return f"{type(err).__name__}: {msg}" + (f" ({file.name}, line {line})" if line else "")
 
 
 def load_plugin(spec: str) -> ModuleType:
@@ -62,6 +78,9 @@ def load_plugin(spec: str) -> ModuleType:
             module = importlib.import_module(spec)
         except ImportError as e:
             raise ConfigError("plugin", spec, f"cannot import it: {e}") from None
+        except Exception as err:
+            raise ConfigError("plugin", spec, f"importing it raised {type(err).__name__}: "
+                                              f"{err}") from None
     if spec not in PLUGINS:
         PLUGINS.append(spec)
     return module

@@ -140,7 +140,9 @@ def test_register_refuses_what_it_cannot_run():
                        "lower-case"),
                       (Method("my_search", "telepathy", "x", "", episodic=ok.episodic),
                        "allowed: full, action, replay, parameter"),
-                      (Method("my_search", "parameter", "x", ""), "bandit and / or")]:
+                      (Method("my_search", "parameter", "x", ""), "bandit and / or"),
+                      (Method("my_search", "parameter", "x", "", episodic=Build(dict, build)),
+                       "is a dataclass")]:
         with pytest.raises(ConfigError, match=what):
             register(bad)
     assert method_code("ars_v1t") == {}

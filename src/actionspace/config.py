@@ -419,7 +419,8 @@ def validate_run_parts(methods: dict, seeds, protocol) -> None:
     check_seeds(seeds)
     protocol.validate()
     for name, hp in methods.items():
-        hp.validate(name)
+        if hasattr(hp, "validate"):  # a method of your own may leave it out
+            hp.validate(name)
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ method of your own, outside the package, is one file that calls :func:`register`
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -270,8 +271,9 @@ def register(method: Method) -> Method:
     action, replay or parameter) and a ``bandit`` and / or ``episodic``
     :class:`Build`; its hyperparameters come from a preset table named by
     ``preset_key`` where the preset has one, else from its dataclass's defaults, then
-    ``--set NAME.KEY=VALUE``.  Registering the same file's method again (a module
-    imported twice) replaces it; any other clash is a ConfigError."""
+    ``--set NAME.KEY=VALUE``; a ``validate(name)`` method on the dataclass, if it has
+    one, checks them before any work.  Registering the same file's method again (a
+    module imported twice) replaces it; any other clash is a ConfigError."""
     import re
 
     if not isinstance(method, Method):
@@ -288,8 +290,10 @@ def register(method: Method) -> Method:
                           "takes built-in learners only)")
     for world in ("bandit", "episodic"):
         b = getattr(method, world)
-        if b is not None and not (isinstance(b, Build) and callable(b.build)):
-            raise ConfigError(f"{name}.{world}", b, "a Build(params_cls, build)")
+        if b is not None and not (isinstance(b, Build) and callable(b.build)
+                                  and dataclasses.is_dataclass(b.params_cls)):
+            raise ConfigError(f"{name}.{world}", b, "a Build(params_cls, build) whose "
+                              "params_cls is a dataclass (its fields: the hyperparameters)")
     old = METHODS.get(name)
     if old is not None and (name in BUILTIN or _builder_file(old) != _builder_file(method)):
         raise ConfigError("method", name, "already registered; choose another name")
@@ -382,8 +386,6 @@ def resolve_episodic(preset: str, experiment: str, protocol_cls: type, protocol:
     each method's hyperparameters are its preset table ([methods.ars] for every ARS
     variant), then a table of its own name (a tuned preset), then ``--set``.
     Returns (the preset, hyperparameters by method, protocol, the ``run.*`` overrides)."""
-    import dataclasses
-
     from .config import load_run_preset, parse_sets, replace_fields, require_protocol
 
     if protocol not in ("faithful", "corrected"):

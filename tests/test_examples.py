@@ -170,3 +170,47 @@ def test_a_plugin_that_does_not_import_is_a_one_line_error(tmp_path):
     with pytest.raises(ConfigError, match="no file"):
         load_plugin(str(tmp_path / "none.py"))
     assert str(bad) not in PLUGINS
+
+
+PLAIN_SGD = '''
+from dataclasses import dataclass
+
+import optax
+
+from actionspace.estimators import SGD
+from actionspace.methods import Build, Method, register
+
+
+@dataclass(frozen=True)
+class PlainSGDParams:  # no validate, no traced: both optional
+    lr: float = 0.01
+    batch_size: int = 32
+    momentum: float = 0.0
+
+
+register(Method("plain_sgd", "full", "plain_sgd", "SGD without momentum",
+                bandit=Build(PlainSGDParams, lambda problem, hp, protocol:
+                             (SGD(hp), optax.sgd(hp.lr)))))
+'''
+
+
+def test_a_bandit_method_of_your_own_runs_and_tunes(tmp_path):
+    """A bandit plugin method without ``validate`` or ``traced``: `tune linreg` grids it
+    (one compiled program per point) and `run linreg` runs it."""
+    plugin = tmp_path / "plain_sgd.py"
+    plugin.write_text(PLAIN_SGD)
+    (tmp_path / "grid.toml").write_text("[plain_sgd]\nlr = [0.001, 0.01]\n")
+    cli = Path(sys.executable).with_name("actionspace")
+    subprocess.run([str(cli), "tune", "linreg", "--dim", "6", "--methods", "plain_sgd",
+                    "--grid", str(tmp_path / "grid.toml"), "--plugin", str(plugin),
+                    "--threshold", "2000", "--executor", "inline", "--out",
+                    str(tmp_path / "tune"), "--quiet"],
+                   check=True, cwd=ROOT, env=_env(), timeout=300, capture_output=True)
+    t = pd.read_csv(tmp_path / "tune" / "tuning.csv")
+    assert sorted(t.lr) == [0.001, 0.01] and t.score.notna().all()
+    subprocess.run([str(cli), "run", "linreg", "--dim", "6", "--seeds", "2", "--budget",
+                    "2000", "--grid-points", "4", "--methods", "plain_sgd", "--plugin",
+                    str(plugin), "--out", str(tmp_path / "run"), "--quiet"],
+                   check=True, cwd=ROOT, env=_env(), timeout=300, capture_output=True)
+    c = pd.read_csv(tmp_path / "run" / "curves.csv")
+    assert set(c.method) == {"plain_sgd"} and c.value.notna().all()

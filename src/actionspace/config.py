@@ -419,8 +419,14 @@ def validate_run_parts(methods: dict, seeds, protocol) -> None:
     check_seeds(seeds)
     protocol.validate()
     for name, hp in methods.items():
-        if hasattr(hp, "validate"):  # a method of your own may leave it out
-            hp.validate(name)
+        validate_hp(hp, name)
+
+
+def validate_hp(hp, name: str) -> None:
+    """``hp.validate(name)``: a ConfigError for a bad value (a method of your own may
+    have no ``validate``)."""
+    if hasattr(hp, "validate"):
+        hp.validate(name)
 
 
 @dataclass(frozen=True)

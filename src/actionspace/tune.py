@@ -49,6 +49,7 @@ from .config import (
     load_preset,
     parse_sets,
     replace_fields,
+    validate_hp,
     with_values,
 )
 from .experiments import EXPERIMENTS
@@ -190,7 +191,7 @@ def expand(method: str, base, fields: dict[str, list]) -> tuple[list[Any], int]:
                 skipped += 1
                 continue
         try:
-            hp.validate(method)
+            validate_hp(hp, method)
         except ConfigError as err:  # name the grid as the source of the bad value
             raise ConfigError(f"grid {err.setting}", err.value, err.allowed) from None
         key = tuple(sorted(dataclasses.asdict(hp).items()))
@@ -202,8 +203,14 @@ def expand(method: str, base, fields: dict[str, list]) -> tuple[list[Any], int]:
 
 
 def structure(hp) -> tuple:
-    """The fields that change shapes: points agreeing on them share a compiled program."""
-    return tuple((k, v) for k, v in dataclasses.asdict(hp).items() if k not in hp.traced)
+    """The fields that change shapes: points agreeing on them share a compiled program
+    (a method of your own without ``traced``: every field, one program per point)."""
+    return tuple((k, v) for k, v in dataclasses.asdict(hp).items() if k not in traced(hp))
+
+
+def traced(hp) -> tuple[str, ...]:
+    """The fields of ``hp`` that change no shape (its ``traced`` class variable)."""
+    return tuple(getattr(hp, "traced", ()))
 
 
 # --------------------------------------------------------------------------------------
@@ -220,12 +227,23 @@ def _remember(key: str, value: Any, keep: int = 4) -> None:
     _WORKER_CACHE[key] = value
 
 
+_POINT = "_point"  # the array of point indices: what the points map over when none is traced
+
+
 def _point_arrays(points: list[dict], dtype) -> dict[str, np.ndarray]:
     """One array per traced field: integers as int32, reals in the problem's dtype (a
-    float64 step size would promote a float32 model's arithmetic)."""
+    float64 step size would promote a float32 model's arithmetic).  With no traced
+    field (a method of your own), the points' indices."""
+    if not points[0]:
+        return {_POINT: np.arange(len(points), dtype=np.int32)}
     return {k: np.array([pt[k] for pt in points],
                         np.int32 if isinstance(points[0][k], int) else dtype)
             for k in points[0]}
+
+
+def _values(base, hpv: dict):
+    """``base`` with the traced values of one point (the index array left out)."""
+    return with_values(base, {k: v for k, v in hpv.items() if k != _POINT})
 
 
 def _bandit_job(p: dict) -> dict:
@@ -251,7 +269,7 @@ def _bandit_job(p: dict) -> dict:
             per = samples_per_update(problem, est0, insts[0],
                                      problem.init_params(jax.random.key(0), inst0))
             runner = Runner(problem, None, None, cfg.divergence_factor,
-                            build=lambda hpv: spec.build(problem, with_values(base, hpv),
+                            build=lambda hpv: spec.build(problem, _values(base, hpv),
                                                          cfg.protocol))
             keys = np.stack([np.asarray(jax.random.key_data(seed_key(s))) for s in cfg.seeds])
             _remember(key, (problem, runner, stack_instances(insts), keys, per))
@@ -286,7 +304,7 @@ def _lqr_job(p: dict) -> dict:
             systems, j_star_all, _, _ = build_systems(kds, cfg.dim, cfg.action_dim,
                                                       cfg.protocol, h)
             loop = make_loop(None, cfg.protocol, cfg.budget // per + 1, cfg.divergence_factor,
-                             build=lambda hpv: build_learner(method, with_values(base, hpv),
+                             build=lambda hpv: build_learner(method, _values(base, hpv),
                                                              cfg.protocol))
             _remember(key, (per, kds, systems, j_star_all, loop))
         per, kds, systems, j_star_all, loop = _WORKER_CACHE[key]
@@ -414,7 +432,7 @@ def _jobs(plan: _Plan, threshold: int, horizon: int, points_per_job: int | None)
             idx = members[c:c + per_job]
             payload = {"cfg": plan.cfg, "method": plan.method, "threshold": threshold,
                        "horizon": horizon, "indices": idx,
-                       "points": [{k: getattr(plan.points[i], k) for k in hp0.traced}
+                       "points": [{k: getattr(plan.points[i], k) for k in traced(hp0)}
                                   for i in idx],
                        "structure": dict(structure(hp0))}
             fn = "actionspace.tune:_lqr_job" if _threshold(plan.experiment) \

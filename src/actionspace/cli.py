@@ -27,6 +27,7 @@ EPILOG = """examples:
   actionspace tune lqr --executor ray --ray-address auto   Table V on a Ray cluster
   actionspace tune gym --env Swimmer-v5 --preset followup --horizons 5,15 --grid code
   actionspace run gym --env Pendulum-v1                 any gymnasium environment
+  actionspace run gym --env Pendulum-v1 --plugin mine.py --methods ars_v1t,mine   your method
   actionspace eval results/gym --episodes 100           evaluate the policies it saved
   actionspace plot results/d1000 --xscale log
   actionspace reproduce --quick --out results

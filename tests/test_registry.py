@@ -64,3 +64,28 @@ def test_an_episodic_estimator_is_built_once_per_configuration():
         return step
 
     jax.jit(traced)(0.1)
+
+
+def test_one_set_path_for_every_experiment():
+    """Bandit, LQR and gym settings go through one resolver: a --set for a method that is
+    not selected says so, and ARS V1's b follows N unless --set names it (then its own
+    validation refuses b != N, in every world)."""
+    import pytest
+
+    from actionspace.api import linreg_config
+    from actionspace.config import ConfigError
+    from actionspace.gymrun import gym_config
+    from actionspace.lqr import lqr_config
+
+    makers = [lambda sets, m: linreg_config(6, [m], 1, 1000, sets=sets),
+              lambda sets, m: lqr_config([5], 3, methods=[m], seeds=1, budget=2000, sets=sets),
+              lambda sets, m: gym_config("actionspace/LQR-v0", {"dim": 3, "horizon": 4},
+                                         methods=[m], seeds=1, budget=2000, sets=sets)]
+    for make in makers:
+        with pytest.raises(ConfigError, match="method ars_v1t is not in --methods"):
+            make(["ars_v1t.step_size=0.1"], "ars_v1")
+        cfg = make(["ars_v1.num_directions=4"], "ars_v1")
+        hp = cfg.methods["ars_v1"]
+        assert hp.num_directions == hp.num_top_directions == 4
+        with pytest.raises(ConfigError, match="uses every direction"):
+            make(["ars_v1.num_directions=4", "ars_v1.num_top_directions=2"], "ars_v1")

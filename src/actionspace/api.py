@@ -9,7 +9,6 @@ Data flows one way: preset -> validated config -> runs (vmapped over seeds) -> s
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
@@ -34,12 +33,11 @@ from .config import (
     config_hash,
     evaluation_seeds,
     load_run_preset,
-    parse_sets,
     replace_fields,
     require_protocol,
 )
 from .experiments import EXPERIMENTS
-from .methods import get_method, methods_in
+from .methods import get_method, methods_in, resolve_settings
 from .store import Store, check_out_dir
 from .train import KEY_INSTANCE, Runner, sample_grid, samples_per_update, seed_key, stack_instances
 
@@ -76,39 +74,10 @@ def _resolve(experiment: str, dim: int, table: dict, overrides: dict, fig: dict,
              xscale, extra: dict, data: str = "", default_dtype: str = "float64",
              tuning: dict | None = None) -> RunConfig:
     """Hyperparameters from the preset tables, then ``--set`` overrides; validated."""
-    hps: dict[str, Any] = {}
     for m in methods:
-        spec = get_method(m)
-        values = dict(table.get(spec.preset_key, {}))
-        values.update(overrides.get(spec.preset_key, {}))
-        if m != spec.preset_key:  # a method's own table (e.g. tuned.toml's) comes last
-            values.update(table.get(m, {}))
-            values.update(overrides.get(m, {}))
-        hps[m] = replace_fields(spec.params_cls(), values, m)
-
-    top: dict[str, Any] = {}
-    parsed = [s for s in sets if isinstance(s, tuple)]
-    parsed += parse_sets([s for s in sets if not isinstance(s, tuple)])
-    for section, key, value in parsed:
-        if section == "protocol":
-            proto = replace_fields(proto, {key: value}, "protocol")
-        elif section in hps:
-            hps[section] = replace_fields(hps[section], {key: value}, section)
-        elif section == "run":
-            top[key] = value
-        elif section in methods_in("bandit"):
-            raise ConfigError(f"--set {section}.{key}", value,
-                              f"method {section} is not in --methods ({', '.join(methods)})")
-        else:
-            raise ConfigError(f"--set {section}.{key}", value,
-                              "unknown section; allowed: protocol, run, " + ", ".join(methods))
-
-    explicit = {(section, key) for section, key, _ in parsed}
-    for m, hp in hps.items():  # ARS V1/V2 use every direction: b follows N
-        if get_method(m).preset_key == "ars" and not m.endswith("t") \
-                and (m, "num_top_directions") not in explicit:
-            hps[m] = dataclasses.replace(hp, num_top_directions=hp.num_directions)
-
+        get_method(m)  # an unknown method, or one of another world, is named here
+    hps, proto, top = resolve_settings(methods, methods_in("bandit"), table, proto, sets,
+                                       ("divergence_factor", "dtype", "rng"), overrides)
     if isinstance(seeds, int) and not isinstance(seeds, bool):
         seed_list = evaluation_seeds(seeds)
     else:
@@ -116,11 +85,6 @@ def _resolve(experiment: str, dim: int, table: dict, overrides: dict, fig: dict,
         if not seed_list:
             raise ConfigError("seeds", list(seeds), "name at least one seed")
     check_tuning_seeds(seed_list, tuning)
-    allowed_top = {"divergence_factor", "dtype", "rng"}
-    for k in top:
-        if k not in allowed_top:
-            raise ConfigError(f"--set run.{k}", top[k],
-                              "allowed: " + ", ".join(sorted(allowed_top)))
     top = coerce_top(RunConfig, top)
     top.setdefault("dtype", default_dtype)
     cfg = RunConfig(

@@ -386,7 +386,7 @@ def resolve_episodic(preset: str, experiment: str, protocol_cls: type, protocol:
     each method's hyperparameters are its preset table ([methods.ars] for every ARS
     variant), then a table of its own name (a tuned preset), then ``--set``.
     Returns (the preset, hyperparameters by method, protocol, the ``run.*`` overrides)."""
-    from .config import load_run_preset, parse_sets, replace_fields, require_protocol
+    from .config import load_run_preset, replace_fields, require_protocol
 
     if protocol not in ("faithful", "corrected"):
         raise ConfigError("protocol", protocol, "allowed: faithful, corrected")
@@ -402,17 +402,43 @@ def resolve_episodic(preset: str, experiment: str, protocol_cls: type, protocol:
                           + ", ".join(registry))
     if len(set(methods)) != len(methods):
         raise ConfigError("methods", ",".join(methods), "each method at most once")
-    hps: dict[str, Any] = {}
     for m in methods:
         if m not in registry:
             raise ConfigError("methods", m, f"unknown method for {experiment}; allowed: "
                               + ", ".join(registry) + _OWN_HINT)
+    hps, proto, run = resolve_settings(methods, registry, p.get("methods", {}), proto, sets,
+                                       run_keys)
+    return p, hps, proto, run
+
+
+def resolve_settings(methods, registry: dict, tables: dict, proto, sets,
+                     run_keys, overrides: dict | None = None):
+    """Every experiment's one path from preset tables and ``--set`` to settings.
+
+    Each method's hyperparameters: its preset table (``tables[preset_key]``, e.g.
+    [methods.ars] for every ARS variant, then ``overrides[preset_key]``), then a table of
+    its own name (a tuned preset's), then ``--set METHOD.KEY=VALUE``; ``--set
+    protocol.KEY`` changes the protocol and ``--set run.KEY`` (KEY in ``run_keys``) is
+    returned for the experiment's own fields.  ARS V1 and V2 use every direction: their
+    b follows N unless ``--set`` names it (then their validation says why it may not).
+    ``sets``: ``SECTION.KEY=VALUE`` strings or parsed (section, key, value) triples.
+    Returns (hyperparameters by method, protocol, the ``run.*`` values)."""
+    from .config import parse_sets, replace_fields
+
+    overrides = overrides or {}
+    hps: dict[str, Any] = {}
+    for m in methods:
         spec = registry[m]
-        values = dict(p.get("methods", {}).get(spec.preset_key, {}))
-        values.update(p.get("methods", {}).get(m, {}) if m != spec.preset_key else {})
+        values = dict(tables.get(spec.preset_key, {}))
+        values.update(overrides.get(spec.preset_key, {}))
+        if m != spec.preset_key:  # a method's own table (e.g. tuned.toml's) comes last
+            values.update(tables.get(m, {}))
+            values.update(overrides.get(m, {}))
         hps[m] = replace_fields(spec.params_cls(), values, m)
+    parsed = [s for s in sets if isinstance(s, tuple)]
+    parsed += parse_sets([s for s in sets if not isinstance(s, tuple)])
     run: dict[str, Any] = {}
-    for section, key, value in parse_sets(list(sets)):
+    for section, key, value in parsed:
         if section == "protocol":
             proto = replace_fields(proto, {key: value}, "protocol")
         elif section in hps:
@@ -422,10 +448,14 @@ def resolve_episodic(preset: str, experiment: str, protocol_cls: type, protocol:
                 raise ConfigError(f"--set run.{key}", value,
                                   "allowed: " + ", ".join(sorted(run_keys)))
             run[key] = value
+        elif section in registry:
+            raise ConfigError(f"--set {section}.{key}", value,
+                              f"method {section} is not in --methods ({', '.join(methods)})")
         else:
             raise ConfigError(f"--set {section}.{key}", value,
                               "unknown section; allowed: protocol, run, " + ", ".join(methods))
-    for m, hp in hps.items():  # ARS V1 and V2 use every direction
-        if m in ("ars_v1", "ars_v2"):
+    explicit = {(section, key) for section, key, _ in parsed}
+    for m, hp in hps.items():
+        if m in ("ars_v1", "ars_v2") and (m, "num_top_directions") not in explicit:
             hps[m] = dataclasses.replace(hp, num_top_directions=hp.num_directions)
-    return p, hps, proto, run
+    return hps, proto, run

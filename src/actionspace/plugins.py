@@ -16,6 +16,7 @@ runs.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import importlib.util
@@ -106,4 +107,12 @@ def source_digest(obj) -> str | None:
     file = Path(path).resolve()
     if file.is_relative_to(PACKAGE) or not file.is_file():
         return None
+    st = file.stat()
+    return _file_digest(file, st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=64)
+def _file_digest(file: Path, size: int, mtime_ns: int) -> str:
+    """The file's digest, read once per (size, modification time): every run's config
+    asks for it, and an edit changes the key."""
     return hashlib.sha256(file.read_bytes()).hexdigest()[:12]

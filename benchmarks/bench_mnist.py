@@ -4,8 +4,9 @@ and the ratio against a plain loop, in one process.
 For SGD, REINFORCE and ARS V2-t on the built-in data (faithful protocol) this measures
 
 * ours: the compiled training run of ``actionspace run mnist`` (1 seed and 10 seeds;
-  compile excluded by a warm-up run of the same shapes), with the seeds vmapped (the
-  program before) and mapped one after another (the default now), in the same run;
+  compile excluded by a warm-up run of the same shapes), with the seeds mapped one
+  after another in one stream (the program before) and split into two streams run at
+  once from two threads (the default on 2 cores now), in the same run;
 * reference: a plain loop doing what the authors' scripts do, with the same model
   code jitted: one compiled call per update from Python for SGD and REINFORCE, and for
   ARS a Python loop over the 2N perturbed networks, each run on its one image (the
@@ -76,7 +77,7 @@ def batched_matmul() -> tuple[float, float]:
     return out[0], out[1]
 
 
-def ours(method: str, n_seeds: int, budget: int, batching: str = "map",
+def ours(method: str, n_seeds: int, budget: int, batching: str = "map", streams: int = 1,
          mnist_dir=None) -> tuple[float, float]:
     """(training samples/s, seconds per evaluation of all seeds) of the compiled run.
 
@@ -85,7 +86,8 @@ def ours(method: str, n_seeds: int, budget: int, batching: str = "map",
     fixed costs cancel).  The evaluation is timed alone: a run of the evaluation at 0
     samples only, one chunk of ``runner.chunk`` evaluations (the padding points are
     evaluated too), its start-up included, so an upper bound.  ``batching``: the seeds
-    vmapped (the program before) or mapped one after another (the default now)."""
+    vmapped or mapped one after another; ``streams``: how many groups of mapped seeds
+    run at once."""
     cfg = mnist_config([method], n_seeds, budget, "faithful", mnist_dir=mnist_dir)
     with rng.use(cfg.rng):
         prob = make_problem(cfg)
@@ -93,7 +95,8 @@ def ours(method: str, n_seeds: int, budget: int, batching: str = "map",
         insts = stack_instances([()] * n_seeds)
         keys = np.stack([np.asarray(jax.random.key_data(seed_key(s))) for s in cfg.seeds])
         per = samples_per_update(prob, est, (), prob.init_params(jax.random.key(0), None))
-        runner = Runner(prob, est, opt, cfg.divergence_factor, seed_batching=batching)
+        runner = Runner(prob, est, opt, cfg.divergence_factor, seed_batching=batching,
+                        streams=streams)
         times, used = [], []
         for b in (budget, 2 * budget):
             grid = sample_grid(b, 9, "linear")  # 0 + 9 points: one chunk, no padding
@@ -165,6 +168,12 @@ def reference(method: str, seconds: float) -> float:
     return samples / spent
 
 
+# (seed batching, streams): mapped in one stream (the program before), mapped in two
+# streams at once (the default on 2 cores now).  Vmapped seeds, slower still, are in
+# BENCHMARKS.md's earlier table.
+MODES = (("map", 1), ("map", 2))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="benchmarks/mnist_latest.csv")
@@ -195,32 +204,34 @@ def main(argv=None) -> int:
     for method in ("sgd", "reinforce", "ars_v2t"):
         ref = math.nan if args.skip_reference else reference(method, args.reference_seconds)
         for n_seeds in (1, 10):
-            for batching in ("vmap", "map"):
-                rate, eval_s = ours(method, n_seeds, budget, batching, args.mnist_dir)
+            for batching, streams in MODES:
+                rate, eval_s = ours(method, n_seeds, budget, batching, streams, args.mnist_dir)
+                mode = f"seeds {batching}ped" + (f", {streams} streams" if batching == "map"
+                                                  else "")
                 gflops = rate * FWD_FLOPS * TRAIN_FACTOR[method] / 1e9
                 rows.append({"benchmark": "throughput", "method": method,
-                             "setting": f"{n_seeds} seed(s), seeds {batching}ped, faithful, "
+                             "setting": f"{n_seeds} seed(s), {mode}, faithful, "
                                         f"{data}",
                              "samples_per_s": rate, "gflop_s": gflops, "peak_gflop_s": peak,
                              "fraction_of_peak": gflops / peak,
                              "reference_samples_per_s": ref, "ratio": rate / ref,
                              "eval_s": eval_s})
-                print(f"{method:<10} {n_seeds:>2} seed(s), {batching:<4}: {rate:>9,.0f} "
+                print(f"{method:<10} {n_seeds:>2} seed(s), {mode}: {rate:>9,.0f} "
                       f"samples/s, {gflops:5.1f} GFLOP/s ({gflops / peak:5.1%} of peak); "
                       f"reference {ref:,.0f}/s -> {rate / ref:.1f}x; one evaluation of all "
                       f"seeds {eval_s:.2f} s", file=sys.stderr)
     df = pd.DataFrame(rows + mm_rows, columns=COLUMNS)
     # the paper-scale figure: 3 methods x 10 seeds x 1e6 samples at the 10-seed rates,
     # with 100 evaluation points and the one at 0 per method
-    for batching in ("vmap", "map"):
+    for batching, streams in MODES:
+        mode = f"seeds {batching}ped" + (f", {streams} streams" if batching == "map" else "")
         ten = df[(df.benchmark == "throughput") & df.setting.str.startswith("10")
-                 & df.setting.str.contains(f"seeds {batching}ped")]
+                 & df.setting.str.contains(mode, regex=False)]
         est_min = sum(1e7 / r + 101 * e for r, e in zip(ten.samples_per_s, ten.eval_s)) / 60
         df.loc[len(df)] = {"benchmark": "paper_scale_estimate_min", "method": "all",
-                           "setting": f"3 methods x 10 seeds x 1e6 samples, seeds "
-                                      f"{batching}ped, {data}",
+                           "setting": f"3 methods x 10 seeds x 1e6 samples, {mode}, {data}",
                            "samples_per_s": 3e7 / (est_min * 60)}
-        print(f"paper-scale figure, seeds {batching}ped: {est_min:.0f} min", file=sys.stderr)
+        print(f"paper-scale figure, {mode}: {est_min:.0f} min", file=sys.stderr)
     print(f"whole benchmark {time.time() - t_all:.0f} s", file=sys.stderr)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     df.to_csv(args.out, index=False)

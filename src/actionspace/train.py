@@ -16,7 +16,9 @@ count; its later metrics are NaN and it stops updating.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any, NamedTuple
 
 import jax
@@ -88,17 +90,29 @@ class Runner:
 
     def __init__(self, problem, estimator, optimizer: optax.GradientTransformation | None,
                  divergence_factor: float, chunk: int = 10, build: Callable | None = None,
-                 seed_batching: str | None = None):
+                 seed_batching: str | None = None, streams: int | None = None):
         """``build(hpv) -> (estimator, optimizer)``, if given, makes the method inside the
         compiled function from ``hpv``, a dict of traced hyperparameters (step sizes,
         perturbation lengths, learning rates: the fields that change no shape).  Then
         ``run(..., points=HPV)`` runs every grid point of HPV (one value per point along
         the leading axis) for every seed, in one compiled program.  ``seed_batching``
         ("vmap" or "map"; default: the problem's) is how the seeds share the program:
-        the same random streams either way, and the same numbers up to round-off."""
+        the same random streams either way, and the same numbers up to round-off.
+
+        ``streams`` (mapped seeds only; default: one per core): the seeds are split into
+        that many contiguous groups, each a call of the same compiled program from its
+        own thread, run at once.  One LeNet update leaves the second core idle much of
+        the time (small ops, one after another), so two programs at once fill it: 1.4x
+        the samples per second on 2 cores (BENCHMARKS.md).  A seed's numbers do not
+        depend on its group (the program maps seeds one after another)."""
         self.seed_batching = seed_batching or problem.seed_batching
         if self.seed_batching not in ("vmap", "map"):
             raise ValueError(f"seed_batching = {self.seed_batching!r}: 'vmap' or 'map'")
+        if streams is None:
+            streams = (os.cpu_count() or 1) if self.seed_batching == "map" else 1
+        if int(streams) < 1 or (streams > 1 and self.seed_batching != "map"):
+            raise ValueError(f"streams = {streams!r}: 1, or more with mapped seeds")
+        self.streams = int(streams)
         self.problem, self.est, self.opt = problem, estimator, optimizer
         self.build = build
         self.divergence_factor = divergence_factor
@@ -131,8 +145,21 @@ class Runner:
         return self._init_jit(params, self._hpv)
 
     def _chunk(self, instances, key_data, carry, seg_iters, seg_index):
-        return self._chunk_jit(self.shared, instances, key_data, carry, seg_iters, seg_index,
-                               self._hpv)
+        def call(part):
+            insts, kds, c = part
+            return self._chunk_jit(self.shared, insts, kds, c, seg_iters, seg_index, self._hpv)
+
+        n = len(key_data)
+        k = min(self.streams, n)
+        if k == 1:
+            return call((instances, key_data, carry))
+        bounds = np.linspace(0, n, k + 1).round().astype(int)  # contiguous, sizes +- 1
+        parts = [jax.tree_util.tree_map(lambda a, lo=lo, hi=hi: a[lo:hi],
+                                        (instances, key_data, carry))
+                 for lo, hi in zip(bounds[:-1], bounds[1:])]
+        with ThreadPoolExecutor(k) as pool:  # XLA releases the GIL while a call runs
+            outs = list(pool.map(lambda p: jax.block_until_ready(call(p)), parts))
+        return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *outs)
 
     # one seed ------------------------------------------------------------------------
     def _params_one(self, shared, inst, key_data):

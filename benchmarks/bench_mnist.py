@@ -205,6 +205,8 @@ def main(argv=None) -> int:
         ref = math.nan if args.skip_reference else reference(method, args.reference_seconds)
         for n_seeds in (1, 10):
             for batching, streams in MODES:
+                if streams > n_seeds:  # one seed is one stream: the same program
+                    continue
                 rate, eval_s = ours(method, n_seeds, budget, batching, streams, args.mnist_dir)
                 mode = f"seeds {batching}ped" + (f", {streams} streams" if batching == "map"
                                                   else "")

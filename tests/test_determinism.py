@@ -60,17 +60,16 @@ def test_seeds_mapped_equal_seeds_vmapped(monkeypatch, tmp_path):
 def test_seed_streams_are_bit_identical(monkeypatch, tmp_path):
     """Mapped seeds split into streams run at once (threads) give the same bits as one
     stream: every seed runs the same per-seed program, whatever its group."""
-    import os
-
     import pytest
 
+    from actionspace import sweep
     from actionspace.problems.linreg import LinReg
     from actionspace.train import Runner
 
     monkeypatch.setattr(LinReg, "seed_batching", "map")
-    monkeypatch.setattr(os, "cpu_count", lambda: 1)
+    monkeypatch.setattr(sweep, "default_workers", lambda: 1)
     one = curves(tmp_path / "one", [11, 12, 13])
-    monkeypatch.setattr(os, "cpu_count", lambda: 2)  # groups of 2 and 1, run at once
+    monkeypatch.setattr(sweep, "default_workers", lambda: 2)  # groups of 2 and 1, run at once
     two = curves(tmp_path / "two", [11, 12, 13])
     assert one.keys() == two.keys()
     for k in one:

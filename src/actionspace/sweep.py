@@ -134,7 +134,10 @@ def execute(jobs: Sequence[Job], on_result: Callable[[Job, Any], None],
 
 
 def default_workers() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    """The cores this process may run on (its affinity mask, where the OS has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
 
 
 def _worker_start(parent: int, plugins: list[str], every: float = 1.0) -> None:

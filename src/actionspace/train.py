@@ -16,7 +16,6 @@ count; its later metrics are NaN and it stops updating.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, NamedTuple
@@ -26,6 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 from jax import lax
+
+from . import sweep
 
 # purposes of the keys derived from a seed (PROTOCOL Q27: separate streams)
 KEY_INSTANCE, KEY_INIT, KEY_ALGORITHM, KEY_EVAL = 0, 1, 2, 3
@@ -99,17 +100,17 @@ class Runner:
         ("vmap" or "map"; default: the problem's) is how the seeds share the program:
         the same random streams either way, and the same numbers up to round-off.
 
-        ``streams`` (mapped seeds only; default: one per core): the seeds are split into
-        that many contiguous groups, each a call of the same compiled program from its
-        own thread, run at once.  One LeNet update leaves the second core idle much of
-        the time (small ops, one after another), so two programs at once fill it: 1.4x
-        the samples per second on 2 cores (BENCHMARKS.md).  A seed's numbers do not
-        depend on its group (the program maps seeds one after another)."""
+        ``streams`` (mapped seeds only; default: one per usable core): the seeds are
+        split into that many contiguous groups, each a call of the same compiled program
+        from its own thread, run at once.  One LeNet update leaves the second core idle
+        much of the time (small ops, one after another), so two programs at once fill
+        it: 1.3-1.5x the samples per second on 2 cores (BENCHMARKS.md).  A seed's
+        numbers do not depend on its group (the program maps seeds one after another)."""
         self.seed_batching = seed_batching or problem.seed_batching
         if self.seed_batching not in ("vmap", "map"):
             raise ValueError(f"seed_batching = {self.seed_batching!r}: 'vmap' or 'map'")
         if streams is None:
-            streams = (os.cpu_count() or 1) if self.seed_batching == "map" else 1
+            streams = sweep.default_workers() if self.seed_batching == "map" else 1
         if int(streams) < 1 or (streams > 1 and self.seed_batching != "map"):
             raise ValueError(f"streams = {streams!r}: 1, or more with mapped seeds")
         self.streams = int(streams)

@@ -22,6 +22,10 @@ TEXT = {f: f.read_text() for f in _cited_in()}
 SECTION = re.compile(r"PROTOCOL(?: section)? (\d+[A-Z]?(?:\.\d+)?)")
 QUIRK = re.compile(r"(?<![\w.])([QD]\d{1,2})(?![\w.])")
 SECTIONS = set(re.findall(r"^##+ (\d+[A-Z]?(?:\.\d+)?)\.? ", DOC, flags=re.M))
+# a LaTeX label of the paper; matplotlib's colours ("tab:blue") are not
+LABEL = re.compile(r"(?<![\w`])((?:eq|alg|sec|fig|tab(?!:(?:blue|orange|green|red|purple|"
+                   r"brown|pink|gray|grey|olive|cyan)\b)):[A-Za-z_-]+)")
+LABELS = set(re.findall(r"^\| `((?:eq|alg|sec|tab|fig):[A-Za-z_-]+)` \|", DOC, flags=re.M))
 QUIRKS = set(re.findall(r"^- \*\*(Q\d+) ", DOC, flags=re.M)) | set(
     re.findall(r"^\| (D\d+) \|", DOC, flags=re.M))
 
@@ -49,6 +53,19 @@ def test_every_cited_section_exists(code, where):
 @pytest.mark.parametrize("code,where", sorted(_cites(QUIRK).items()))
 def test_every_cited_quirk_exists(code, where):
     assert code in QUIRKS, f"{code}, cited in {sorted(where)}, has no entry in docs/protocol.md"
+
+
+def test_every_update_rule_names_its_label():
+    """The estimators cite the paper's label of the rule each implements."""
+    for name in ("full.py", "online.py", "action.py", "parameter.py", "episodic.py"):
+        text = (ROOT / "src" / "actionspace" / "estimators" / name).read_text()
+        assert LABEL.search(text), f"estimators/{name} cites no label of the paper"
+
+
+@pytest.mark.parametrize("label,where", sorted(_cites(LABEL).items()))
+def test_every_cited_label_is_explained(label, where):
+    assert label in LABELS, f"{label}, cited in {sorted(where)}, is not in section 10 of " \
+                            "docs/protocol.md"
 
 
 def test_nothing_cites_the_tracker_or_an_outside_protocol_file():

@@ -32,6 +32,7 @@ def gaussian_policy_gradient(key, params, oracle, batch: int, beta: float, exact
     if baseline == "batch_mean":
         r = r - jnp.mean(r)
     coef = (fb.action - fb.aux) / (beta**2 if exact_score else 1.0)
+    # sec:linreg-details, J(w): g = -(1/N) sum_i r_i (a_i - mu_i) / beta^2 d mu_i / d theta
     weights = -(r * coef) / batch  # g = J' weights, J = d mu / d theta
     _, vjp = jax.vjp(lambda p: oracle.apply(p, fb.x), params)
     (g,) = vjp(weights)
@@ -81,6 +82,7 @@ class CategoricalReinforce(Stateless):
         r = fb.reward
         if self.baseline == "batch_mean":
             r = r - jnp.mean(r)
+        # sec:mnist-details: descent on -(1/N) sum_i r_i log pi(a_i | x_i)
         onehot = jax.nn.one_hot(fb.action, logp.shape[-1], dtype=logp.dtype)
         (g,) = vjp(onehot * (-r / self.hp.batch_size)[:, None])
         return g, state, fb.samples
@@ -109,7 +111,8 @@ class NaturalReinforce(Stateless):
             key, params, oracle, hp.batch_size, beta, self.score == "exact", self.baseline)
         n = fb.x.shape[0]
         fisher_scale = 1.0 / (n * (beta**2 if self.fisher == "exact" else 1.0))
-        # F u = g with g = X' weights (linear model: the Jacobian is X), solved exactly
+        # sec:linreg-details (natural REINFORCE): F u = g with g = X' weights (linear
+        # model: the Jacobian is X), solved exactly
         u = solve_gram(fb.x, weights, fisher_scale, hp.damping)
         if self.step == "kl":
             u = u / jnp.sqrt(g @ u)

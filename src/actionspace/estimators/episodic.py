@@ -166,6 +166,7 @@ class Reinforce:
     @host_jit
     def batch_gradient(self, acc, samples):
         """(g_K, g_log_std) from the accumulated terms of one batch (eq. J(theta))."""
+        # sec:LQR_details (REINFORCE, tab:hyperparam_LQG): sum_{n,t} (G - b) score / denom
         n = self.hp.trajectories
         G, _, sK, ss, cK, cs = acc
         to_go = self.returns == "to_go"
@@ -237,6 +238,7 @@ class ExAct:
         signs = jnp.ones((n,), K.dtype) if self.one_point else jnp.concatenate(
             [jnp.ones((n,), K.dtype), -jnp.ones((n,), K.dtype)])
         dlt = jnp.concatenate([delta, delta])[:signs.shape[0]] * signs[:, None]  # (nrep, m)
+        # eq:open_loop: a + nu delta (open loop); closed loop: K phi(y) + nu delta
         return (self.policy.apply(K, y) if self.closed else a) + self.hp.perturbation * dlt
 
     def observe(self, params, Z, delta, x):
@@ -265,6 +267,7 @@ class ExAct:
         else:
             r_plus, r_minus = (rr, r0) if self.one_point else (rr[:N], rr[N:])
             one = self.one_point
+        # eq:action_space_rl: grad_K = X grad_a J, with ARS's top-b and sigma_R on grad_a
         step = top_b_step(r_plus, r_minus, acc, self.hp.num_top_directions, True,
                           one_point=one)
         return K + self.hp.step_size * step

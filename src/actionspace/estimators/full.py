@@ -28,6 +28,7 @@ class SGD(Stateless):
         def mean_loss(w):
             return jnp.mean(oracle.loss(oracle.train_apply(w, ex.x, k_model), ex.y))
 
+        # sec:linreg-details, sec:mnist-details: g = grad of the minibatch's mean loss
         return jax.grad(mean_loss)(params), state, ex.samples
 
 
@@ -50,5 +51,6 @@ class Newton(Stateless):
         n = ex.x.shape[0]
         a = 2.0 * self.scale / n
         resid = ex.x @ params - ex.y  # g = a X'resid,  H = a X'X
+        # sec:linreg-details (Newton descent, batch 64): (H + ridge I)^-1 g
         direction = solve_gram(ex.x, a * resid, a, self.hp.ridge)
         return direction, state, ex.samples

@@ -29,20 +29,22 @@ class OnlineLearner(NamedTuple):
 
 
 def _ogd(w, x, y, draw, t, mu, delta):
-    # PROTOCOL 3 item 1: w - mu_t (w'x - y) x, mu_t = mu / sqrt(t)
+    # alg:Linear_ogd: w - mu_t (w'x - y) x, mu_t = mu / sqrt(t) (regret eq:ogd)
     r = w @ x - y
     return w - mu / jnp.sqrt(t + 1.0) * r * x, r**2, r**2
 
 
 def _bgd(w, x, y, draw, t, mu, delta):
-    # item 2 (Flaxman et al.): play w + delta u; w - mu (d l / delta) u
+    # alg:random_search (Flaxman et al.): play w + delta u; w - mu (d l / delta) u
+    # (regret eq:random_para)
     r = w @ x - y
     played = (r + delta * (draw @ x)) ** 2
     return w - mu * (w.shape[-1] * played / delta) * draw, played, r**2
 
 
 def _rsas(w, x, y, draw, t, mu, delta):
-    # item 3 (random search in action space): play w'x + delta e; w - mu (l e / delta) x
+    # alg:random_search_action: play w'x + delta e; w - mu (l e / delta) x
+    # (regret eq:random_action)
     r = w @ x - y
     played = (r + delta * draw) ** 2
     return w - mu * (played * draw / delta) * x, played, r**2

@@ -211,7 +211,8 @@ class ARS:
 
     @host_jit
     def step(self, theta, returns, deltas, key_ties):
-        # theta + alpha / (b sigma_R) sum_top (r+ - r-) delta (Mania et al. Alg. 2 line 7)
+        # eq:parameter_space_rl, two-point with ARS's top-b and sigma_R (Mania et al.
+        # Alg. 2 line 7): theta + alpha / (b sigma_R) sum_top (r+ - r-) delta
         return theta + self.hp.step_size * self.ascent(returns, deltas, key_ties)
 
     @host_jit

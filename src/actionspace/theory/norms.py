@@ -120,7 +120,7 @@ def cell(key, d: int, m: int, h_max: int, draws: int, H, rho, delta):
     U = rng.normal(jax.random.fold_in(key, 1), (draws, m, d), jnp.float64)
     U = U / jnp.sqrt(jnp.sum(U**2, axis=(1, 2), keepdims=True))
     Jp = -oracle.returns(STATE_POLICY.apply_each, w + delta * U, None, unused, H).returns
-    Gp = (m * d) * (Jp / delta)[:, None, None] * U
+    Gp = (m * d) * (Jp / delta)[:, None, None] * U  # eq:parameter_space_rl
     # action space: the base rollout of w, its action sequence perturbed by delta v and
     # replayed open loop (ExAct's one-point replay, eq. action_space_rl), and
     # X u_H = sum_t v_t x_t' accumulated over the base's states (the replay oracle)
@@ -131,7 +131,7 @@ def cell(key, d: int, m: int, h_max: int, draws: int, H, rho, delta):
     fb = oracle.replays(ex.base, lambda params, t: params[1][:, t], ex.perturb, ex.observe,
                         jnp.zeros((draws, m, d)), (w, V), draws, unused, H, True)
     Ja = -fb.rr
-    Ga = (H * m) * (Ja / delta)[:, None, None] * fb.acc
+    Ga = (H * m) * (Ja / delta)[:, None, None] * fb.acc  # eq:action_space_rl
 
     def stats(G):
         err = G - grad

@@ -4,9 +4,9 @@ compiled program (``jax.profiler``, written as a Perfetto trace and read back he
 It runs ``--updates`` SGD or REINFORCE-sized updates (the ``faithful`` LeNet, cross-
 entropy gradient, batch ``--batch``) in one ``fori_loop``, traces three calls, and
 prints per update: the executor's wall time, the sum of the ops' own times, and the
-ops that take the most, each with the line of the optimised HLO that names it (what
-the op computes).  The executor's wall time beyond the ops' sum is time in which the
-program waited between ops: the share that a second program run at once can use.
+ops that take the most, each with the shape and kind of the optimised HLO instruction
+that names it and the JAX operation it came from.  (An op's time is its wall time on
+the thread that ran it: the trace does not say how much of it used the second core.)
 
     python benchmarks/trace_mnist.py [--batch 64] [--updates 50] [--top 15]
 """

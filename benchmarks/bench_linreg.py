@@ -9,12 +9,13 @@ For each method at d = 100 and d = 1000 this measures samples per second of
   ARS scores one direction on one example at a time, and the test loss is computed on a
   fresh batch after every update.  It runs for a fixed wall time and its rate is measured.
 
-It also measures the Philox normals against JAX's threefry (``rng`` rows; their
-"samples" are normals), 10 vmapped seeds against 1 seed, and the d^2-flop bound on drawing
-one example (matmul GFLOP/s / d^2).  Writes a CSV with the columns
+It also measures the Philox normals against JAX's threefry, and Philox at its rounds
+per loop iteration against one round per iteration (``rng`` rows; their "samples" are
+normals; ``--rng-only`` runs only these), 10 vmapped seeds against 1 seed, and the
+d^2-flop bound on drawing one example (matmul GFLOP/s / d^2).  Writes a CSV with the columns
 benchmark, problem, method, setting, samples_per_s, reference_samples_per_s, ratio.
 
-    python benchmarks/bench_linreg.py --out benchmarks/latest.csv [--quick]
+    python benchmarks/bench_linreg.py --out benchmarks/latest.csv [--quick] [--rng-only]
 """
 
 from __future__ import annotations
@@ -203,6 +204,7 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--no-seeds", action="store_true", help="skip the 10-seed runs")
     ap.add_argument("--no-reference", action="store_true", help="skip the NumPy loop")
+    ap.add_argument("--rng-only", action="store_true", help="only the rng rows")
     args = ap.parse_args(argv)
     RNG[0] = args.rng
     dims = [int(d) for d in args.dims.split(",")]
@@ -222,7 +224,25 @@ def main(argv=None) -> int:
                      "ratio": fast / slow})
         print(f"normals, {size:,} per call: philox {fast:,.0f}/s  threefry {slow:,.0f}/s",
               file=sys.stderr)
-    for dim in dims:
+    # Philox's rounds per loop iteration (the same integers either way): at 1,000, at
+    # 10,000 and at ARS's 50 x 21,840 directions of an MNIST update
+    for size, n_iter in ((1_000, 2000), (10_000, 2000), (1_092_000, 20)):
+        rates = {}
+        for unroll in (rng._UNROLL, 1):
+            old_unroll, rng._UNROLL = rng._UNROLL, unroll
+            try:
+                rates[unroll] = normals_per_s("philox", size, n_iter)
+            finally:
+                rng._UNROLL = old_unroll
+        now = rng._UNROLL
+        rows.append({"benchmark": "rng", "problem": "normals", "method": "philox",
+                     "setting": f"{size:,} normals per call, {now} rounds per loop iteration, "
+                                "reference = 1 round per iteration",
+                     "samples_per_s": rates[now], "reference_samples_per_s": rates[1],
+                     "ratio": rates[now] / rates[1]})
+        print(f"normals, {size:,} per call: {now} rounds per iteration {rates[now]:,.0f}/s, "
+              f"1 round {rates[1]:,.0f}/s", file=sys.stderr)
+    for dim in ([] if args.rng_only else dims):
         budget = budgets.get(dim, 100_000)
         rows.append({"benchmark": "bound", "problem": f"linreg-d{dim}", "method": "draw_x",
                      "setting": f"matmul {gf:.1f} GFLOP/s / d^2 flops per example",

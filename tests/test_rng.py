@@ -27,6 +27,15 @@ def test_philox_known_answers(ctr, key, expect):
     assert tuple(int(v) for v in out) == expect
 
 
+@pytest.mark.parametrize("unroll", [1, 3, 10])
+def test_philox_rounds_per_iteration_do_not_change_the_words(monkeypatch, unroll):
+    # the default runs two rounds per loop iteration; any grouping gives the same words
+    ctr, key, expect = KAT[2]
+    monkeypatch.setattr(rng, "_UNROLL", unroll)
+    out = jax.jit(rng.philox4x32)(words(*ctr), words(*key))
+    assert tuple(int(v) for v in out) == expect
+
+
 def test_normals_are_standard_normal():
     z = np.asarray(rng.normal(jax.random.key(5), (1_000_000,)), dtype=np.float64)
     se = 1 / np.sqrt(len(z))

@@ -28,6 +28,7 @@ _current = ["philox"]
 
 _M0, _M1 = np.uint64(0xD2511F53), np.uint64(0xCD9E8D57)
 _W0, _W1 = np.uint32(0x9E3779B9), np.uint32(0xBB67AE85)
+_UNROLL = 2  # Philox rounds per loop iteration (see philox4x32)
 
 
 @contextlib.contextmanager
@@ -59,14 +60,17 @@ def _philox_round(_, state):
 def philox4x32(counter, key, rounds: int = 10):
     """Philox4x32-R on uint32 arrays: ``counter`` is 4 words, ``key`` 2 words.
 
-    The rounds are a ``fori_loop``, not unrolled: the same integers, half the XLA
-    compile time per call site (every draw in a compiled update is one), and no slower
-    (``benchmarks/bench_linreg.py``'s rng rows)."""
+    The rounds are a ``fori_loop`` two rounds per iteration: the same integers as ten
+    rounds in a row, with less XLA compile time per call site than unrolling all ten
+    (every draw in a compiled update is one).  One round per iteration keeps the
+    four words in memory between rounds, which made ARS's 1.1 M normals per MNIST
+    update about 1.5x slower (BENCHMARKS.md, MNIST)."""
     c0, c1, c2, c3 = (jnp.asarray(c, jnp.uint32) for c in counter)
     shape = jnp.broadcast_shapes(*(c.shape for c in (c0, c1, c2, c3)))
     c0, c1, c2, c3 = (jnp.broadcast_to(c, shape) for c in (c0, c1, c2, c3))
     k0, k1 = (jnp.asarray(k, jnp.uint32) for k in key)
-    c0, c1, c2, c3, _, _ = lax.fori_loop(0, rounds, _philox_round, (c0, c1, c2, c3, k0, k1))
+    c0, c1, c2, c3, _, _ = lax.fori_loop(0, rounds, _philox_round, (c0, c1, c2, c3, k0, k1),
+                                         unroll=_UNROLL)
     return c0, c1, c2, c3
 
 

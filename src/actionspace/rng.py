@@ -60,11 +60,11 @@ def _philox_round(_, state):
 def philox4x32(counter, key, rounds: int = 10):
     """Philox4x32-R on uint32 arrays: ``counter`` is 4 words, ``key`` 2 words.
 
-    The rounds are a ``fori_loop`` two rounds per iteration: the same integers as ten
-    rounds in a row, with less XLA compile time per call site than unrolling all ten
-    (every draw in a compiled update is one).  One round per iteration keeps the
-    four words in memory between rounds, which made ARS's 1.1 M normals per MNIST
-    update about 1.5x slower (BENCHMARKS.md, MNIST)."""
+    The rounds are a ``fori_loop`` of two rounds per iteration: the same integers as ten
+    rounds in a row.  A loop keeps the XLA compile per call site small (every draw in a
+    compiled update is one; all ten unrolled compiled about 2x longer, BENCHMARKS.md);
+    one round per iteration drew 1.4-1.8x fewer normals per second
+    (``benchmarks/bench_linreg.py --rng-only``)."""
     c0, c1, c2, c3 = (jnp.asarray(c, jnp.uint32) for c in counter)
     shape = jnp.broadcast_shapes(*(c.shape for c in (c0, c1, c2, c3)))
     c0, c1, c2, c3 = (jnp.broadcast_to(c, shape) for c in (c0, c1, c2, c3))

@@ -275,6 +275,25 @@ def test_bootstrap_accuracy_equals_scoring_the_drawn_images(mnist):
     assert full == pytest.approx(want, abs=1e-6)
 
 
+def test_bootstrap_scores_each_distinct_drawn_image_once(mnist, monkeypatch):
+    """300 draws from 1,000 images: about 259 distinct, so 400 images are scored, not
+    1,000; the accuracy is the same number as scoring every draw, and so is the whole
+    test set's pass that stands in when a draw holds more distinct images than that."""
+    proto = dataclasses.replace(mnist.protocol, test_set="bootstrap", test_draws=300)
+    prob = MNIST(proto, mnist.data)
+    assert prob.bootstrap_cap() == 400
+    assert MNIST(dataclasses.replace(proto, test_draws=10_000), mnist.data).bootstrap_cap() \
+        is None  # every one of the 1,000 is drawn: the whole pass
+    inst = prob.bind(prob.shared_data(), ())
+    theta = prob.init_params(jax.random.key(5), inst)
+    keys = [jax.random.key(s) for s in range(3)]
+    want = [float(jnp.mean(prob.correct(inst, theta, None)[
+        jax.random.randint(k, (300,), 0, 1000)])) for k in keys]
+    assert [float(prob.evaluate(inst, k, theta, None, 0)) for k in keys] == want
+    monkeypatch.setattr(MNIST, "bootstrap_cap", lambda self: 100)  # fewer than drawn
+    assert [float(prob.evaluate(inst, k, theta, None, 0)) for k in keys] == want
+
+
 def test_unsupported_methods_and_bad_fields_are_rejected_first():
     with pytest.raises(ConfigError, match="not available for mnist"):
         mnist_config(["newton"], 1, 1000)

@@ -230,31 +230,66 @@ class MNIST(Problem):
         return jax.random.categorical(k_act, logits, axis=-1)
 
     # evaluation (never counted as samples) --------------------------------------------
-    def correct(self, inst: MNISTInstance, params, obs_norm) -> jax.Array:
-        """1.0 where the argmax prediction on a test image is right (padding: 0)."""
+    def _correct_on(self, raw_x, y, params, obs_norm) -> jax.Array:
+        """1.0 where the argmax prediction on an image is right, ``eval_chunk`` images a
+        step (a multiple of it: (k c, 784) uint8 images, (k c,) labels)."""
         c = self.eval_chunk
-        xs = inst.test_x.reshape(-1, c, 784)
-        ys = inst.test_y.reshape(-1, c)
 
         def chunk(args):
-            raw, y = args
+            raw, y_ = args
             x = self.pixels(raw)
             if obs_norm is not None:
                 mean, std = obs_norm
                 x = (x - mean) / std
-            return (jnp.argmax(self.apply(params, x), axis=-1) == y).astype(self.dtype)
+            return (jnp.argmax(self.apply(params, x), axis=-1) == y_).astype(self.dtype)
 
-        return jax.lax.map(chunk, (xs, ys)).reshape(-1)
+        return jax.lax.map(chunk, (raw_x.reshape(-1, c, 784), y.reshape(-1, c))).reshape(-1)
+
+    def correct(self, inst: MNISTInstance, params, obs_norm) -> jax.Array:
+        """1.0 where the argmax prediction on a test image is right (padding: 0)."""
+        return self._correct_on(inst.test_x, inst.test_y, params, obs_norm)
+
+    def bootstrap_cap(self) -> int | None:
+        """How many distinct test images a bootstrap evaluation scores: the expected
+        number of distinct indices among ``test_draws`` draws from the m test images
+        plus 10 standard deviations, in whole evaluation chunks; None where that is not
+        fewer than the whole (padded) test set.  (10,000 draws from full MNIST's 10,000:
+        about 6,321 distinct, so 6,600 images instead of 10,000; the built-in 1,000 are
+        all drawn.)"""
+        m, n, c = len(self.data.test_y), self.protocol.test_draws, self.eval_chunk
+        q1, q2 = (1 - 1 / m) ** n, (1 - 2 / m) ** n
+        mean = m * (1 - q1)
+        var = max(m * (m - 1) * q2 + m * q1 - m * m * q1 * q1, 0.0)
+        cap = -(-int(np.ceil(mean + 10 * np.sqrt(var) + 1)) // c) * c
+        return cap if cap < m + (-m % c) else None
 
     def evaluate(self, inst: MNISTInstance, key, params, obs_norm, test_batch: int):
         """Test accuracy under ``protocol.test_set`` (Q2).
 
         "bootstrap" (the code) averages the correctness of ``test_draws`` test images
         drawn with replacement.  Eval mode is deterministic, so this equals running the
-        network on the drawn images, at the cost of one pass over the test set.
+        network once on each distinct drawn image and weighting it by its count: the
+        same number as scoring every draw (a sum of 0/1 values, exact in float32),
+        for the distinct images only (``bootstrap_cap``).  If a draw holds more distinct
+        images than the cap (over 10 standard deviations above the mean), the whole test
+        set is scored instead, with the same result.
         """
-        correct = self.correct(inst, params, obs_norm)
-        if self.protocol.test_set == "bootstrap":
-            idx = jax.random.randint(key, (self.protocol.test_draws,), 0, inst.n_test)
-            return jnp.mean(correct[idx])
-        return jnp.sum(correct) / inst.n_test
+        if self.protocol.test_set != "bootstrap":
+            return jnp.sum(self.correct(inst, params, obs_norm)) / inst.n_test
+        draws = self.protocol.test_draws
+        idx = jax.random.randint(key, (draws,), 0, inst.n_test)
+        cap = self.bootstrap_cap()
+        if cap is None:
+            return jnp.mean(self.correct(inst, params, obs_norm)[idx])
+        distinct, counts = jnp.unique(idx, size=cap, fill_value=0, return_counts=True)
+        n_distinct = jnp.sum(jnp.diff(jnp.sort(idx)) != 0) + 1
+
+        def scored(_):  # the distinct images, each weighted by its count (padding: 0)
+            ok = self._correct_on(inst.test_x[distinct], inst.test_y[distinct], params,
+                                  obs_norm)
+            return jnp.sum(counts.astype(self.dtype) * ok) / np.asarray(draws, self.dtype)
+
+        def whole(_):
+            return jnp.mean(self.correct(inst, params, obs_norm)[idx])
+
+        return jax.lax.cond(n_distinct <= cap, scored, whole, None)

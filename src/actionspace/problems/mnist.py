@@ -250,12 +250,13 @@ class MNIST(Problem):
         return self._correct_on(inst.test_x, inst.test_y, params, obs_norm)
 
     def bootstrap_cap(self) -> int | None:
-        """How many distinct test images a bootstrap evaluation scores: the expected
-        number of distinct indices among ``test_draws`` draws from the m test images
-        plus 10 standard deviations, in whole evaluation chunks; None where that is not
+        """How many test images a bootstrap evaluation scores (room for the distinct
+        drawn ones): the expected number of distinct indices among ``test_draws`` draws
+        from the m test images plus 10 standard deviations, in whole evaluation chunks
+        (the rest padding, weighted 0); None where that is not
         fewer than the whole (padded) test set.  (10,000 draws from full MNIST's 10,000:
-        about 6,321 distinct, so 6,600 images instead of 10,000; the built-in 1,000 are
-        all drawn.)"""
+        about 6,321 distinct (standard deviation 31), so 6,700 images instead of 10,000;
+        the built-in 1,000 are all drawn.)"""
         m, n, c = len(self.data.test_y), self.protocol.test_draws, self.eval_chunk
         q1, q2 = (1 - 1 / m) ** n, (1 - 2 / m) ** n
         mean = m * (1 - q1)

@@ -44,32 +44,26 @@ def curves(method: str, n_seeds: int, budget: int, batching: str | None, sets=()
         return np.asarray(metrics), grid, time.perf_counter() - t
 
 
-def compare(method: str, n_seeds: int, a: str, b: str, runs) -> None:
-    """Print the bits and the Mann-Whitney rows of two runs ``(accuracies, grid, seconds)``
-    of the same seeds, labelled ``a`` and ``b``."""
+def main(argv=None) -> int:
     from scipy.stats import mannwhitneyu
 
-    (old, grid, t_old), (new, _, t_new) = runs
-    same = int(np.sum(~np.any(old != new, axis=1)))
-    print(f"{method}: {n_seeds} seeds, {a} {t_old:.0f} s, {b} {t_new:.0f} s (with compile); "
-          f"{same} seeds bit-identical, largest difference {np.max(np.abs(old - new)):.4g}")
-    for j in (2, 3, 4):  # grid = 0, B/4, B/2, 3B/4, B
-        p = mannwhitneyu(old[:, j], new[:, j]).pvalue if np.any(old[:, j] != new[:, j]) \
-            else 1.0
-        print(f"  {int(grid[j]):>8,} samples: {a} {old[:, j].mean():.4f} (median "
-              f"{np.median(old[:, j]):.4f}), {b} {new[:, j].mean():.4f} (median "
-              f"{np.median(new[:, j]):.4f}), Mann-Whitney p = {p:.3f}")
-
-
-def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=30)
     ap.add_argument("--budget", type=int, default=40_000)
     ap.add_argument("--methods", default="sgd,reinforce,ars_v2t")
     args = ap.parse_args(argv)
     for m in args.methods.split(","):
-        compare(m, args.seeds, "vmap", "map",
-                [curves(m, args.seeds, args.budget, b) for b in ("vmap", "map")])
+        old, grid, t_old = curves(m, args.seeds, args.budget, "vmap")
+        new, _, t_new = curves(m, args.seeds, args.budget, "map")
+        same = np.sum(np.any(old != new, axis=1) == 0)
+        print(f"{m}: {args.seeds} seeds, vmap {t_old:.0f} s, map {t_new:.0f} s (with compile); "
+              f"{same} seeds bit-identical, largest difference {np.max(np.abs(old - new)):.4g}")
+        for j in (2, 3, 4):  # grid = 0, B/4, B/2, 3B/4, B
+            p = mannwhitneyu(old[:, j], new[:, j]).pvalue if np.any(old[:, j] != new[:, j]) \
+                else 1.0
+            print(f"  {int(grid[j]):>8,} samples: vmap {old[:, j].mean():.4f} "
+                  f"(median {np.median(old[:, j]):.4f}), map {new[:, j].mean():.4f} "
+                  f"(median {np.median(new[:, j]):.4f}), Mann-Whitney p = {p:.3f}")
     return 0
 
 

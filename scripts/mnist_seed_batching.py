@@ -22,16 +22,13 @@ import jax
 import numpy as np
 
 
-def curves(method: str, n_seeds: int, budget: int, batching: str | None, sets=()):
-    """(accuracies (seeds, 5), the grid 0, B/4, ..., B, seconds) of ``method`` on the
-    built-in data, ``faithful`` with ``sets`` (``--set`` strings); ``batching`` "vmap",
-    "map" or None (the problem's)."""
+def curves(method: str, n_seeds: int, budget: int, batching: str):
     from actionspace import rng
     from actionspace.api import make_problem, mnist_config
     from actionspace.methods import get_method
     from actionspace.train import Runner, sample_grid, samples_per_update, seed_key, stack_instances
 
-    cfg = mnist_config([method], n_seeds, budget, "faithful", sets=tuple(sets))
+    cfg = mnist_config([method], n_seeds, budget, "faithful")
     with rng.use(cfg.rng):
         prob = make_problem(cfg)
         est, opt = get_method(method).build(prob, cfg.methods[method], cfg.protocol)

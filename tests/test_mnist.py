@@ -222,37 +222,6 @@ def test_vmapped_ars_scoring_equals_a_plain_loop(mnist):
             assert float(got[k]) == want
 
 
-@pytest.mark.parametrize("faithful", [True, False])
-def test_ars_linear_scoring_gives_the_networks_rewards(mnist, faithful):
-    """ars_scoring = "linear" scores theta +/- nu delta_k from the weights: the same
-    contexts, keys, dropout (Q4: on at update 0 under faithful) and sampled labels (Q5),
-    so the same rewards as building each network, here on all 2N; and the same update's
-    samples through ARS's own call."""
-    proto = MNISTProtocol(pixels="raw", ars_dropout="first_iteration") if faithful else \
-        mnist.protocol
-    nets = MNIST(proto, mnist.data)
-    lin = MNIST(dataclasses.replace(proto, ars_scoring="linear"), mnist.data)
-    inst = nets.bind(nets.shared_data(), ())
-    theta = nets.init_params(jax.random.key(0), inst)
-    deltas = jax.random.normal(jax.random.key(1), (8, theta.size), theta.dtype)
-    cands = (theta + 0.03 * jnp.stack([deltas, -deltas])).reshape(16, -1)
-    for t in (0, 3):
-        act, ps = BanditPolicy(nets).bind(None, jnp.asarray(t))
-        want = nets.parameter_oracle(inst).returns(act, cands, ps, jax.random.key(2)).returns
-        pair = BanditPolicy(lin).bind_pairs(None, jnp.asarray(t))
-        got = lin.parameter_oracle(inst).returns_pairs(pair, theta, deltas, 0.03,
-                                                       jax.random.key(2))
-        np.testing.assert_array_equal(got.returns, want)
-        assert got.samples == 16
-    est = ARS(ARSParams(num_directions=8, num_top_directions=4, perturbation=0.03),
-              BanditPolicy(lin), top=True, use_filter=True)
-    state, n = est.update(est.init(theta), lin.parameter_oracle(inst), jax.random.key(3),
-                          jax.random.key(4), 1)
-    assert n == 16 and state.filter.n == 8
-    with pytest.raises(ConfigError, match="ars_scoring"):
-        dataclasses.replace(proto, ars_scoring="weights").validate()
-
-
 def test_sample_counts_per_update():
     for protocol, reinforce_batch in (("faithful", 256), ("corrected", 512)):
         cfg = mnist_config(None, 1, 1000, protocol)

@@ -246,15 +246,9 @@ class MNISTProtocol:
     ars_ties: str = "random"
     # REINFORCE: no baseline (code and paper) or the batch-mean reward.
     reinforce_baseline: str = "none"
-    # Not a quirk: how ARS's perturbed networks are scored.  "networks" builds each
-    # theta +/- nu delta_k; "linear" never builds them (every layer is linear in its
-    # weights: x (W +/- nu D) = x W +/- nu x D), the same function up to float round-off.
-    # "networks" under both protocols (BENCHMARKS.md has the speed and the distribution).
-    ars_scoring: str = "networks"
 
     def validate(self) -> None:
         _choice("protocol.pixels", self.pixels, ("raw", "standardized"))
-        _choice("protocol.ars_scoring", self.ars_scoring, ("networks", "linear"))
         _choice("protocol.test_set", self.test_set, ("bootstrap", "full"))
         _positive("protocol.test_draws", self.test_draws, integer=True)
         _choice("protocol.ars_dropout", self.ars_dropout, ("first_iteration", "off", "on"))

@@ -141,20 +141,6 @@ class BanditPolicy(NamedTuple):
 
         return act, None
 
-    def bind_pairs(self, pstate, t):
-        """The policy of a +/- pair, theta +/- nu delta, on one input, for an oracle that
-        scores pairs from the weights (``returns_pairs``): ``act(theta, delta, nu, x,
-        keys) -> (2,) actions``, the input standardised as in :meth:`bind`."""
-        s = self.problem.obs_skip
-
-        def act(theta, delta, nu, x, keys):
-            if pstate is not None:
-                mean, std = pstate
-                x = jnp.concatenate([x[..., :s], (x[..., s:] - mean) / std], axis=-1)
-            return self.problem.param_policy_pair(theta, delta, nu, x, keys, t)
-
-        return act
-
 
 class ARS:
     """Augmented random search V1 / V1-t / V2 / V2-t (Mania et al. Alg. 2; PROTOCOL 0.5,
@@ -238,13 +224,8 @@ class ARS:
         """One update from fresh returns: (state, samples as the oracle counted them).
         ``key_ties`` orders the ties at random (``ties = "random"``)."""
         deltas, cands = self.propose(state.params, key_alg)
-        pairs = None if self.one_point else getattr(oracle, "returns_pairs", None)
-        if pairs is not None:  # the oracle scores theta +/- nu delta_k from the weights
-            fb = pairs(self.policy.bind_pairs(self.pstate(state), state.t), state.params,
-                       deltas, self.hp.perturbation, key_env, visited=self.use_filter)
-        else:
-            act, ps = self.policy.bind(self.pstate(state), state.t)
-            fb = oracle.returns(act, cands, ps, key_env, H, visited=self.use_filter)
+        act, ps = self.policy.bind(self.pstate(state), state.t)
+        fb = oracle.returns(act, cands, ps, key_env, H, visited=self.use_filter)
         filt = self.push(state.filter, *fb.visited) if self.use_filter else None
         k = key_ties if self.ties == "random" else None
         return ARSState(self.step(state.params, fb.returns, deltas, k), filt, state.t + 1), \

@@ -196,27 +196,3 @@ class ParameterOracle:
         fb = self.query(key, pairs, policy)
         return Returns(jnp.concatenate([fb.reward[:, 0], fb.reward[:, 1]]),
                        (fb.obs, None) if visited else None, fb.samples)
-
-
-class PairParameterOracle(ParameterOracle):
-    """A parameter oracle that scores ARS's +/- pairs from theta and the directions,
-    never building theta +/- nu delta_k (for a problem with ``param_policy_pair``):
-    the same contexts, keys and counts as :meth:`ParameterOracle.returns`."""
-
-    def returns_pairs(self, policy_pair: Callable, theta, deltas, nu, key,
-                      visited: bool = False) -> Returns:
-        """``policy_pair(theta, delta_k, nu, x_k, keys_k) -> (2,)`` actions of theta +
-        nu delta_k and theta - nu delta_k on context k; returns as :meth:`returns`."""
-        n = deltas.shape[0]
-        k_ctx, k_act = jax.random.split(key)
-        x, hidden = self._p.draw(self._inst, k_ctx, n)
-        act_keys = jax.random.split(k_act, (n, 2))
-
-        def one_context(delta_k, x_k, h_k, keys_k):
-            a = policy_pair(theta, delta_k, nu, x_k[None], keys_k)
-            return self._p.reward(a, jax.tree_util.tree_map(
-                lambda h: jnp.broadcast_to(h, (2,) + jnp.shape(h)), h_k))
-
-        reward = jax.vmap(one_context)(deltas, x, hidden, act_keys)
-        return Returns(jnp.concatenate([reward[:, 0], reward[:, 1]]),
-                       (x, None) if visited else None, 2 * n)

@@ -26,7 +26,7 @@ from jax.flatten_util import ravel_pytree
 
 from ..config import MNISTProtocol
 from ..data import MNISTData
-from .base import PairParameterOracle, Problem
+from .base import Problem
 
 # name -> (weight shape, fan_in); every layer also has a bias of the output width
 LAYERS = {
@@ -228,49 +228,6 @@ class MNIST(Problem):
         if self.protocol.ars_action == "argmax":
             return jnp.argmax(logits, axis=-1)
         return jax.random.categorical(k_act, logits, axis=-1)
-
-    def parameter_oracle(self, inst):
-        if self.protocol.ars_scoring == "linear":
-            return PairParameterOracle(self, inst)
-        return super().parameter_oracle(inst)
-
-    def param_policy_pair(self, theta, delta, nu, x, keys, t) -> jax.Array:
-        """:meth:`param_policy` of theta + nu delta and theta - nu delta on one image x
-        (1, 784), with ``keys`` (2,) theirs, without building either network: each
-        layer's output is y(W) +/- nu y_lin(D) (conv and linear layers are linear in
-        their weights and biases), then the pair's own pooling, ReLU, dropout and label."""
-        P, D = unravel(theta), unravel(delta)
-        sign = jnp.asarray([nu, -nu], self.dtype)
-
-        def affine(h, p, d, batch_dims):
-            """h W + b +/- nu (h D + d), h either shared (batch_dims 0) or the pair's."""
-            w, dw = (a.reshape(-1, a.shape[-1]) for a in (p["w"], d["w"]))
-            y = h @ w + p["b"]
-            yd = h @ dw + d["b"]
-            if batch_dims == 0:
-                y, yd = y[None], yd[None]
-            return y + sign.reshape((2,) + (1,) * (y.ndim - 1)) * yd
-
-        def pool_relu(y):
-            b, h, wd, c = y.shape
-            return jax.nn.relu(y.reshape(b, h // 2, 2, wd // 2, 2, c).max(axis=(2, 4)))
-
-        img = x.reshape(1, 28, 28, 1)
-        h = pool_relu(affine(_patches(img)[0], P["conv1"], D["conv1"], 0))  # (2, 12, 12, 10)
-        h = pool_relu(affine(_patches(h), P["conv2"], D["conv2"], 1)).reshape(2, -1)
-        h = jax.nn.relu(affine(h, P["fc1"], D["fc1"], 1))
-        drops = jax.vmap(jax.random.split)(keys)  # per network: (dropout key, action key)
-        mode = self.protocol.ars_dropout
-        if mode != "off":
-            mask = jax.vmap(lambda k: dropout_mask(k, 1, self.dtype)[0])(drops[:, 0])
-            if mode == "first_iteration":
-                mask = jnp.where(t == 0, mask, jnp.ones_like(mask))
-            h = h * mask
-        logits = affine(h, P["fc2"], D["fc2"], 1)
-        if self.protocol.ars_action == "argmax":
-            return jnp.argmax(logits, axis=-1)
-        return jax.vmap(lambda k, lg: jax.random.categorical(k, lg[None], axis=-1)[0])(
-            drops[:, 1], logits)  # as param_policy draws it for one image
 
     # evaluation (never counted as samples) --------------------------------------------
     def _correct_on(self, raw_x, y, params, obs_norm) -> jax.Array:

@@ -253,10 +253,10 @@ class MNIST(Problem):
         """How many test images a bootstrap evaluation scores (room for the distinct
         drawn ones): the expected number of distinct indices among ``test_draws`` draws
         from the m test images plus 10 standard deviations, in whole evaluation chunks
-        (the rest padding, weighted 0); None where that is not
-        fewer than the whole (padded) test set.  (10,000 draws from full MNIST's 10,000:
-        about 6,321 distinct (standard deviation 31), so 6,700 images instead of 10,000;
-        the built-in 1,000 are all drawn.)"""
+        (the rest padding, weighted 0); None where that is not fewer than the whole
+        (padded) test set.  (10,000 draws from full MNIST's 10,000: about 6,321 distinct,
+        standard deviation 31, so 6,700 images instead of 10,000; the built-in 1,000 are
+        all drawn.)"""
         m, n, c = len(self.data.test_y), self.protocol.test_draws, self.eval_chunk
         q1, q2 = (1 - 1 / m) ** n, (1 - 2 / m) ** n
         mean = m * (1 - q1)
@@ -282,8 +282,9 @@ class MNIST(Problem):
         cap = self.bootstrap_cap()
         if cap is None:
             return jnp.mean(self.correct(inst, params, obs_norm)[idx])
+        # the first ``cap`` distinct indices and their counts (padding: count 0); they
+        # hold every draw exactly when the draw has at most ``cap`` distinct images
         distinct, counts = jnp.unique(idx, size=cap, fill_value=0, return_counts=True)
-        n_distinct = jnp.sum(jnp.diff(jnp.sort(idx)) != 0) + 1
 
         def scored(_):  # the distinct images, each weighted by its count (padding: 0)
             ok = self._correct_on(inst.test_x[distinct], inst.test_y[distinct], params,
@@ -293,4 +294,4 @@ class MNIST(Problem):
         def whole(_):
             return jnp.mean(self.correct(inst, params, obs_norm)[idx])
 
-        return jax.lax.cond(n_distinct <= cap, scored, whole, None)
+        return jax.lax.cond(jnp.sum(counts) == draws, scored, whole, None)

@@ -33,16 +33,12 @@ import pandas as pd
 from jax import lax
 
 import actionspace  # noqa: F401
+from actionspace.config import KEY_ALG, KEY_ENV
 from actionspace.lqr import lqr_config, run_lqr
-from actionspace.lqr.experiment import (
-    KEY_ALG,
-    KEY_ENV,
-    _key,
-    build_systems,
-    seed_keys,
-)
+from actionspace.lqr.experiment import build_systems, seed_keys
 from actionspace.methods import build_episodic as build_learner
 from actionspace.problems.lqr import LQR, policy_cost
+from actionspace.train import seed_stream
 
 COLUMNS = ["benchmark", "method", "setting", "seconds", "samples_per_s",
            "reference_samples_per_s", "ratio"]
@@ -82,7 +78,7 @@ def ours(method: str, dim: int, H: int, updates: int, n_seeds: int = 10) -> floa
     @jax.jit
     def run(systems, kds):
         def one(sys, kd):
-            ke, ka = _key(kd, KEY_ENV), _key(kd, KEY_ALG)
+            ke, ka = seed_stream(kd, KEY_ENV), seed_stream(kd, KEY_ALG)
 
             def body(e, c):
                 st, n = c

@@ -27,7 +27,6 @@ def main(argv=None) -> int:
     from actionspace.envs.lqr import LQREnv
     from actionspace.gymrun import gym_config, run_one
     from actionspace.lqr import lqr_config, run_lqr
-    from actionspace.lqr.experiment import KEY_SYSTEM  # noqa: F401  (the env uses it)
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)

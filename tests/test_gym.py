@@ -151,12 +151,11 @@ def _protocol():
 
 def test_lqr_env_exact_costs_and_steps_match_the_compiled_system(lqr_env):
     """Same J(K) and J* as the experiment's system; a step of the env is the JAX step."""
-    from actionspace.config import LQRProtocol, load_preset, replace_fields
-    from actionspace.lqr.experiment import KEY_SYSTEM
+    from actionspace.config import KEY_INSTANCE, LQRProtocol, load_preset, replace_fields
     from actionspace.problems.lqr import make_system, optimal_costs
 
     p = replace_fields(LQRProtocol(), load_preset("lqr")["protocol"]["faithful"], "protocol")
-    sys_ = make_system(jax.random.fold_in(jax.random.key(77402712), KEY_SYSTEM), D, 1, p)
+    sys_ = make_system(jax.random.fold_in(jax.random.key(77402712), KEY_INSTANCE), D, 1, p)
     K = 0.1 * np.arange(D)[None, :]
     j = float(policy_cost(sys_, jnp.asarray(K), H, False, False))
     assert lqr_env.policy_cost(K) == pytest.approx(j, rel=1e-9)

@@ -429,3 +429,54 @@ def test_gymnasium_env_checks_and_steps_like_the_jax_system():
         x = x2
     with pytest.raises(RuntimeError):
         env.step(np.zeros(1))
+
+
+class _Target:
+    """A one-step problem of one's own for the runner's threshold rule: x = 1, reward
+    -((a - 2)^2 + 1), so J(K) = H ((K - 2)^2 + 1) exactly and J* = H."""
+
+    def initial_gain(self, inst):
+        return jnp.zeros((1, 1))
+
+    def oracle(self, inst):
+        from actionspace.problems.episodic import JaxOracle
+
+        return JaxOracle(self, inst)
+
+    def reset(self, inst, key, n):
+        return jnp.ones((n, 1))
+
+    def noise(self, inst, key, t, n):
+        return jnp.zeros((n, 1))
+
+    def step(self, inst, x, a, xi):
+        return x, -(jnp.sum((a - 2.0) ** 2, -1) + 1.0)
+
+    def exact_cost(self, inst, K, H):
+        return H * (jnp.sum((K - 2.0) ** 2) + 1.0)
+
+
+def test_the_threshold_rule_runs_any_problem_with_an_exact_cost():
+    """train.threshold_loop is the LQG experiment's loop and knows nothing of LQG: on a
+    problem of one's own it stops within the threshold, records J(K) before every update
+    and counts the oracle's samples; a budget too small for it is censored."""
+    from actionspace.train import Threshold, threshold_loop
+
+    hp = ARSParams(step_size=0.2, num_directions=2, num_top_directions=2, perturbation=0.1)
+    learner = build_learner("ars_v1t", hp, LQRProtocol())
+    H, n = 3, 3
+    kds = jnp.stack([jax.random.key_data(jax.random.key(s)) for s in range(n)])
+    targets = jnp.full((n,), float(H))
+    loop = threshold_loop(_Target(), Threshold(0.05, 200), learner)
+    e, used, reached, bad, costs, gains = (np.asarray(v) for v in loop(
+        jnp.zeros(n), targets, kds, H, 200 * 4 * H))
+    assert reached.all() and not bad.any()
+    assert (used == e * learner.samples_per_update(H)).all()
+    for s in range(n):
+        J = costs[s, :e[s] + 1]
+        assert J[0] == pytest.approx(H * 5.0)  # (0 - 2)^2 + 1
+        assert abs(J[-1] - H) / H < 0.05 and (np.abs(J[:-1] - H) / H >= 0.05).all()
+        assert np.isnan(costs[s, e[s] + 1:]).all()
+        assert J[-1] == pytest.approx(H * ((gains[s, 0, 0] - 2.0) ** 2 + 1.0))
+    short = loop(jnp.zeros(n), targets, kds, H, 4 * H)  # one update's budget
+    assert not np.asarray(short[2]).any() and (np.asarray(short[0]) == 1).all()

@@ -28,6 +28,14 @@ LQR_SEEDS = (77402712, 91297864, 71438017, 54902012, 44058975, 57730397, 7323725
              26795649, 58396206, 40628777)
 LQR_TUNING_SEEDS = (52205065, 64019225, 24895336)
 
+# The purposes of the keys a run derives from its seed, fold_in(seed key, purpose): one
+# set for every runner (PROTOCOL Q27: separate streams).
+KEY_INSTANCE = 0  # the problem instance: a bandit's w* and data, an LQR system
+KEY_ENV = 1  # an episodic problem's environment: start states, process noise
+KEY_INIT = 1  # a bandit's initial parameters (its contexts are drawn from the learner's key)
+KEY_ALG = 2  # the learner: directions, action noise, a bandit's contexts
+KEY_EVAL = 3  # the evaluation: test batches, evaluation episodes
+
 
 class ConfigError(ValueError):
     """A setting has a value that is not allowed.  ``str(err)`` is one line."""

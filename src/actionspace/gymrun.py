@@ -55,6 +55,10 @@ import numpy as np
 import pandas as pd
 
 from .config import (
+    KEY_ALG,
+    KEY_ENV,
+    KEY_EVAL,
+    KEY_INSTANCE,
     ConfigError,
     EpisodicProtocol,
     _choice,
@@ -68,8 +72,6 @@ from .config import (
 from .policy import linear_action
 from .store import Store, atomic_write_bytes, atomic_write_text, check_out_dir
 
-# purposes of the keys derived from a seed: as in ``run lqr`` (Q27), plus evaluation
-KEY_INSTANCE, KEY_ENV, KEY_ALG, KEY_EVAL = 0, 1, 2, 3
 RUN_KEYS = ("bias", "eval_every", "eval_episodes", "threshold", "budget_per_step",
             "target_return", "reward_shift", "eval_updates", "explode", "checkpoint_every")
 EXPERIMENT = "gym"  # its name in the registry (experiments.py) and in stored runs

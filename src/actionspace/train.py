@@ -1,17 +1,30 @@
-"""The generic training loop: jitted between evaluation points, vmapped over seeds.
+"""The compiled runner: every seed of one method in one jitted program, two stop rules.
 
-One seed's run is ``lax.scan`` over the segments between evaluation points, each a
-``lax.fori_loop`` of updates; a run of many seeds is that function under ``jax.vmap``.
-Randomness: every seed has its own key; update ``i`` uses ``fold_in(alg_key, i)`` and
-evaluation ``j`` uses ``fold_in(eval_key, j)``, so no random draw depends on how runs are
-batched or chunked.  Chunking never changes a number; the batch of seeds can change the
-last bits (XLA vectorises a batch of 1 and of 10 differently): equal to round-off.
-The host drives the scan in chunks of evaluation points, which gives a progress display
-and a checkpoint after each chunk (resume is exact).
+Every problem a run can compile (a bandit, LQG, any JAX episodic problem with an exact
+cost) goes through this module; a gymnasium environment, which steps on the host, is
+driven by ``gymrun.run_one`` with the same estimators, oracle calls and key purposes
+(``config.KEY_*``), and the same two stop rules checked on the host.  The stop rule is
+the experiment's choice:
 
-Divergence: after each segment, a non-finite metric or parameter, or a cost above
-``divergence_factor`` times the initial cost, marks the seed diverged at its sample
-count; its later metrics are NaN and it stops updating.
+* the **evaluation grid** (:class:`Runner`; the bandits' curves): the run goes to its
+  budget and is evaluated at fixed sample counts;
+* **samples to a threshold** (:func:`threshold_loop`; the LQG experiment): the exact
+  value of the current policy is checked before every update, and the run stops when it
+  is within the threshold of the target.
+
+The grid: one seed's run is ``lax.scan`` over the segments between evaluation points,
+each a ``lax.fori_loop`` of updates; a run of many seeds is that function under
+``jax.vmap`` (or ``lax.map``).  Randomness: every seed has its own key; update ``i``
+uses ``fold_in(alg_key, i)`` and evaluation ``j`` uses ``fold_in(eval_key, j)``, so no
+random draw depends on how runs are batched or chunked.  Chunking never changes a
+number; the batch of seeds can change the last bits (XLA vectorises a batch of 1 and of
+10 differently): equal to round-off.  The host drives the scan in chunks of evaluation
+points, which gives a progress display and a checkpoint after each chunk (resume is
+exact).
+
+Divergence on the grid: after each segment, a non-finite metric or parameter, or a cost
+above ``divergence_factor`` times the initial cost, marks the seed diverged at its
+sample count; its later metrics are NaN and it stops updating.
 """
 
 from __future__ import annotations
@@ -28,8 +41,8 @@ from jax import lax
 
 from . import sweep
 
-# purposes of the keys derived from a seed (PROTOCOL Q27: separate streams)
-KEY_INSTANCE, KEY_INIT, KEY_ALGORITHM, KEY_EVAL = 0, 1, 2, 3
+# the purposes of the keys derived from a seed (PROTOCOL Q27): one set for every runner
+from .config import KEY_ALG, KEY_ENV, KEY_EVAL, KEY_INIT, KEY_INSTANCE  # noqa: F401
 
 
 def seed_key(seed: int) -> jax.Array:
@@ -202,7 +215,7 @@ class Runner:
         """
         inst = self.problem.bind(shared, inst)
         key = jax.random.wrap_key_data(key_data)
-        alg_key = jax.random.fold_in(key, KEY_ALGORITHM)
+        alg_key = jax.random.fold_in(key, KEY_ALG)
         eval_key = jax.random.fold_in(key, KEY_EVAL)
         higher = self.problem.higher_is_better
         points = self.build is not None
@@ -309,3 +322,91 @@ class Runner:
 
 def stack_instances(instances: list) -> Any:
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *instances)
+
+
+# ---------------------------------------------------------------------------------------
+# The second stop rule: samples to a threshold
+
+
+def seed_stream(key_data, purpose: int) -> jax.Array:
+    """The key of one purpose (``KEY_ENV``, ``KEY_ALG``, ...) from a seed's key data."""
+    return jax.random.fold_in(jax.random.wrap_key_data(key_data), purpose)
+
+
+class Threshold(NamedTuple):
+    """Samples to a threshold: before every update the problem's exact cost J(K) of the
+    current gain is compared with the target J*; the run stops when |J - J*| / J* is under
+    ``threshold`` ("reached"), when the next update would pass the budget ("censored"),
+    or when J(K) or the learner's state (gain, Adam moments) is non-finite or J(K) is
+    above ``divergence_factor`` times max(J(K0), J*) ("diverged"; None: only non-finite
+    values).  ``max_checks``: the most evaluations a run can make (budget // samples per
+    update + 1), the length of the recorded cost curve."""
+
+    threshold: float
+    max_checks: int
+    divergence_factor: float | None = None
+
+
+def threshold_loop(problem, rule: Threshold, learner=None, build: Callable | None = None):
+    """jit(vmap(one seed's samples-to-threshold loop)) of a JAX episodic problem with an
+    exact cost: ``problem.initial_gain(inst)``, ``problem.oracle(inst)`` (the estimator's
+    only access to the problem) and ``problem.exact_cost(inst, K, H)`` (not counted as
+    samples, PROTOCOL Q26).  H and the budget are traced: one compile for every H.
+
+    Returns ``loop(insts, targets, key_data, H, budget, points=None)`` -> (updates,
+    samples used, reached, diverged, the cost before every update (NaN past the end),
+    the final gain), one row per seed.  With ``build(hpv) -> learner`` the learner is made
+    inside the compiled function from traced hyperparameters and the loop also maps over
+    grid points: call it with ``points`` (a dict of arrays, one value per point) to get
+    outputs of shape (points, seeds, ...).  Seed s's update e uses ``fold_in(k_alg, e)``
+    and ``fold_in(k_env, e)`` of its ``KEY_ALG`` and ``KEY_ENV`` streams, as
+    ``gymrun.run_one`` does."""
+    if (learner is None) == (build is None):
+        raise ValueError("give the learner, or build(hpv) to make it from traced values")
+    thr, max_checks, factor = rule
+
+    def one(inst, target, kd, H, budget, hpv):
+        learner_ = learner if build is None else build(hpv)
+        k_env, k_alg = seed_stream(kd, KEY_ENV), seed_stream(kd, KEY_ALG)
+        state = learner_.init(problem.initial_gain(inst))
+        oracle = problem.oracle(inst)
+        per = learner_.samples_per_update(H)
+        j0 = problem.exact_cost(inst, learner_.gain(state), H)
+        limit = jnp.inf if factor is None else factor * jnp.maximum(j0, target)
+        costs = jnp.full((max_checks,), jnp.nan, j0.dtype)
+        false = jnp.zeros((), bool)
+        zero = jnp.zeros((), jnp.int64)
+
+        def body(c):
+            state, e, used, _, _, _, costs = c
+            J = problem.exact_cost(inst, learner_.gain(state), H)
+            costs = costs.at[e].set(J)
+            reached = jnp.abs(J - target) / target < thr
+            # a non-finite learner state also ends the run: e.g. Adam's second moment
+            # overflows (g^2 > 1.8e308 at large H) and every later step is 0
+            finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in
+                                        jax.tree_util.tree_leaves(state)
+                                        if jnp.issubdtype(x.dtype, jnp.floating)]))
+            bad = ~jnp.isfinite(J) | (J > limit) | ~finite
+            done = reached | bad | ((e + 1) * per > budget)
+            new, n = learner_.update(state, oracle, jax.random.fold_in(k_alg, e),
+                                     jax.random.fold_in(k_env, e), H)
+            state = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), state, new)
+            return (state, e + jnp.where(done, 0, 1), used + jnp.where(done, 0, n), done,
+                    reached, bad, costs)
+
+        init = (state, zero, zero, false, false, false, costs)
+        state, e, used, _, reached, bad, costs = lax.while_loop(lambda c: ~c[3], body, init)
+        return e, used, reached, bad, costs, learner_.gain(state)
+
+    f = jax.vmap(one, in_axes=(0, 0, 0, None, None, None))
+    if build is not None:
+        f = jax.vmap(f, in_axes=(None, None, None, None, None, 0))
+    f = jax.jit(f)
+
+    def loop(insts, targets, key_data, H, budget, points=None):
+        if (points is None) != (build is None):
+            raise ValueError("points are given exactly when the loop was made with build")
+        return f(insts, targets, key_data, H, budget, {} if points is None else points)
+
+    return loop

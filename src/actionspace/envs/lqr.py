@@ -91,10 +91,10 @@ class LQREnv(gym.Env):
     def _build(seed, dim, action_dim, protocol) -> dict:
         import jax
 
-        from ..lqr.experiment import KEY_SYSTEM
+        from ..config import KEY_INSTANCE
         from ..problems.lqr import make_system
 
-        key = jax.random.fold_in(jax.random.key(int(seed)), KEY_SYSTEM)
+        key = jax.random.fold_in(jax.random.key(int(seed)), KEY_INSTANCE)
         sysn = make_system(key, dim, action_dim, protocol)
         return {k: np.asarray(getattr(sysn, k)) for k in SYSTEM_KEYS}
 

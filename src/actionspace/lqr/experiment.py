@@ -1,12 +1,12 @@
 """The LQG experiment: samples until the stationary policy is within 5% of the optimum.
 
-For each horizon H and method, all seeds run as one vmapped ``lax.while_loop``: before
-every update the exact cost J(K) is compared with J* (no sample cost, PROTOCOL Q26);
-the loop stops when the gap is under the threshold ("reached"), when the next update
-would pass the budget ("censored"), or when J(K) or the learner's state (gain, Adam
-moments) is non-finite or J(K) is above
-an optional ``divergence_factor`` times max(J(K0), J*) ("diverged").  H is a traced argument, so
-a method compiles once for the whole sweep.
+For each horizon H and method, all seeds run as one compiled program of the runner's
+samples-to-threshold rule (``train.threshold_loop``): before every update the exact cost
+J(K) is compared with J* (no sample cost, PROTOCOL Q26); the loop stops when the gap is
+under the threshold ("reached"), when the next update would pass the budget
+("censored"), or when J(K) or the learner's state (gain, Adam moments) is non-finite or
+J(K) is above an optional ``divergence_factor`` times max(J(K0), J*) ("diverged").  H
+is a traced argument, so a method compiles once for the whole sweep.
 
 Outputs in the output directory: ``runs/lqr-dD-HH/PROTOCOL/METHOD/seedS-HASH.json``
 (one per run), ``curves.csv`` (J(K) before every update, metric ``cost``),
@@ -31,10 +31,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pandas as pd
-from jax import lax
 
 from .. import rng
 from ..config import (
+    KEY_INSTANCE,
     ConfigError,
     LQRProtocol,
     _choice,
@@ -49,12 +49,10 @@ from ..config import (
     validate_run_parts,
 )
 from ..methods import build_episodic, methods_in, resolve_episodic
-from ..problems.lqr import LQR, make_system, optimal_costs, policy_cost, spectral_radius
+from ..problems.lqr import LQRProblem, make_system, optimal_costs, policy_cost, spectral_radius
 from ..store import Store, atomic_write_text, check_out_dir
+from ..train import Threshold, seed_stream, threshold_loop
 
-# purposes of the keys derived from a seed (Q27): the system, the environment's
-# randomness (start states, process noise), the learner's (directions, action noise)
-KEY_SYSTEM, KEY_ENV, KEY_ALG = 0, 1, 2
 STATUSES = ("reached", "censored", "diverged")
 EXPERIMENT = "lqr"  # its name in the registry (experiments.py) and in stored runs
 # the episodic methods the compiled loop runs (a view of the one registry, methods.METHODS)
@@ -174,17 +172,13 @@ def seed_keys(seeds: Sequence[int]) -> jax.Array:
     return jnp.stack([jax.random.key_data(jax.random.key(int(s))) for s in seeds])
 
 
-def _key(kd, purpose):
-    return jax.random.fold_in(jax.random.wrap_key_data(kd), purpose)
-
-
 @partial(jax.jit, static_argnums=(1, 2, 3, 4))
 def build_systems(kds, dim, action_dim, protocol, h_max):
     """Systems, J*(1..h_max) and the spectral data for a batch of seed keys."""
     noise = protocol.cost_noise == "included"
 
     def one(kd):
-        sys = make_system(_key(kd, KEY_SYSTEM), dim, action_dim, protocol)
+        sys = make_system(seed_stream(kd, KEY_INSTANCE), dim, action_dim, protocol)
         return (sys, optimal_costs(sys, h_max, noise),
                 spectral_radius(sys.A + sys.B @ sys.K0), jnp.max(jnp.abs(sys.s)))
 
@@ -193,62 +187,12 @@ def build_systems(kds, dim, action_dim, protocol, h_max):
 
 def make_loop(learner, protocol, max_checks: int, divergence_factor: float | None,
               build=None):
-    """jit(vmap(one seed's samples-to-threshold loop)); H and budget are traced.
-
-    With ``build(hpv) -> learner`` the learner is made inside the compiled function from
-    traced hyperparameters, and the loop also maps over grid points: call it with
-    ``points`` (a dict of arrays, one value per point) to get outputs of shape
-    (points, seeds, ...)."""
-    cross = protocol.policy_cost == "exact"
-    noise = protocol.cost_noise == "included"
-    thr = protocol.threshold
-
-    def one(sys, j_star, kd, H, budget, hpv):
-        learner_ = learner if build is None else build(hpv)
-        k_env, k_alg = _key(kd, KEY_ENV), _key(kd, KEY_ALG)
-        state = learner_.init(LQR.initial_gain(sys))
-        oracle = LQR.oracle(sys)
-        per = learner_.samples_per_update(H)
-        j0 = policy_cost(sys, learner_.gain(state), H, cross, noise)
-        limit = jnp.inf if divergence_factor is None else \
-            divergence_factor * jnp.maximum(j0, j_star)
-        costs = jnp.full((max_checks,), jnp.nan, sys.A.dtype)
-        false = jnp.zeros((), bool)
-        zero = jnp.zeros((), jnp.int64)
-
-        def body(c):
-            state, e, used, _, _, _, costs = c
-            J = policy_cost(sys, learner_.gain(state), H, cross, noise)
-            costs = costs.at[e].set(J)
-            reached = jnp.abs(J - j_star) / j_star < thr
-            # a non-finite learner state also ends the run: e.g. Adam's second moment
-            # overflows (g^2 > 1.8e308 at large H) and every later step is 0
-            finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in
-                                        jax.tree_util.tree_leaves(state)
-                                        if jnp.issubdtype(x.dtype, jnp.floating)]))
-            bad = ~jnp.isfinite(J) | (J > limit) | ~finite
-            done = reached | bad | ((e + 1) * per > budget)
-            new, n = learner_.update(state, oracle, jax.random.fold_in(k_alg, e),
-                                    jax.random.fold_in(k_env, e), H)
-            state = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), state, new)
-            return (state, e + jnp.where(done, 0, 1), used + jnp.where(done, 0, n), done,
-                    reached, bad, costs)
-
-        init = (state, zero, zero, false, false, false, costs)
-        state, e, used, _, reached, bad, costs = lax.while_loop(lambda c: ~c[3], body, init)
-        return e, used, reached, bad, costs, learner_.gain(state)
-
-    f = jax.vmap(one, in_axes=(0, 0, 0, None, None, None))
-    if build is not None:
-        f = jax.vmap(f, in_axes=(None, None, None, None, None, 0))
-    f = jax.jit(f)
-
-    def loop(systems, j_star, kds, H, budget, points=None):
-        if (points is None) != (build is None):
-            raise ValueError("points are given exactly when the loop was made with build")
-        return f(systems, j_star, kds, H, budget, {} if points is None else points)
-
-    return loop
+    """The runner's samples-to-threshold loop (``train.threshold_loop``) on the LQG
+    problem as ``protocol`` evaluates it: ``loop(systems, j_star, key_data, H, budget,
+    points=None)``."""
+    return threshold_loop(LQRProblem.of(protocol),
+                          Threshold(protocol.threshold, max_checks, divergence_factor),
+                          learner, build)
 
 
 # ---------------------------------------------------------------------------------------

@@ -189,9 +189,25 @@ def system_from_arrays(arrays: dict) -> LQRSystem:
 
 class LQRProblem(Episodic):
     """LQG as an episodic problem; its instance is an :class:`LQRSystem`.  The policy
-    input is the state itself, and reward = -cost."""
+    input is the state itself, and reward = -cost.  Its evaluation is the exact expected
+    cost J(K) of a stationary gain (:func:`policy_cost`, with the protocol's covariance
+    recursion and process-noise term), which the samples-to-threshold runner compares
+    with J* (``train.threshold_loop``)."""
 
     name = "lqr"
+
+    def __init__(self, policy_cost: str = "exact", cost_noise: str = "included"):
+        self.cross = policy_cost == "exact"  # Q23: the covariance recursion's cross terms
+        self.cost_noise = cost_noise == "included"  # J(K) and J* count the process noise
+
+    @classmethod
+    def of(cls, protocol) -> LQRProblem:
+        """The problem as an LQR protocol evaluates it."""
+        return cls(protocol.policy_cost, protocol.cost_noise)
+
+    def exact_cost(self, sys: LQRSystem, K, horizon):
+        """J(K) over ``horizon`` steps, exactly (no samples)."""
+        return policy_cost(sys, K, horizon, self.cross, self.cost_noise)
 
     def reset(self, sys: LQRSystem, key, n: int):
         return initial_states(sys, key, n)

@@ -49,7 +49,7 @@ from ..config import (
     validate_run_parts,
 )
 from ..methods import build_episodic, methods_in, resolve_episodic
-from ..problems.lqr import LQRProblem, make_system, optimal_costs, policy_cost, spectral_radius
+from ..problems.lqr import LQRProblem, make_system, spectral_radius
 from ..store import Store, atomic_write_text, check_out_dir
 from ..train import Threshold, seed_stream, threshold_loop
 
@@ -175,11 +175,11 @@ def seed_keys(seeds: Sequence[int]) -> jax.Array:
 @partial(jax.jit, static_argnums=(1, 2, 3, 4))
 def build_systems(kds, dim, action_dim, protocol, h_max):
     """Systems, J*(1..h_max) and the spectral data for a batch of seed keys."""
-    noise = protocol.cost_noise == "included"
+    problem = LQRProblem.of(protocol)
 
     def one(kd):
         sys = make_system(seed_stream(kd, KEY_INSTANCE), dim, action_dim, protocol)
-        return (sys, optimal_costs(sys, h_max, noise),
+        return (sys, problem.optimal_costs(sys, h_max),
                 spectral_radius(sys.A + sys.B @ sys.K0), jnp.max(jnp.abs(sys.s)))
 
     return jax.vmap(one)(kds)
@@ -205,10 +205,7 @@ def experiment_id(cfg: LQRConfig, horizon: int) -> str:
 
 
 def systems_table(cfg: LQRConfig, systems, j_star_all, rho, max_eig) -> pd.DataFrame:
-    cross = cfg.protocol.policy_cost == "exact"
-    noise = cfg.protocol.cost_noise == "included"
-    cost = jax.jit(jax.vmap(lambda s, K, H: policy_cost(s, K, H, cross, noise),
-                            in_axes=(0, 0, None)))
+    cost = jax.jit(jax.vmap(LQRProblem.of(cfg.protocol).exact_cost, in_axes=(0, 0, None)))
     rows = []
     for h in cfg.horizons:
         jk0 = np.asarray(cost(systems, systems.K0, h))

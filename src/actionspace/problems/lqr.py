@@ -209,6 +209,10 @@ class LQRProblem(Episodic):
         """J(K) over ``horizon`` steps, exactly (no samples)."""
         return policy_cost(sys, K, horizon, self.cross, self.cost_noise)
 
+    def optimal_costs(self, sys: LQRSystem, h_max: int):
+        """J* for H = 1 .. h_max (the Riccati recursion), the target J(K) is held to."""
+        return optimal_costs(sys, h_max, self.cost_noise)
+
     def reset(self, sys: LQRSystem, key, n: int):
         return initial_states(sys, key, n)
 

@@ -8,19 +8,11 @@ import pandas as pd
 import pytest
 
 from actionspace.cli import main
+from actionspace.estimators.online import project
+from actionspace.problems.regret import StreamParams, make_stream, stream_chunk, unit_sphere
 from actionspace.theory.fit import bootstrap_slope, first_crossing, slope
-from actionspace.theory.online import (
-    LEARNERS,
-    StreamParams,
-    best_in_ball,
-    make_stream,
-    project,
-    run_all,
-    schedule,
-    step,
-    stream_chunk,
-    unit_sphere,
-)
+from actionspace.theory.online import LEARNERS, best_in_ball, schedule, step
+from actionspace.train import regret_loop as run_all
 
 P = StreamParams()
 

@@ -334,8 +334,8 @@ def methods_in(world: str, compiled: bool = False) -> dict[str, MethodSpec]:
 
 
 def online_learners() -> dict[str, OnlineLearner]:
-    """The regret stream's learners (``theory/online.py``), by name, in the order of
-    ``estimators/online.py`` (the order of the regret tables' rows)."""
+    """The regret stream's learners, by name, in the order of ``estimators/online.py``
+    (the order of the regret tables' rows)."""
     return {learner.name: METHODS[learner.name].online for learner in ONLINE_LEARNERS}
 
 

@@ -1,4 +1,4 @@
-"""The compiled runner: every seed of one method in one jitted program, two stop rules.
+"""The compiled runner: every seed of one method in one jitted program, three stop rules.
 
 Every problem a run can compile (a bandit, LQG, any JAX episodic problem with an exact
 cost) goes through this module; a gymnasium environment, which steps on the host, is
@@ -10,7 +10,10 @@ the experiment's choice:
   budget and is evaluated at fixed sample counts;
 * **samples to a threshold** (:func:`threshold_loop`; the LQG experiment): the exact
   value of the current policy is checked before every update, and the run stops when it
-  is within the threshold of the target.
+  is within the threshold of the target;
+* **regret at horizons** (:func:`regret_loop`; the appendix's online learners): each
+  learner plays the regret stream with its theorem's schedule for each horizon T of a
+  grid and stops after T rounds, all horizons in one pass.
 
 The grid: one seed's run is ``lax.scan`` over the segments between evaluation points,
 each a ``lax.fori_loop`` of updates; a run of many seeds is that function under
@@ -42,6 +45,7 @@ from jax import lax
 from . import sweep
 
 # the purposes of the keys derived from a seed (PROTOCOL Q27): one set for every runner
+# (the regret pass keeps the theory experiments' own pair, theory/regret.py)
 from .config import KEY_ALG, KEY_ENV, KEY_EVAL, KEY_INIT, KEY_INSTANCE  # noqa: F401
 
 
@@ -410,3 +414,82 @@ def threshold_loop(problem, rule: Threshold, learner=None, build: Callable | Non
         return f(insts, targets, key_data, H, budget, {} if points is None else points)
 
     return loop
+
+
+# ---------------------------------------------------------------------------------------
+# The third stop rule: regret at horizons (the appendix's online learners)
+
+
+def regret_loop(stream, key, pt: tuple, d: int, learners: tuple[str, ...],
+                T_grid: tuple[int, ...], chunk: int):
+    """Regret at horizons: one pass over the regret stream (``problems/regret.py``) for
+    every online learner named in ``learners`` (``estimators/online.py``, the registry's
+    ``online`` world) and every horizon T of ``T_grid``; ``pt`` is the stream's bounds
+    (a ``StreamParams`` as a tuple).
+
+    Each (learner, T) run uses the theorem's schedule for its T and stops after T
+    rounds; all runs see the same rounds (x_t, y_t) and share the learner's draws (u_t
+    for BGD, e_t for RSAS): common random numbers.  The pass goes in phases between
+    consecutive T of the grid, updating only the runs still playing, so the work is
+    sum(T) rounds, not len(T_grid) * max(T).  Returns, per learner, the cumulative loss
+    of the played points and of the centres over the first T rounds (shape
+    (len(T_grid),)), and the stream's moments (S, b, c) at each T."""
+    from .estimators.online import step
+    from .methods import online_learners
+    from .problems.regret import StreamParams, stream_chunk, unit_sphere
+
+    p = StreamParams(*pt)
+    nT = len(T_grid)
+    on = online_learners()
+    sched = {m: np.array([on[m].schedule(p, d, T) for T in T_grid]) for m in learners}
+    vstep = {m: jax.vmap(lambda w, x, y, draw, t, mu, delta, L=on[m]: step(
+        L, w, x, y, draw, t, mu, delta, p.radius), in_axes=(0, None, None, None, None, 0, 0))
+        for m in learners}
+
+    def phase(j, ws, lp, lc, S, b, cc, c0, c1):
+        """Rounds [c0 chunk, c1 chunk) for the runs j, j+1, ... (those with T > c0 chunk)."""
+        def one_chunk(c, carry):
+            ws, lp, lc, S, b, cc = carry
+            x, y = stream_chunk(stream, p, c, chunk)
+            ku, ke = jax.random.split(jax.random.fold_in(key, c))
+            sphere = any(on[m].draw == "sphere" for m in learners)
+            U = unit_sphere(ku, (chunk, d)) if sphere else jnp.zeros((chunk, 1))
+            E = jnp.where(jax.random.bernoulli(ke, shape=(chunk,)), 1.0, -1.0)
+
+            def body(i, carry):
+                ws, lp, lc = carry
+                t = c * chunk + i
+                out = ({}, {}, {})
+                for m in learners:
+                    draw = U[i] if on[m].draw == "sphere" else E[i]
+                    w2, played, centre = vstep[m](ws[m], x[i], y[i], draw, t,
+                                                  sched[m][j:, 0], sched[m][j:, 1])
+                    out[0][m], out[1][m], out[2][m] = w2, lp[m] + played, lc[m] + centre
+                return out
+
+            ws, lp, lc = lax.fori_loop(0, chunk, body, (ws, lp, lc))
+            return ws, lp, lc, S + x.T @ x, b + x.T @ y, cc + y @ y
+
+        return lax.fori_loop(c0, c1, one_chunk, (ws, lp, lc, S, b, cc))
+
+    z = jnp.zeros
+    ws = {m: z((nT, d)) for m in learners}
+    lp_out = {m: [] for m in learners}
+    lc_out = {m: [] for m in learners}
+    lp = {m: z((nT,)) for m in learners}
+    lc = {m: z((nT,)) for m in learners}
+    S, b, cc = z((d, d)), z((d,)), z(())
+    snaps = ([], [], [])
+    start = 0
+    for j, T in enumerate(T_grid):
+        ws, lp, lc, S, b, cc = phase(j, ws, lp, lc, S, b, cc, start // chunk, T // chunk)
+        for m in learners:  # run j has finished: keep its totals, drop it
+            lp_out[m].append(lp[m][0])
+            lc_out[m].append(lc[m][0])
+            ws[m], lp[m], lc[m] = ws[m][1:], lp[m][1:], lc[m][1:]
+        for k, v in enumerate((S, b, cc)):
+            snaps[k].append(v)
+        start = T
+    stack = {m: jnp.stack(v) for m, v in lp_out.items()}, \
+        {m: jnp.stack(v) for m, v in lc_out.items()}
+    return stack[0], stack[1], tuple(jnp.stack(v) for v in snaps)

@@ -2,11 +2,11 @@
 update each, with its theorem's step sizes and regret bound.
 
 Loss l_t(w) = (w'x_t - y_t)^2 on a bounded stream (||w|| <= W, ||x|| <= X, |w'x - y| <=
-C, Lipschitz constant L); ``p`` is the stream's bounds (``theory.online.StreamParams``).
+C, Lipschitz constant L); ``p`` is the stream's bounds (``problems.regret.StreamParams``).
 ``update(w, x, y, draw, t, mu, delta) -> (w before projection, loss of the played point,
 loss of the centre)``; ``draw`` is the round's randomness of the learner's kind (a unit
-vector, a sign, or nothing); ``t`` counts rounds from 0.  The caller projects onto the
-ball.
+vector, a sign, or nothing); ``t`` counts rounds from 0.  :func:`step` is one round
+with the projection onto the ball.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import math
 from collections.abc import Callable
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 
@@ -78,3 +79,16 @@ ONLINE_LEARNERS: tuple[OnlineLearner, ...] = (
                                                 * p.C) * T**0.75,
                       {"T": 0.75, "d": 0.0, "rounds": 0.0}),
 )
+
+
+def project(w: jax.Array, radius: float) -> jax.Array:
+    """Euclidean projection onto the ball of the given radius."""
+    n = jnp.linalg.norm(w)
+    return jnp.where(n > radius, w * (radius / jnp.maximum(n, 1e-300)), w)
+
+
+def step(learner: OnlineLearner, w, x, y, draw, t, mu, delta, radius: float):
+    """One round of one learner, projected onto the ball of ``radius``: (new w, loss of
+    the played point, loss of the centre)."""
+    w2, played, centre = learner.update(w, x, y, draw, t, mu, delta)
+    return project(w2, radius), played, centre

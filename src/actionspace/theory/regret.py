@@ -1,6 +1,6 @@
 """Experiment ``regret``: the appendix's online learners, measured against its theorems.
 
-For each d, all seeds run as one vmapped pass over the stream (``online.run_all``),
+For each d, all seeds run as one vmapped pass over the stream (``train.regret_loop``),
 every learner and every horizon T of the grid at once.  The comparator is the best
 fixed w in the ball on each realised prefix, computed exactly.  Outputs in ``out``:
 
@@ -27,9 +27,11 @@ import numpy as np
 import pandas as pd
 
 from ..config import ConfigError, evaluation_seeds
+from ..problems.regret import StreamParams, make_stream
 from ..store import atomic_write_text, check_out_dir
+from ..train import regret_loop
 from .fit import bootstrap_slope, first_crossing
-from .online import LEARNERS, THEORY, StreamParams, best_in_ball, bound, make_stream, run_all
+from .online import LEARNERS, THEORY, best_in_ball, bound
 
 KEY_STREAM, KEY_LEARNER = 0, 1
 DIMS = (10, 30, 100, 300, 1000)
@@ -71,7 +73,7 @@ class RegretConfig:
 
 
 def _compiled(d: int, learners: tuple, rounds: tuple, pt: tuple):
-    return jax.jit(jax.vmap(lambda s, k: run_all(s, k, pt, d, learners, rounds, CHUNK)))
+    return jax.jit(jax.vmap(lambda s, k: regret_loop(s, k, pt, d, learners, rounds, CHUNK)))
 
 
 def run_regret(cfg: RegretConfig, out: str | Path,

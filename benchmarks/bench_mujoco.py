@@ -92,7 +92,7 @@ def plain_loop(env_id: str, H: int, episodes: int) -> float:
 def ours(env_id: str, method: str, H: int, updates: int) -> float:
     from actionspace.config import ARSParams, EpisodicProtocol, ExActParams
     from actionspace.estimators.episodic import LinearPolicy
-    from actionspace.gymrun import EnvFactory
+    from actionspace.gymrun import EnvFactory, _update_keys
     from actionspace.methods import build_episodic
     from actionspace.problems.gym import EnvList, GymOracle
 
@@ -107,10 +107,13 @@ def ours(env_id: str, method: str, H: int, updates: int) -> float:
                          compiled=False)
     orc = GymOracle(lambda k: EnvList([factory] * k), est.samples_per_update(1), d, m, env_id)
     st = est.init(jnp.zeros((m, d)))
-    st, _ = est.update(st, orc, jax.random.key(0), jax.random.key(1), H)  # compile, check
+    # each update's keys as a run makes them: one compiled call (gymrun._update_keys); an
+    # op-by-op jax.random.key per update costs more than a MuJoCo episode at H = 1
+    k_alg, k_env = jax.random.key(0), jax.random.key(1)
+    st, _ = est.update(st, orc, *_update_keys(k_alg, k_env, updates), H)  # compile, check
     steps, t0 = 0, time.perf_counter()
     for e in range(updates):
-        st, k = est.update(st, orc, jax.random.key(e), jax.random.key(100 + e), H)
+        st, k = est.update(st, orc, *_update_keys(k_alg, k_env, e), H)
         steps += k
     rate = steps / (time.perf_counter() - t0)
     orc.close()

@@ -34,6 +34,7 @@ from actionspace.estimators.parameter import ARS
 from actionspace.lqr import aggregate, lqr_config, run_lqr
 from actionspace.lqr.experiment import LQR_METHODS
 from actionspace.methods import build_episodic as build_learner
+from actionspace.problems.episodic import Episodic
 from actionspace.problems.lqr import (
     LQR,
     initial_states,
@@ -431,17 +432,12 @@ def test_gymnasium_env_checks_and_steps_like_the_jax_system():
         env.step(np.zeros(1))
 
 
-class _Target:
+class _Target(Episodic):
     """A one-step problem of one's own for the runner's threshold rule: x = 1, reward
     -((a - 2)^2 + 1), so J(K) = H ((K - 2)^2 + 1) exactly and J* = H."""
 
     def initial_gain(self, inst):
         return jnp.zeros((1, 1))
-
-    def oracle(self, inst):
-        from actionspace.problems.episodic import JaxOracle
-
-        return JaxOracle(self, inst)
 
     def reset(self, inst, key, n):
         return jnp.ones((n, 1))

@@ -117,10 +117,10 @@ class LQREnv(gym.Env):
     def optimal_cost(self) -> float:
         """J*(horizon), the optimal non-stationary policy's expected cost (Riccati)."""
         if self._optimal_cost is None:
-            from ..problems.lqr import optimal_costs
+            from ..problems.lqr import LQRProblem
 
-            noise = self.protocol.cost_noise == "included"
-            self._optimal_cost = float(optimal_costs(self.system, self.horizon, noise)[-1])
+            problem = LQRProblem.of(self.protocol)
+            self._optimal_cost = float(problem.optimal_costs(self.system, self.horizon)[-1])
         return self._optimal_cost
 
     def policy_cost(self, K) -> float:
@@ -128,12 +128,11 @@ class LQREnv(gym.Env):
         experiment's formula under this protocol)."""
         import jax.numpy as jnp
 
-        from ..problems.lqr import policy_cost_jit
+        from ..problems.lqr import LQRProblem, policy_cost_jit
 
         K = jnp.asarray(np.asarray(K, np.float64).reshape(self.action_dim, self.dim))
-        p = self.protocol
-        return float(policy_cost_jit(self.system, K, self.horizon, p.policy_cost == "exact",
-                                     p.cost_noise == "included"))
+        p = LQRProblem.of(self.protocol)  # the protocol's J(K), through the compiled one
+        return float(policy_cost_jit(self.system, K, self.horizon, p.cross, p.cost_noise))
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -1,6 +1,7 @@
 """Gradient estimators, one module per information level (the paper's subject).
 
-An estimator is shaped like an optax transformation (DESIGN.md):
+An estimator is shaped like an optax transformation (README, "Adding your own problem or
+method"):
 
 * ``init(params) -> state``
 * ``estimate(key, params, state, oracle) -> (direction, state, samples)``: a descent

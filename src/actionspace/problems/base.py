@@ -1,6 +1,7 @@
 """Oracles at the paper's three information levels, and the sample counter.
 
-An estimator is handed exactly one oracle, of its own level (DESIGN.md):
+An estimator is handed exactly one oracle, of its own level (README, "Adding your own
+problem or method"):
 
 =============  ========================================  ==================================
 level          the learner sees                           oracle

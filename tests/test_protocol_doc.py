@@ -72,3 +72,13 @@ def test_nothing_cites_the_tracker_or_an_outside_protocol_file():
     for f, text in TEXT.items():
         assert not re.search(r"\bissue \d+|the \w+ issue\b", text), f
         assert "PROTOCOL.md" not in text, f
+
+
+def test_every_markdown_file_named_is_in_the_repository():
+    """A project document named in upper case (README.md, BENCHMARKS.md) in a docstring or
+    a document is one we ship (lower-case names such as tuning.md are outputs)."""
+    shipped = {p.name for p in [*ROOT.glob("*.md"), *(ROOT / "docs").rglob("*.md")]}
+    missing = {(name, str(f.relative_to(ROOT))) for f, text in TEXT.items()
+               for name in re.findall(r"\b([A-Z][A-Z_-]*\.md)\b", text)
+               if name not in shipped}
+    assert not missing, sorted(missing)

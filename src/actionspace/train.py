@@ -442,6 +442,7 @@ def regret_loop(stream, key, pt: tuple, d: int, learners: tuple[str, ...],
     nT = len(T_grid)
     on = online_learners()
     sched = {m: np.array([on[m].schedule(p, d, T) for T in T_grid]) for m in learners}
+    sphere = any(on[m].draw == "sphere" for m in learners)  # a learner draws directions
     vstep = {m: jax.vmap(lambda w, x, y, draw, t, mu, delta, L=on[m]: step(
         L, w, x, y, draw, t, mu, delta, p.radius), in_axes=(0, None, None, None, None, 0, 0))
         for m in learners}
@@ -452,7 +453,6 @@ def regret_loop(stream, key, pt: tuple, d: int, learners: tuple[str, ...],
             ws, lp, lc, S, b, cc = carry
             x, y = stream_chunk(stream, p, c, chunk)
             ku, ke = jax.random.split(jax.random.fold_in(key, c))
-            sphere = any(on[m].draw == "sphere" for m in learners)
             U = unit_sphere(ku, (chunk, d)) if sphere else jnp.zeros((chunk, 1))
             E = jnp.where(jax.random.bernoulli(ke, shape=(chunk,)), 1.0, -1.0)
 

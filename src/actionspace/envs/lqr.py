@@ -132,7 +132,7 @@ class LQREnv(gym.Env):
 
         K = jnp.asarray(np.asarray(K, np.float64).reshape(self.action_dim, self.dim))
         p = LQRProblem.of(self.protocol)  # the protocol's J(K), through the compiled one
-        return float(policy_cost_jit(self.system, K, self.horizon, p.cross, p.cost_noise))
+        return float(policy_cost_jit(self.system, K, self.horizon, p.cross, p.noise_in_cost))
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -198,7 +198,7 @@ class LQRProblem(Episodic):
 
     def __init__(self, policy_cost: str = "exact", cost_noise: str = "included"):
         self.cross = policy_cost == "exact"  # Q23: the covariance recursion's cross terms
-        self.cost_noise = cost_noise == "included"  # J(K) and J* count the process noise
+        self.noise_in_cost = cost_noise == "included"  # J(K) and J* count the process noise
 
     @classmethod
     def of(cls, protocol) -> LQRProblem:
@@ -207,11 +207,11 @@ class LQRProblem(Episodic):
 
     def exact_cost(self, sys: LQRSystem, K, horizon):
         """J(K) over ``horizon`` steps, exactly (no samples)."""
-        return policy_cost(sys, K, horizon, self.cross, self.cost_noise)
+        return policy_cost(sys, K, horizon, self.cross, self.noise_in_cost)
 
     def optimal_costs(self, sys: LQRSystem, h_max: int):
         """J* for H = 1 .. h_max (the Riccati recursion), the target J(K) is held to."""
-        return optimal_costs(sys, h_max, self.cost_noise)
+        return optimal_costs(sys, h_max, self.noise_in_cost)
 
     def reset(self, sys: LQRSystem, key, n: int):
         return initial_states(sys, key, n)

@@ -92,10 +92,13 @@ def test_gym_oracle_counts_every_step(lqr_env, name):
     assert 0 < n < est.samples_per_update(20) / 3
 
 
+@pytest.mark.parametrize("width, shift", [(4, 0.0), (8, 0.0), (8, 0.25)])
 @pytest.mark.parametrize("name", ["ars_v2t", "reinforce", "exact", "exact_coord"])
-def test_the_env_list_steps_as_gymnasiums_sync_vector_env(name):
+def test_the_env_list_steps_as_gymnasiums_sync_vector_env(name, width, shift):
     """EnvList (the sync path) gives the updates SyncVectorEnv gives, on episodes that
-    end at different steps (it skips the members whose episode is over)."""
+    end at different steps (it skips the members whose episode is over): in chunks
+    (width 4: these methods but REINFORCE run 6 or 7 episodes an update) and in its own
+    loop when one chunk holds them all (width 8), with a reward shift too."""
     from actionspace.problems.gym import EnvList
 
     outs = []
@@ -103,7 +106,7 @@ def test_the_env_list_steps_as_gymnasiums_sync_vector_env(name):
                      lambda k: EnvList([Falls] * k)):
         est = build_episodic(name, METHODS[name], _protocol(), policy=LinearPolicy(bias=True),
                              compiled=False)
-        orc = GymOracle(make_vec, 4, 1, 1, "Falls")
+        orc = GymOracle(make_vec, width, 1, 1, "Falls", reward_shift=shift)
         st = est.init(jnp.full((1, 2), -0.2))
         for e in range(3):
             st, n = est.update(st, orc, jax.random.key(e), jax.random.key(10 + e), 20)

@@ -84,6 +84,37 @@ class EnvList:
             self._done[i] = term[i] or trunc[i]
         return self._obs.copy(), r, term, trunc, {}
 
+    def episodes(self, seeds, act, stop, shift: float, xs, rs, alive_all) -> np.ndarray:
+        """The oracle's episodes when every member runs one of them (``GymOracle.
+        _episodes`` with a single chunk): the same states, rewards and flags as its loop
+        over :meth:`step`, written straight into ``xs`` (H, n, d), ``rs`` (H, n) and
+        ``alive_all`` (H, n), without that loop's arrays per step (which cost about as much
+        as a MuJoCo step at n = 2).  Returns the first states (n, d)."""
+        H, n = rs.shape
+        first, _ = self.reset(seeds)
+        space = self.single_action_space
+        shape, dtype = (n,) + space.shape, space.dtype
+        chunk, alive, live = np.arange(n), np.ones(n, bool), list(range(n))
+        x = first.copy()  # the current states; a member whose episode has ended keeps its last
+        for t in range(H):
+            if stop is not None and stop(t, chunk, alive, alive_all):
+                break
+            xs[t] = x
+            alive_all[t] = alive
+            # the policy reads the stored row, which is never written again (x is)
+            a = np.asarray(act(t, xs[t], chunk), np.float64).reshape(shape).astype(
+                dtype, copy=False)
+            for i in tuple(live):
+                o, r, term, trunc, _ = self.envs[i].step(a[i])
+                x[i] = o
+                rs[t, i] = float(r) - shift if shift else r
+                if term or trunc:
+                    alive[i] = False
+                    live.remove(i)
+            if not live:
+                break
+        return first
+
     def close(self) -> None:
         for env in self.envs:
             env.close()
@@ -143,6 +174,10 @@ class GymOracle:
         alive_all = np.zeros((H, n))
         first = np.zeros((n, self.obs_dim))
         k = min(self.num_envs, n)
+        if k == n and isinstance(self._vec(k), EnvList):  # one chunk, stepped here
+            first = self._vec(k).episodes([int(s) for s in seeds], act, stop,
+                                          self.reward_shift, xs, rs, alive_all)
+            return xs, rs, alive_all, first
         for lo in range(0, n, k):
             chunk = np.arange(lo, min(lo + k, n))
             rows = slice(lo, lo + len(chunk))  # the chunk's rows (a slice: cheap to write)

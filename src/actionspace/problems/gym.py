@@ -88,8 +88,8 @@ class EnvList:
         """The oracle's episodes when every member runs one of them (``GymOracle.
         _episodes`` with a single chunk): the same states, rewards and flags as its loop
         over :meth:`step`, written straight into ``xs`` (H, n, d), ``rs`` (H, n) and
-        ``alive_all`` (H, n), without that loop's arrays per step (which cost about as much
-        as a MuJoCo step at n = 2).  Returns the first states (n, d)."""
+        ``alive_all`` (H, n), without the small arrays that loop makes every step
+        (BENCHMARKS.md, MuJoCo section).  Returns the first states (n, d)."""
         H, n = rs.shape
         first, _ = self.reset(seeds)
         space = self.single_action_space
@@ -174,14 +174,14 @@ class GymOracle:
         alive_all = np.zeros((H, n))
         first = np.zeros((n, self.obs_dim))
         k = min(self.num_envs, n)
-        if k == n and isinstance(self._vec(k), EnvList):  # one chunk, stepped here
-            first = self._vec(k).episodes([int(s) for s in seeds], act, stop,
-                                          self.reward_shift, xs, rs, alive_all)
+        vec = self._vec(k)
+        if k == n and isinstance(vec, EnvList):  # one chunk, stepped by EnvList itself
+            first = vec.episodes([int(s) for s in seeds], act, stop, self.reward_shift,
+                                 xs, rs, alive_all)
             return xs, rs, alive_all, first
         for lo in range(0, n, k):
             chunk = np.arange(lo, min(lo + k, n))
             rows = slice(lo, lo + len(chunk))  # the chunk's rows (a slice: cheap to write)
-            vec = self._vec(k)
             pad = np.concatenate([seeds[chunk], np.repeat(seeds[chunk[-1:]], k - len(chunk))])
             obs, _ = vec.reset(seed=[int(s) for s in pad])
             obs = np.asarray(obs, np.float64)[:len(chunk)]

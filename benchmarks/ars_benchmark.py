@@ -11,7 +11,7 @@ on ``--eval-episodes`` episodes; a run stops when that mean reaches the threshol
 ("reached"; the training episodes up to that evaluation are its count) or at
 ``--max-episodes`` ("censored": the count is a lower bound).
 
-* ours: ``actionspace`` (``gymrun.run_one`` with ``run.target_return``), one process.
+* ours: ``actionspace`` (``experiments.gym.run_one`` with ``run.target_return``), one process.
   ``--sigma sb3`` runs ours with sb3-contrib's arithmetic instead: sb3-contrib divides by
   the unbiased std of the 2b kept returns (``torch.std``, ddof 1) where Mania et al.'s
   code (and ours) takes ``np.std`` (ddof 0), so at the same alpha its step is
@@ -77,7 +77,7 @@ def _sets(s: dict, method: str, args) -> list[str]:
 
 
 def ours(env: str, method: str, seed: int, budget_steps: int, args) -> dict:
-    from actionspace.gymrun import gym_config, run_one
+    from actionspace.experiments.gym import gym_config, run_one
 
     s = SETTINGS[env]
     cfg = gym_config(env, horizon=H, methods=[method], seeds=[seed], budget=budget_steps,

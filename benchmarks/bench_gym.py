@@ -28,11 +28,13 @@ import numpy as np
 import pandas as pd
 
 import actionspace.envs  # noqa: F401  (registers actionspace/LQR-v0)
-from actionspace.config import ARSParams, EpisodicProtocol, LQRReinforceParams
 from actionspace.envs.lqr import LQREnv
-from actionspace.gymrun import EnvFactory
+from actionspace.envs.make import EnvFactory
+from actionspace.estimators.episodic import LQRReinforceParams
+from actionspace.estimators.parameter import ARSParams
 from actionspace.methods import build_episodic
 from actionspace.problems.gym import EnvList, GymOracle
+from actionspace.problems.protocols import EpisodicProtocol
 
 COLUMNS = ["benchmark", "env", "method", "setting", "samples_per_s",
            "reference_samples_per_s", "ratio"]

@@ -34,8 +34,8 @@ from jax import lax
 
 import actionspace  # noqa: F401
 from actionspace.config import KEY_ALG, KEY_ENV
+from actionspace.experiments.lqr import build_systems, seed_keys
 from actionspace.lqr import lqr_config, run_lqr
-from actionspace.lqr.experiment import build_systems, seed_keys
 from actionspace.methods import build_episodic as build_learner
 from actionspace.problems.lqr import LQR, policy_cost
 from actionspace.train import seed_stream

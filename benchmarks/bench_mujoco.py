@@ -90,11 +90,13 @@ def plain_loop(env_id: str, H: int, episodes: int) -> float:
 
 
 def ours(env_id: str, method: str, H: int, updates: int) -> float:
-    from actionspace.config import ARSParams, EpisodicProtocol, ExActParams
-    from actionspace.estimators.episodic import LinearPolicy
-    from actionspace.gymrun import EnvFactory, _update_keys
+    from actionspace.envs.make import EnvFactory
+    from actionspace.estimators.episodic import ExActParams, LinearPolicy
+    from actionspace.estimators.parameter import ARSParams
+    from actionspace.experiments.gym import _update_keys
     from actionspace.methods import build_episodic
     from actionspace.problems.gym import EnvList, GymOracle
+    from actionspace.problems.protocols import EpisodicProtocol
 
     factory = EnvFactory(env_id)
     probe = factory()
@@ -107,7 +109,7 @@ def ours(env_id: str, method: str, H: int, updates: int) -> float:
                          compiled=False)
     orc = GymOracle(lambda k: EnvList([factory] * k), est.samples_per_update(1), d, m, env_id)
     st = est.init(jnp.zeros((m, d)))
-    # each update's keys as a run makes them: one compiled call (gymrun._update_keys); an
+    # each update's keys as a run makes them: one compiled call (experiments.gym._update_keys); an
     # op-by-op jax.random.key per update costs more than a MuJoCo episode at H = 1
     k_alg, k_env = jax.random.key(0), jax.random.key(1)
     st, _ = est.update(st, orc, *_update_keys(k_alg, k_env, updates), H)  # compile, check
@@ -136,7 +138,7 @@ def scaling(env_id: str, seeds: int, executor: str) -> tuple[float, float]:
     ``executor``: (wall seconds, learning steps per second over all seeds)."""
     import tempfile
 
-    from actionspace.gymrun import gym_config, run_gym
+    from actionspace.experiments.gym import gym_config, run_gym
 
     cfg = gym_config(env_id, horizon=15, methods=["ars_v1t"], seeds=seeds, budget=150_000,
                      preset="followup")

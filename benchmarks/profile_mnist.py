@@ -29,7 +29,7 @@ import pandas as pd
 
 import actionspace  # noqa: F401  (float64 on, as in a run)
 from actionspace import rng
-from actionspace.api import make_problem, mnist_config
+from actionspace.experiments.bandit import make_problem, mnist_config
 from actionspace.methods import get_method
 from actionspace.problems import mnist as M
 from actionspace.train import own_step

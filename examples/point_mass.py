@@ -55,7 +55,7 @@ class PointMass(gym.Env):
 
 
 def main(argv=None) -> int:
-    from actionspace.gymrun import gym_config, run_gym
+    from actionspace.experiments.gym import gym_config, run_gym
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results/point-mass")

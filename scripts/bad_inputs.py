@@ -430,7 +430,7 @@ def classify(code, err: str, expect: str) -> str:
 
 def damaged_store_cases(tmp: Path):
     """Each damage to a finished store, then ``run`` and ``plot`` on it."""
-    from actionspace.api import linreg_config, run_config
+    from actionspace.experiments.bandit import linreg_config, run_config
 
     ref = tmp / "ref"
     cfg = linreg_config(6, ["sgd"], 2, 2000, "faithful", grid_points=5)

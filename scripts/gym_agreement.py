@@ -25,7 +25,7 @@ def main(argv=None) -> int:
 
     from actionspace.config import lqr_seeds
     from actionspace.envs.lqr import LQREnv
-    from actionspace.gymrun import gym_config, run_one
+    from actionspace.experiments.gym import gym_config, run_one
     from actionspace.lqr import lqr_config, run_lqr
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -52,7 +52,7 @@ def main(argv=None) -> int:
             kw = {"dim": args.dim, "horizon": h, "seed": s}
             env = LQREnv(**kw)
             K = np.random.default_rng(s).normal(size=(1, args.dim)) * 0.05
-            from actionspace.lqr.experiment import build_systems, seed_keys
+            from actionspace.experiments.lqr import build_systems, seed_keys
 
             sys_, js, _, _ = build_systems(seed_keys([s]), args.dim, 1, cfg.protocol, h)
             import jax

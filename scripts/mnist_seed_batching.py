@@ -24,7 +24,7 @@ import numpy as np
 
 def curves(method: str, n_seeds: int, budget: int, batching: str):
     from actionspace import rng
-    from actionspace.api import make_problem, mnist_config
+    from actionspace.experiments.bandit import make_problem, mnist_config
     from actionspace.methods import get_method
     from actionspace.train import Runner, sample_grid, samples_per_update, seed_key, stack_instances
 

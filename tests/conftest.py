@@ -15,8 +15,7 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 import pytest  # noqa: E402
 
 import actionspace  # noqa: E402,F401  (enables float64)
-from actionspace.config import LinRegProtocol  # noqa: E402
-from actionspace.problems.linreg import LinReg  # noqa: E402
+from actionspace.problems.linreg import LinReg, LinRegProtocol  # noqa: E402
 
 DIM = 6
 

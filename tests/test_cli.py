@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from actionspace.api import linreg_config, run_config
 from actionspace.cli import main
+from actionspace.experiments.bandit import linreg_config, run_config
 from actionspace.store import Store
 
 SMALL = ["run", "linreg", "--dim", "6", "--seeds", "2", "--budget", "3000", "--grid-points",
@@ -40,14 +40,14 @@ def test_run_writes_every_output_and_a_second_run_does_no_work(tmp_path, capsys)
 def test_a_run_is_reused_only_by_the_code_that_made_it(tmp_path, capsys, monkeypatch):
     """The run id hashes the package's code fingerprint: other code reruns every run, and
     the old files stay beside the new ones, told apart by their config's ``code``."""
-    from actionspace import config
+    from actionspace import config, settings
 
     small = SMALL[:10] + ["--methods", "sgd", "--out", str(tmp_path / "o")]
     assert main(small) == 0
     first = {p.name for p in (tmp_path / "o" / "runs").rglob("*.json")}
     code = json.loads(next((tmp_path / "o" / "runs").rglob("*.json")).read_text())["config"]
     assert code["code"] == config.code_fingerprint() and len(code["code"]) == 12
-    monkeypatch.setattr(config, "code_fingerprint", lambda: "0123456789ab")
+    monkeypatch.setattr(settings, "code_fingerprint", lambda: "0123456789ab")
     capsys.readouterr()
     assert main(small) == 0
     assert "already finished" not in capsys.readouterr().err

@@ -5,10 +5,14 @@ last bit (XLA vectorises a batch of 1 and a batch of 3 differently)."""
 
 import numpy as np
 
-from actionspace.api import linreg_config, run_config
+from actionspace.experiments.bandit import linreg_config, run_config
 
 METHODS = ["sgd", "newton", "natural_reinforce", "ars_v2t"]
-ROUND_OFF = 1e-9  # round-off compounded over a run's updates (Newton's solves the most)
+# Batching changes the last bits of float64 matmuls (XLA vectorises a batch of 1 and of 3
+# differently), and a run's updates compound them (Adam's normalised steps, Newton's
+# solves, ARS's top-b order): up to 1.3e-7 relative measured on an AMD EPYC, under 1e-9
+# on the Intel machine of earlier measurements.  Different seeds differ by O(1).
+ROUND_OFF = 1e-6
 
 
 def curves(path, seeds, protocol="faithful"):

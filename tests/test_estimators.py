@@ -6,18 +6,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from actionspace.config import (
-    ARSParams,
-    LinRegProtocol,
-    NaturalReinforceParams,
-    NewtonParams,
-    ReinforceParams,
-    SGDParams,
-)
 from actionspace.estimators import ARS, SGD, NaturalReinforce, Newton, Reinforce
+from actionspace.estimators.action import NaturalReinforceParams, ReinforceParams
+from actionspace.estimators.full import NewtonParams, SGDParams
 from actionspace.estimators.linalg import solve_gram
-from actionspace.estimators.parameter import BanditPolicy
-from actionspace.problems.linreg import LinReg
+from actionspace.estimators.parameter import ARSParams, BanditPolicy
+from actionspace.problems.linreg import LinReg, LinRegProtocol
 
 DRAWS = 4000
 

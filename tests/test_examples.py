@@ -126,7 +126,8 @@ def test_own_method_through_the_api_and_the_cli_with_workers(tmp_path):
 def test_register_refuses_what_it_cannot_run():
     import pytest
 
-    from actionspace.config import ARSParams, ConfigError
+    from actionspace.config import ConfigError
+    from actionspace.estimators.parameter import ARSParams
     from actionspace.methods import METHODS, Build, Method, method_code, register
 
     def build(hp, protocol, policy):

@@ -18,10 +18,11 @@ import pandas as pd
 import pytest
 from gymnasium import spaces
 
-from actionspace.config import ARSParams, ConfigError, ExActParams, LQRReinforceParams
+from actionspace.config import ConfigError
 from actionspace.envs.lqr import LQREnv
-from actionspace.estimators.episodic import LinearPolicy
-from actionspace.gymrun import gym_config, load_policy, run_gym, run_one
+from actionspace.estimators.episodic import ExActParams, LinearPolicy, LQRReinforceParams
+from actionspace.estimators.parameter import ARSParams
+from actionspace.experiments.gym import gym_config, load_policy, run_gym, run_one
 from actionspace.methods import build_episodic
 from actionspace.problems.gym import GymOracle, ReplayError
 from actionspace.problems.lqr import LQR, policy_cost
@@ -76,7 +77,7 @@ METHODS = {"ars_v1t": ARSParams(num_directions=3, num_top_directions=2),
 def test_gym_oracle_counts_every_step(lqr_env, name):
     """No episode of the LQR env ends early: the count is samples_per_update.  On an env
     whose episodes end, it is the steps actually taken, and never more."""
-    from actionspace.config import EpisodicProtocol
+    from actionspace.problems.protocols import EpisodicProtocol
 
     arrs = lqr_env.system_arrays()
     orc = _oracle(lambda: LQREnv(dim=D, horizon=H, system=arrs), 7)
@@ -147,15 +148,16 @@ def test_exact_refuses_an_environment_whose_replays_differ():
 
 
 def _protocol():
-    from actionspace.config import EpisodicProtocol
+    from actionspace.problems.protocols import EpisodicProtocol
 
     return EpisodicProtocol()
 
 
 def test_lqr_env_exact_costs_and_steps_match_the_compiled_system(lqr_env):
     """Same J(K) and J* as the experiment's system; a step of the env is the JAX step."""
-    from actionspace.config import KEY_INSTANCE, LQRProtocol, load_preset, replace_fields
+    from actionspace.config import KEY_INSTANCE, load_preset, replace_fields
     from actionspace.problems.lqr import make_system, optimal_costs
+    from actionspace.problems.protocols import LQRProtocol
 
     p = replace_fields(LQRProtocol(), load_preset("lqr")["protocol"]["faithful"], "protocol")
     sys_ = make_system(jax.random.fold_in(jax.random.key(77402712), KEY_INSTANCE), D, 1, p)
@@ -283,7 +285,7 @@ def test_lqr_env_action_bound_clips_and_opens_it_to_sb3():
     """``action_bound``: a bounded box, actions clipped before they act and are costed,
     no exact-cost stop rule; SB3's checker refuses the unbounded default and passes the
     bounded env (skipped without SB3: the `bench` extra installs it)."""
-    from actionspace.gymrun import _exact_cost
+    from actionspace.experiments.gym import _exact_cost
 
     free = LQREnv(dim=3, horizon=5, seed=1)
     arrays = free.system_arrays()
@@ -314,7 +316,7 @@ def test_lqr_env_action_bound_clips_and_opens_it_to_sb3():
 
 
 def test_a_missing_mujoco_names_the_extra(monkeypatch):
-    from actionspace import gymrun
+    from actionspace.envs import make as gymrun
 
     def missing(self):
         raise gym.error.DependencyNotInstalled('MuJoCo is not installed, run `pip install '
@@ -346,7 +348,7 @@ def test_mujoco_inverted_pendulum_runs_with_ars_and_exact(tmp_path):
 
 def test_a_horizon_sweep_writes_the_table_the_crossover_and_the_figure(tmp_path):
     from actionspace.cli import main
-    from actionspace.gymrun import crossover
+    from actionspace.experiments.gym import crossover
 
     env = f"{ROOT / 'examples' / 'point_mass.py'}:PointMass"
     assert main(["run", "gym", "--env", env, "--horizons", "2,5", "--methods",
@@ -379,7 +381,7 @@ def test_a_horizon_sweep_writes_the_table_the_crossover_and_the_figure(tmp_path)
 def test_a_horizon_sweep_is_one_pool_longest_runs_first_same_numbers(tmp_path):
     """All horizons' runs go to one sweep: the longest H starts first (so the pool's
     last jobs are short ones), and a pool of 2 workers gives the inline numbers."""
-    from actionspace.gymrun import run_gym_horizons
+    from actionspace.experiments.gym import run_gym_horizons
 
     env = f"{ROOT / 'examples' / 'point_mass.py'}:PointMass"
     cfgs = [gym_config(env, horizon=h, methods=["ars_v1t", "exact"], seeds=2,
@@ -453,7 +455,7 @@ def test_an_exploding_return_is_recorded_as_diverged(tmp_path):
     """A return far below the initial policy's (R0 - explode max(1, |R0|)) is diverged:
     the run stops, the value is not recorded as a number, and a stored run judged
     before the rule is judged by it in the summary."""
-    from actionspace.gymrun import exploded
+    from actionspace.experiments.gym import exploded
 
     assert exploded(-1001.0, 0.0, 1000.0) and not exploded(-999.0, 0.0, 1000.0)
     assert exploded(-30.0, -10.0, 1.0) and not exploded(-19.0, -10.0, 1.0)
@@ -479,7 +481,7 @@ def test_an_interrupted_run_continues_from_its_checkpoint_to_the_same_numbers(
         tmp_path, monkeypatch, method):
     """Ctrl-C in the middle of a run leaves a checkpoint (estimator state, curve, best
     policy, counters); the rerun continues from it to the uninterrupted run's record."""
-    import actionspace.gymrun as gymrun
+    import actionspace.experiments.gym as gymrun
 
     cfg = gym_config(f"{ROOT / 'examples' / 'point_mass.py'}:PointMass", {"horizon": 6},
                      methods=[method], seeds=[4], budget=1200,
@@ -509,7 +511,7 @@ def test_an_interrupted_run_continues_from_its_checkpoint_to_the_same_numbers(
 
 def test_run_gym_drops_the_checkpoint_it_wrote_and_sets_aside_a_damaged_one(tmp_path,
                                                                           capsys):
-    from actionspace.gymrun import checkpoint_id
+    from actionspace.experiments.gym import checkpoint_id
 
     cfg = gym_config(f"{ROOT / 'examples' / 'point_mass.py'}:PointMass", {"horizon": 6},
                      methods=["ars_v1t"], seeds=[2], budget=300,
@@ -529,7 +531,7 @@ def test_run_gym_drops_the_checkpoint_it_wrote_and_sets_aside_a_damaged_one(tmp_
 
 def test_the_known_mujoco_deprecation_is_dropped_and_other_warnings_pass(capsys):
     mujoco = pytest.importorskip("mujoco")
-    from actionspace.gymrun import KNOWN_MUJOCO_WARNINGS, quiet_mujoco_deprecations
+    from actionspace.envs.make import KNOWN_MUJOCO_WARNINGS, quiet_mujoco_deprecations
 
     quiet_mujoco_deprecations("InvertedPendulum-v5")
     quiet_mujoco_deprecations("Swimmer-v5")  # once per process: not wrapped twice

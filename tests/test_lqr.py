@@ -13,26 +13,19 @@ import pytest
 
 from actionspace import rng
 from actionspace.cli import main
-from actionspace.config import (
-    LQR_SEEDS,
-    LQR_TUNING_SEEDS,
-    ARSParams,
-    ConfigError,
-    ExActParams,
-    LQRProtocol,
-    LQRReinforceParams,
-    lqr_seeds,
-)
+from actionspace.config import LQR_SEEDS, LQR_TUNING_SEEDS, ConfigError, lqr_seeds
 from actionspace.estimators.episodic import (
     ExAct,
     ExActCoordinate,
+    ExActParams,
     LinearPolicy,
+    LQRReinforceParams,
     PerRowPolicy,
     Reinforce,
 )
-from actionspace.estimators.parameter import ARS
+from actionspace.estimators.parameter import ARS, ARSParams
+from actionspace.experiments.lqr import LQR_METHODS
 from actionspace.lqr import aggregate, lqr_config, run_lqr
-from actionspace.lqr.experiment import LQR_METHODS
 from actionspace.methods import build_episodic as build_learner
 from actionspace.problems.episodic import Episodic
 from actionspace.problems.lqr import (
@@ -45,6 +38,7 @@ from actionspace.problems.lqr import (
     stage_cost,
     transition,
 )
+from actionspace.problems.protocols import LQRProtocol
 
 D, M = 5, 2
 

@@ -13,16 +13,18 @@ import pandas as pd
 import pytest
 
 from actionspace import data
-from actionspace.api import mnist_config, run_config
 from actionspace.cli import main
-from actionspace.config import ARSParams, ConfigError, MNISTProtocol, ReinforceParams
+from actionspace.config import ConfigError
 from actionspace.estimators import ARS, CategoricalReinforce
-from actionspace.estimators.parameter import BanditPolicy
+from actionspace.estimators.action import ReinforceParams
+from actionspace.estimators.parameter import ARSParams, BanditPolicy
+from actionspace.experiments.bandit import mnist_config, run_config
 from actionspace.methods import get_method
 from actionspace.problems.mnist import (
     LAYERS,
     MNIST,
     N_PARAMS,
+    MNISTProtocol,
     dropout_mask,
     lenet_apply,
     lenet_init,

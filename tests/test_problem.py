@@ -9,9 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from actionspace.config import LinRegProtocol
 from actionspace.estimators import RunningStat
-from actionspace.problems.linreg import LinReg, covariance
+from actionspace.problems.linreg import LinReg, LinRegProtocol, covariance
 
 
 @pytest.mark.parametrize("order", ["eig", "sorted"])
@@ -112,7 +111,7 @@ def test_running_stat_conventions():
 
 
 def test_instance_seed_fixes_the_problem_across_seeds():
-    from actionspace.api import _instance_key, linreg_config
+    from actionspace.experiments.bandit import _instance_key, linreg_config
 
     cfg = linreg_config(6, ["sgd"], 2, 1000, "corrected", ["protocol.instance_seed=5"])
     assert jnp.all(jax.random.key_data(_instance_key(cfg, 1)) ==

@@ -45,8 +45,9 @@ def test_an_episodic_estimator_is_built_once_per_configuration():
     import jax
 
     from actionspace import rng
-    from actionspace.config import ARSParams, EpisodicProtocol
+    from actionspace.estimators.parameter import ARSParams
     from actionspace.methods import build_episodic
+    from actionspace.problems.protocols import EpisodicProtocol
 
     hp, proto = ARSParams(num_directions=2, num_top_directions=1), EpisodicProtocol()
     a = build_episodic("ars_v1t", hp, proto, compiled=False)
@@ -72,9 +73,9 @@ def test_one_set_path_for_every_experiment():
     validation refuses b != N, in every world)."""
     import pytest
 
-    from actionspace.api import linreg_config
     from actionspace.config import ConfigError
-    from actionspace.gymrun import gym_config
+    from actionspace.experiments.bandit import linreg_config
+    from actionspace.experiments.gym import gym_config
     from actionspace.lqr import lqr_config
 
     makers = [lambda sets, m: linreg_config(6, [m], 1, 1000, sets=sets),

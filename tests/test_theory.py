@@ -193,7 +193,7 @@ def test_cli_run_regret(tmp_path, capsys):
 def test_both_one_point_estimators_are_unbiased_at_w0():
     """At w = 0 J is quadratic in w and in the actions, so both sphere estimators are
     unbiased for the exact gradient: the bias is within the sampling error."""
-    from actionspace.theory.norms import cell
+    from actionspace.experiments.norms import cell
 
     for d, H in ((4, 6), (6, 3)):
         (pn, pb, pm), (an, ab, am), gn, J0, _ = jax.tree_util.tree_map(
@@ -204,7 +204,7 @@ def test_both_one_point_estimators_are_unbiased_at_w0():
 
 
 def test_crossover_and_ratio_table():
-    from actionspace.theory.norms import crossover
+    from actionspace.experiments.norms import crossover
 
     rows = []
     for d in (10, 100):
@@ -232,7 +232,7 @@ def test_cli_estimator_norms(tmp_path):
 
 
 def test_samples_to_fraction_and_the_slope_fit():
-    from actionspace.theory.dims import fit_dims, samples_to_fraction
+    from actionspace.experiments.dims import fit_dims, samples_to_fraction
 
     rows = []
     for d in (10, 100):

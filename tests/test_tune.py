@@ -15,19 +15,18 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from actionspace.api import _instance_key, linreg_config, make_problem, run_config
 from actionspace.config import (
     LQR_SEEDS,
     LQR_TUNING_SEEDS,
     TUNING_SEEDS,
-    ARSParams,
     ConfigError,
-    ReinforceParams,
     evaluation_seeds,
     lqr_seeds,
     with_values,
 )
-from actionspace.estimators.parameter import top_b_step
+from actionspace.estimators.action import ReinforceParams
+from actionspace.estimators.parameter import ARSParams, top_b_step
+from actionspace.experiments.bandit import _instance_key, linreg_config, make_problem, run_config
 from actionspace.lqr import LQR_METHODS
 from actionspace.methods import METHODS, get_method
 from actionspace.train import Runner, seed_key, stack_instances
@@ -191,7 +190,7 @@ def test_points_runner_equals_separate_runs():
 
 
 def test_lqr_points_loop_equals_separate_loops():
-    from actionspace.lqr.experiment import build_systems, lqr_config, make_loop, seed_keys
+    from actionspace.experiments.lqr import build_systems, lqr_config, make_loop, seed_keys
     from actionspace.methods import build_episodic as build_learner
 
     cfg = lqr_config([5], 4, None, ["ars_v1t"], [1, 2], 4_000)
@@ -351,7 +350,7 @@ def test_a_damaged_tuning_job_is_set_aside_and_redone(tmp_path, grid_file, capsy
 
 
 def test_the_followups_mujoco_grids_tie_b_to_n():
-    from actionspace.config import ExActParams
+    from actionspace.estimators.episodic import ExActParams
     from actionspace.gymtune import grid_points, load_gym_grid
 
     g = load_gym_grid("code", "Swimmer-v5", ["ars_v1t", "exact_coord"])
@@ -364,7 +363,7 @@ def test_the_followups_mujoco_grids_tie_b_to_n():
 
 
 def test_tune_gym_chooses_per_horizon_and_run_gym_applies_it(tmp_path):
-    from actionspace.gymrun import gym_config
+    from actionspace.experiments.gym import gym_config
     from actionspace.gymtune import tune_gym
 
     grid = tmp_path / "g.toml"
@@ -382,7 +381,7 @@ def test_tune_gym_chooses_per_horizon_and_run_gym_applies_it(tmp_path):
     again = tune_gym("Pendulum-v1", out, **kw)  # everything stored: nothing reruns
     assert sorted((out / "runs").glob("*.json")) == runs and again.equals(t)
     tuned = str(out / "tuned.toml")
-    from actionspace.gymrun import gym_horizons
+    from actionspace.experiments.gym import gym_horizons
 
     assert gym_horizons(tuned, None) == [2, 3]  # the preset runs the horizons it tuned
     for h in (2, 3):

@@ -31,8 +31,9 @@ _ATTRS = {"linreg_config": "api", "mnist_config": "api", "run": "api", "run_conf
 # ``actionspace.report.reproduce(...)`` and ``actionspace.lqr.lqr_config(...)`` work after a
 # plain ``import actionspace`` without importing everything up front
 _SUBMODULES = ("api", "claims", "cli", "config", "data", "effects", "envs", "estimators",
-               "gymrun", "lqr", "methods", "plots", "policy", "problems", "report", "rng", "stats",
-               "store", "sweep", "theory", "train", "tune")
+               "experiments", "gymrun", "lqr", "methods", "pipeline", "plots", "policy",
+               "problems", "report", "rng", "settings", "stats", "store", "sweep", "theory",
+               "train", "tune")
 
 
 def __getattr__(name: str):

@@ -10,7 +10,7 @@ from contextlib import contextmanager
 
 from . import __version__
 from .config import ConfigError
-from .theory.regret import RegretConfig
+from .experiments.regret import RegretConfig
 
 EPILOG = """examples:
   actionspace run linreg --dim 100                      the paper's d = 100 figure
@@ -349,7 +349,7 @@ def _log(quiet: bool):
 
 
 def cmd_run(args) -> int:
-    from .api import linreg_config, mnist_config, run_config
+    from .experiments.bandit import linreg_config, mnist_config, run_config
     from .plots import plot_store
 
     only = {"--horizons": ("lqr", "estimator-norms", "gym"),
@@ -420,8 +420,8 @@ def final_table(cfg, curves) -> str:
     import numpy as np
     import pandas as pd
 
-    from .api import experiment_id
     from .config import config_hash
+    from .experiments.bandit import experiment_id
 
     rows = []
     for m in cfg.methods:
@@ -492,7 +492,7 @@ def _run_regret_cmd(args) -> int:
     import pandas as pd
 
     from .config import evaluation_seeds
-    from .theory.regret import RegretConfig, run_regret
+    from .experiments.regret import RegretConfig, run_regret
 
     _unused(args, "regret (see --dims, --rounds, --target; it has no protocol: the paper "
                   "runs no such code)",
@@ -522,7 +522,7 @@ def _run_regret_cmd(args) -> int:
 
 
 def _run_gym_cmd(args) -> int:
-    from .gymrun import gym_config, gym_horizons, run_gym, run_gym_horizons
+    from .experiments.gym import gym_config, gym_horizons, run_gym, run_gym_horizons
 
     _unused(args, "gym", ("--mnist-dir", "--grid", "--grid-points", "--xscale", "--yscale",
                           "--dim"))
@@ -583,7 +583,7 @@ def _unused(args, experiment: str, flags: tuple[str, ...]) -> None:
 def _run_norms_cmd(args) -> int:
     import dataclasses
 
-    from .theory.norms import NormsConfig, run_norms
+    from .experiments.norms import NormsConfig, run_norms
 
     _unused(args, "estimator-norms", ("--dim", "--budget", "--methods", "--grid",
                                       "--grid-points", "--xscale", "--yscale", "--mnist-dir",
@@ -606,7 +606,7 @@ def _run_norms_cmd(args) -> int:
 
 
 def _run_dims_cmd(args) -> int:
-    from .theory.dims import DIMS, METHODS, run_dims
+    from .experiments.dims import DIMS, METHODS, run_dims
 
     _unused(args, "linreg-dims", ("--dim", "--grid", "--grid-points", "--xscale", "--yscale",
                                   "--mnist-dir", "--set", "--preset"))
@@ -792,14 +792,14 @@ def cmd_methods(args) -> int:
                          protocol=args.protocol)
         _print_presets(f"lqr d = {cfg.dim}, m = {cfg.action_dim} ({args.protocol})", cfg)
     if args.mnist:
-        from .api import mnist_config
+        from .experiments.bandit import mnist_config
         from .problems.mnist import MNIST
 
         ok = [m for m in methods_in("bandit") if m not in MNIST.unsupported]
         cfg = mnist_config(ok, 1, None, args.protocol)
         _print_presets(f"mnist ({args.protocol}; {cfg.data})", cfg)
     if args.dim is not None:
-        from .api import linreg_config
+        from .experiments.bandit import linreg_config
 
         cfg = linreg_config(args.dim, list(methods_in("bandit")), 1, None, args.protocol)
         _print_presets(f"linreg d = {args.dim} ({args.protocol}; preset d = "

@@ -39,7 +39,7 @@ from typing import Any
 
 import pandas as pd
 
-from .config import ConfigError, config_hash, load_preset, replace_fields
+from .config import ConfigError, config_hash, load_preset
 from .store import atomic_write_text, check_out_dir
 
 GYM_TUNING_SEEDS = tuple(10_000 + i for i in range(100))
@@ -112,7 +112,7 @@ def grid_points(method: str, base, fields: dict[str, list]) -> list[Any]:
 
 def _job(payload: dict) -> dict:
     """Worker: one tuning run (its record)."""
-    from .gymrun import run_one
+    from .experiments.gym import run_one
 
     return run_one(payload["cfg"], payload["method"], payload["seed"])
 
@@ -126,7 +126,7 @@ def tune_gym(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
              ray_address: str | None = None, log: Callable[[str], None] | None = None,
              command: str = "") -> pd.DataFrame:
     """Tune every method at every horizon; write the tables and ``tuned.toml``."""
-    from .gymrun import gym_config, gym_horizons
+    from .experiments.gym import gym_config, gym_horizons
     from .sweep import Job, check_executor, execute
     from .tune import select
 
@@ -269,11 +269,3 @@ def _write_preset(path: Path, preset: str, s: dict, methods: list[str]) -> None:
     atomic_write_text(path, head + tomli_w.dumps(p))
 
 
-def horizon_values(p: dict, horizon: int, hps: dict, where: str) -> dict:
-    """``hps`` with a tuned preset's ``[horizons.H.METHOD]`` values for this horizon."""
-    table = p.get("horizons", {}).get(str(horizon), {})
-    out = dict(hps)
-    for m, values in table.items():
-        if m in out:
-            out[m] = replace_fields(out[m], values, f"{where} [horizons.{horizon}.{m}]")
-    return out

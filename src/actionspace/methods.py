@@ -28,19 +28,24 @@ from typing import Any
 import jax.numpy as jnp
 import optax
 
-from .config import (
-    ARSParams,
-    ConfigError,
-    ExActParams,
-    LQRReinforceParams,
-    NaturalReinforceParams,
-    NewtonParams,
-    ReinforceParams,
-    SGDParams,
-)
+from . import rng
+from .config import ConfigError, parse_sets, replace_fields
 from .estimators import ARS, SGD, CategoricalReinforce, NaturalReinforce, Newton, Reinforce
+from .estimators.action import NaturalReinforceParams, ReinforceParams
+from .estimators.episodic import (
+    ExAct,
+    ExActCoordinate,
+    ExActParams,
+    LinearPolicy,
+    LQRReinforceParams,
+    PerRowPolicy,
+)
+from .estimators.episodic import Reinforce as EpisodicReinforce
+from .estimators.full import NewtonParams, SGDParams
 from .estimators.online import ONLINE_LEARNERS, OnlineLearner
-from .estimators.parameter import BanditPolicy
+from .estimators.parameter import ARSParams, BanditPolicy
+from .plugins import source_digest
+from .problems.mnist import MNIST
 
 
 @dataclass(frozen=True)
@@ -81,7 +86,6 @@ class Method:
 
     def runs_on(self) -> str:
         """Where it runs, in words (``actionspace methods``)."""
-        from .problems.mnist import MNIST
 
         where = []
         if self.bandit:
@@ -155,7 +159,6 @@ def _ars(use_filter: bool, top: bool):
 
 def _ep_ars(top: bool, one_point: bool, use_filter: bool = False):
     def build(hp, protocol, policy):
-        from .estimators.episodic import PerRowPolicy
 
         return ARS(hp, PerRowPolicy(policy), top=top, one_point=one_point,
                    use_filter=use_filter)
@@ -164,7 +167,6 @@ def _ep_ars(top: bool, one_point: bool, use_filter: bool = False):
 
 
 def _ep_reinforce(hp, protocol, policy):
-    from .estimators.episodic import Reinforce as EpisodicReinforce
 
     return EpisodicReinforce(hp, policy, protocol.reinforce_score, protocol.reinforce_return,
                              protocol.reinforce_baseline, protocol.reinforce_average)
@@ -172,7 +174,6 @@ def _ep_reinforce(hp, protocol, policy):
 
 def _ep_exact(one_point: bool, coordinate: bool = False, zero_baseline: bool = False):
     def build(hp, protocol, policy):
-        from .estimators.episodic import ExAct, ExActCoordinate
 
         if coordinate:
             return ExActCoordinate(hp, one_point, policy, zero_baseline)
@@ -305,7 +306,6 @@ def method_code(name: str) -> dict[str, str]:
     """``{"method_code": DIGEST}`` for a method of yours (the SHA-256 of the file that
     defines its builder, :func:`~actionspace.plugins.source_digest`), so that editing
     that file reruns its runs; ``{}`` for a built-in one."""
-    from .plugins import source_digest
 
     m = METHODS.get(name)
     if m is None or name in BUILTIN:
@@ -361,8 +361,6 @@ def build_episodic(name: str, hp, protocol, policy=None, compiled: bool = True):
     serve every run of that configuration in this process, instead of being compiled
     again for each seed.  Traced hyperparameters (a tuning grid inside a compiled loop)
     build a fresh one."""
-    from . import rng
-    from .estimators.episodic import LinearPolicy
 
     allowed = methods_in("episodic", compiled)
     if name not in allowed:
@@ -378,39 +376,6 @@ def build_episodic(name: str, hp, protocol, policy=None, compiled: bool = True):
     return _BUILT[key]
 
 
-def resolve_episodic(preset: str, experiment: str, protocol_cls: type, protocol: str,
-                     methods, registry: dict, sets, run_keys: tuple[str, ...]):
-    """An episodic experiment's preset, methods and protocol, with ``--set`` overrides.
-
-    ``methods``: a list or comma string (None: the preset's [experiment] methods);
-    each method's hyperparameters are its preset table ([methods.ars] for every ARS
-    variant), then a table of its own name (a tuned preset), then ``--set``.
-    Returns (the preset, hyperparameters by method, protocol, the ``run.*`` overrides)."""
-    from .config import load_run_preset, replace_fields, require_protocol
-
-    if protocol not in ("faithful", "corrected"):
-        raise ConfigError("protocol", protocol, "allowed: faithful, corrected")
-    p = load_run_preset(preset, experiment, protocol_cls)
-    proto = replace_fields(protocol_cls(), require_protocol(p, protocol, preset), "protocol")
-
-    if methods is None:
-        methods = list(p.get("experiment", {}).get("methods", ["ars_v1t", "reinforce", "exact"]))
-    if isinstance(methods, str):
-        methods = [m.strip() for m in methods.split(",") if m.strip()]
-    if not methods:
-        raise ConfigError("methods", "", "name at least one method; allowed: "
-                          + ", ".join(registry))
-    if len(set(methods)) != len(methods):
-        raise ConfigError("methods", ",".join(methods), "each method at most once")
-    for m in methods:
-        if m not in registry:
-            raise ConfigError("methods", m, f"unknown method for {experiment}; allowed: "
-                              + ", ".join(registry) + _OWN_HINT)
-    hps, proto, run = resolve_settings(methods, registry, p.get("methods", {}), proto, sets,
-                                       run_keys)
-    return p, hps, proto, run
-
-
 def resolve_settings(methods, registry: dict, tables: dict, proto, sets,
                      run_keys, overrides: dict | None = None):
     """Every experiment's one path from preset tables and ``--set`` to settings.
@@ -423,7 +388,6 @@ def resolve_settings(methods, registry: dict, tables: dict, proto, sets,
     b follows N unless ``--set`` names it (then their validation says why it may not).
     ``sets``: ``SECTION.KEY=VALUE`` strings or parsed (section, key, value) triples.
     Returns (hyperparameters by method, protocol, the ``run.*`` values)."""
-    from .config import parse_sets, replace_fields
 
     overrides = overrides or {}
     hps: dict[str, Any] = {}

@@ -22,7 +22,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from .config import ConfigError, load_preset
 from .experiments import EXPERIMENTS  # noqa: E402
+from .experiments.gym import plot_gym
+from .experiments.lqr import aggregate, summary_table
+from .store import Store
 
 # the authors' colours: ars red, reinforce blue, sgd green, n_reinforce black, newton magenta
 COLORS = {"ars_v2t": "tab:red", "ars_v2": "salmon", "ars_v1t": "darkred", "ars_v1": "orange",
@@ -170,7 +174,6 @@ def _what_differs(method_rows: pd.DataFrame, g: pd.DataFrame, settings: list[str
 
 def check_figure_options(yscale: str | None = None, out: str | Path | None = None) -> None:
     """Bad figure options are refused before any work."""
-    from .config import ConfigError
 
     if yscale is not None and yscale not in YSCALES:
         raise ConfigError("yscale", yscale, "allowed: " + ", ".join(YSCALES))
@@ -194,7 +197,6 @@ def plot_store(root: str | Path, xscale: str | None = None, yscale: str | None =
                out: str | Path | None = None) -> list[Path]:
     """Write ``linreg-d{d}.png`` (one per dim and protocol) or ``mnist.png`` for ``root``
     (``out``: one file, or a stem for several, in the format its suffix names)."""
-    from .store import Store
 
     check_figure_options(yscale, out)
     root = Path(root)
@@ -208,7 +210,6 @@ def plot_store(root: str | Path, xscale: str | None = None, yscale: str | None =
         df = df[~to_threshold]
     episodic = df["experiment"].map(lambda e: EXPERIMENTS[e].kind == "episodic")
     if episodic.any():  # a gymnasium run: return against environment steps
-        from .gymrun import plot_gym
 
         written += [p for p in [plot_gym(root)] if p is not None]
         df = df[~episodic]
@@ -234,7 +235,6 @@ def plot_store(root: str | Path, xscale: str | None = None, yscale: str | None =
 
 
 def _default_xscale(dim: int) -> str:
-    from .config import load_preset
 
     fig = load_preset("linreg").get("figure", {}).get(f"d{dim}", {})
     return fig.get("xscale", "log")
@@ -320,8 +320,6 @@ def _save(fig, path) -> Path:
 def plot_lqr(root: str | Path, out: str | Path | None = None) -> list[Path]:
     """``lqr[-PROTOCOL].png`` and ``lqr-cost-H{H}[-PROTOCOL].png`` from a store (``out``:
     as for :func:`plot_store`)."""
-    from .lqr.experiment import aggregate, summary_table
-    from .store import Store
 
     root = Path(root)
     store = Store(root)

@@ -43,7 +43,9 @@ from typing import Any
 
 import numpy as np
 
+from . import __version__
 from .config import ConfigError
+from .envs.make import make_env
 
 FORMAT = 1
 WHICH = ("final", "best")
@@ -92,7 +94,6 @@ def linear_action(K, obs, pstate, bias: bool) -> np.ndarray:
 
 
 def _versions() -> dict[str, str]:
-    from . import __version__
 
     out = {"actionspace": __version__}
     for mod in ("gymnasium", "mujoco"):
@@ -183,7 +184,6 @@ def evaluate_policy(policy: Policy, episodes: int = 10, seed: int = 0,
     most ``horizon`` steps (default: the run's); a plain gymnasium loop.  ``video``: the
     first episode's frames written to that file (``render_mode="rgb_array"``, written
     by gymnasium's ``save_video``, which needs moviepy)."""
-    from .gymrun import make_env
 
     if episodes < 1:
         raise ConfigError("episodes", episodes, "an integer of at least 1")

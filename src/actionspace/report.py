@@ -18,10 +18,11 @@ import numpy as np
 import pandas as pd
 
 from . import claims
-from .api import linreg_config, mnist_config, versions
 from .config import load_preset
 from .experiments import EXPERIMENTS
+from .experiments.bandit import linreg_config, mnist_config
 from .plots import LABELS, band_stats, plot_curves
+from .settings import versions
 from .stats import diff_ci
 from .stats import summary as stat_summary
 from .store import CURVE_COLUMNS, Store, atomic_write_text, check_out_dir
@@ -354,7 +355,7 @@ def check_only(only) -> tuple[str, ...]:
 
 def _sweep_bandits(lin_cfgs, lin_dir, mn_cfgs, mn_dir, progress, log, ex) -> None:
     """Linear regression and MNIST as one sweep (one pool for all their jobs)."""
-    from .api import run_configs
+    from .experiments.bandit import run_configs
 
     run_configs([(c, lin_dir) for c in lin_cfgs] + [(c, mn_dir) for c in mn_cfgs], progress,
                 log, **ex)
@@ -630,9 +631,9 @@ def _run_theory(out: Path, sizes: dict, log) -> tuple[str, dict]:
     import shutil
 
     from .config import evaluation_seeds
-    from .theory.dims import run_dims
-    from .theory.norms import NormsConfig, run_norms
-    from .theory.regret import RegretConfig, run_regret
+    from .experiments.dims import run_dims
+    from .experiments.norms import NormsConfig, run_norms
+    from .experiments.regret import RegretConfig, run_regret
 
     tables: dict[str, pd.DataFrame] = {}
     lines = ["", "## The appendix's theory, measured", "",
@@ -1196,10 +1197,10 @@ def run_effects(out: Path, spec: dict, log=None, only: dict | None = None,
     points); ``only`` (experiment -> fields) restricts the fields flipped; ``mnist_dir``
     the MNIST data (None: the built-in subset)."""
     from . import effects
-    from .api import run_configs
     from .config import config_hash
+    from .experiments.bandit import run_configs
+    from .experiments.lqr import summary_table
     from .lqr import lqr_config, run_lqr
-    from .lqr.experiment import summary_table
 
     rows, unused = [], []
     for exp in [e for e in EXPERIMENTS if e in spec]:  # the registry's order

@@ -34,6 +34,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from .config import ConfigError, config_hash
+
 CURVE_COLUMNS = ["experiment", "protocol", "method", "seed", "samples", "metric", "value"]
 
 
@@ -74,7 +76,6 @@ RUN_STATUSES = ("finished", "diverged", "reached", "censored")
 
 def run_problem(record: Any, path: Path | None = None) -> str | None:
     """Why ``record`` is not a valid finished run (filed at ``path``), or None if it is."""
-    from .config import config_hash
 
     if not isinstance(record, dict):
         return "not a JSON object"
@@ -347,7 +348,6 @@ def varying_settings(runs: list[dict]) -> dict[int, dict[str, Any]]:
 def check_out_dir(path: str | os.PathLike, setting: str = "out") -> Path:
     """``path`` is, or can be made, a folder this process can write: checked before any work
     (a file, a path under a file or a read-only folder is refused in one line)."""
-    from .config import ConfigError
 
     p = Path(path)
     if p.exists() and not p.is_dir():

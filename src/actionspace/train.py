@@ -2,7 +2,7 @@
 
 Every problem a run can compile (a bandit, LQG, any JAX episodic problem with an exact
 cost) goes through this module; a gymnasium environment, which steps on the host, is
-driven by ``gymrun.run_one`` with the same estimators, oracle calls and key purposes
+driven by ``experiments.gym.run_one`` with the same estimators, oracle calls and key purposes
 (``config.KEY_*``), and the same two stop rules checked on the host.  The stop rule is
 the experiment's choice:
 
@@ -45,8 +45,11 @@ from jax import lax
 from . import sweep
 
 # the purposes of the keys derived from a seed (PROTOCOL Q27): one set for every runner
-# (the regret pass keeps the theory experiments' own pair, theory/regret.py)
+# (the regret pass keeps the theory experiments' own pair, experiments/regret.py)
 from .config import KEY_ALG, KEY_ENV, KEY_EVAL, KEY_INIT, KEY_INSTANCE  # noqa: F401
+from .estimators.online import step
+from .methods import online_learners
+from .problems.regret import StreamParams, stream_chunk, unit_sphere
 
 
 def seed_key(seed: int) -> jax.Array:
@@ -364,7 +367,7 @@ def threshold_loop(problem, rule: Threshold, learner=None, build: Callable | Non
     grid points: call it with ``points`` (a dict of arrays, one value per point) to get
     outputs of shape (points, seeds, ...).  Seed s's update e uses ``fold_in(k_alg, e)``
     and ``fold_in(k_env, e)`` of its ``KEY_ALG`` and ``KEY_ENV`` streams, as
-    ``gymrun.run_one`` does."""
+    ``experiments.gym.run_one`` does."""
     if (learner is None) == (build is None):
         raise ValueError("give the learner, or build(hpv) to make it from traced values")
     thr, max_checks, factor = rule
@@ -434,9 +437,6 @@ def regret_loop(stream, key, pt: tuple, d: int, learners: tuple[str, ...],
     sum(T) rounds, not len(T_grid) * max(T).  Returns, per learner, the cumulative loss
     of the played points and of the centres over the first T rounds (shape
     (len(T_grid),)), and the stream's moments (S, b, c) at each T."""
-    from .estimators.online import step
-    from .methods import online_learners
-    from .problems.regret import StreamParams, stream_chunk, unit_sphere
 
     p = StreamParams(*pt)
     nT = len(T_grid)

@@ -250,7 +250,7 @@ def _bandit_job(p: dict) -> dict:
     """Every point of one structural group x every tuning seed, one compiled program."""
     import jax
 
-    from .api import _instance_key, make_problem
+    from .experiments.bandit import _instance_key, make_problem
     from .methods import get_method
     from .train import Runner, samples_per_update, seed_key, stack_instances
 
@@ -289,7 +289,7 @@ def _lqr_job(p: dict) -> dict:
     """Samples to the threshold for every point of one group x every tuning seed."""
     import jax
 
-    from .lqr.experiment import build_systems, make_loop, seed_keys
+    from .experiments.lqr import build_systems, make_loop, seed_keys
     from .methods import build_episodic as build_learner
 
     cfg, method, h = p["cfg"], p["method"], p["horizon"]
@@ -380,8 +380,8 @@ class _Plan:
 
 def _plans(experiment, dim, horizon, methods, grid, seeds, threshold, protocol, sets,
            preset) -> list[_Plan]:
-    from .api import _method_list, linreg_config, mnist_config
-    from .lqr.experiment import lqr_config
+    from .experiments.bandit import _method_list, linreg_config, mnist_config
+    from .experiments.lqr import lqr_config
     from .methods import METHODS
 
     def pkey(m):  # the preset table a method's grid comes from
@@ -460,7 +460,7 @@ def _points_per_job(plan: _Plan, hp, n_seeds: int) -> int:
     if _threshold(plan.experiment):
         n_params = plan.cfg.dim * plan.cfg.action_dim * 4
     else:
-        from .api import n_params as model_params
+        from .experiments.bandit import n_params as model_params
 
         n_params = model_params(plan.cfg)
     per_run = max(1, width * n_params * 16)
@@ -686,7 +686,7 @@ def write_tuned_preset(path: Path, summary: dict, plans: list[_Plan],
     for plan in plans:
         chosen = summary["methods"][plan.method]["chosen"]
         if EXPERIMENTS[exp].per_dim_presets:
-            from .api import _nearest_preset_dim
+            from .experiments.bandit import _nearest_preset_dim
 
             d = plan.cfg.dim
             table = p.setdefault(f"d{d}", copy.deepcopy(p[f"d{_nearest_preset_dim(p, d)}"]))

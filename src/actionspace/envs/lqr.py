@@ -21,21 +21,30 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..config import LQR_SEEDS, LQRProtocol, load_preset, replace_fields
+from ..config import KEY_INSTANCE, LQR_SEEDS, ConfigError, load_preset, replace_fields
+from ..problems.protocols import LQRProtocol
 
 
 def _protocol(protocol) -> LQRProtocol:
     if isinstance(protocol, LQRProtocol):
         protocol.validate()
         return protocol
-    from ..config import ConfigError
-
     if protocol not in ("faithful", "corrected"):
         raise ConfigError("protocol", protocol, "allowed: faithful, corrected, or an "
                                                 "LQRProtocol")
     p = replace_fields(LQRProtocol(), load_preset("lqr")["protocol"][protocol], "protocol")
     p.validate()
     return p
+
+
+def _jax():
+    """JAX and the LQG system's JAX module, imported on first use: an environment built
+    from ``system=`` arrays steps without them."""
+    import jax
+
+    from ..problems import lqr
+
+    return jax, lqr
 
 
 SYSTEM_KEYS = ("A", "B", "Q", "R", "K0", "m0", "noise_std", "s0_std")
@@ -55,8 +64,6 @@ class LQREnv(gym.Env):
         ``policy_cost`` and ``optimal_cost`` (which are the unclipped system's) no longer
         give its cost, and ``run gym`` then evaluates by episodes instead of stopping at
         5% of J*.  With b far above the actions a good policy takes the two coincide."""
-        from ..config import ConfigError
-
         for name, v in (("dim", dim), ("action_dim", action_dim), ("horizon", horizon)):
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ConfigError(name, v, "must be a positive integer")
@@ -89,13 +96,9 @@ class LQREnv(gym.Env):
 
     @staticmethod
     def _build(seed, dim, action_dim, protocol) -> dict:
-        import jax
-
-        from ..config import KEY_INSTANCE
-        from ..problems.lqr import make_system
-
+        jax, lqr = _jax()
         key = jax.random.fold_in(jax.random.key(int(seed)), KEY_INSTANCE)
-        sysn = make_system(key, dim, action_dim, protocol)
+        sysn = lqr.make_system(key, dim, action_dim, protocol)
         return {k: np.asarray(getattr(sysn, k)) for k in SYSTEM_KEYS}
 
     def system_arrays(self) -> dict:
@@ -108,31 +111,25 @@ class LQREnv(gym.Env):
     def system(self):
         """The JAX system (``problems.lqr.LQRSystem``) of these arrays (built once)."""
         if self._system is None:
-            from ..problems.lqr import system_from_arrays
-
-            self._system = system_from_arrays(self.system_arrays())
+            self._system = _jax()[1].system_from_arrays(self.system_arrays())
         return self._system
 
     @property
     def optimal_cost(self) -> float:
         """J*(horizon), the optimal non-stationary policy's expected cost (Riccati)."""
         if self._optimal_cost is None:
-            from ..problems.lqr import LQRProblem
-
-            problem = LQRProblem.of(self.protocol)
+            problem = _jax()[1].LQRProblem.of(self.protocol)
             self._optimal_cost = float(problem.optimal_costs(self.system, self.horizon)[-1])
         return self._optimal_cost
 
     def policy_cost(self, K) -> float:
         """J(K), the exact expected cost of a = K x over ``horizon`` steps (the
         experiment's formula under this protocol)."""
-        import jax.numpy as jnp
-
-        from ..problems.lqr import LQRProblem, policy_cost_jit
-
-        K = jnp.asarray(np.asarray(K, np.float64).reshape(self.action_dim, self.dim))
-        p = LQRProblem.of(self.protocol)  # the protocol's J(K), through the compiled one
-        return float(policy_cost_jit(self.system, K, self.horizon, p.cross, p.noise_in_cost))
+        jax, lqr = _jax()
+        K = jax.numpy.asarray(np.asarray(K, np.float64).reshape(self.action_dim, self.dim))
+        p = lqr.LQRProblem.of(self.protocol)  # the protocol's J(K), through the compiled one
+        return float(lqr.policy_cost_jit(self.system, K, self.horizon, p.cross,
+                                         p.noise_in_cost))
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -6,13 +6,46 @@ which is exactly the structure parameter-space search ignores.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import ClassVar
+
 import jax
 import jax.numpy as jnp
 
 from .. import rng
-from ..config import NaturalReinforceParams, ReinforceParams
+from ..config import _nonnegative, _positive
 from .base import Stateless
 from .linalg import solve_gram
+
+
+@dataclass(frozen=True)
+class ReinforceParams:
+    """Gaussian REINFORCE with Adam (paper Table III, PROTOCOL 2.5)."""
+
+    lr: float = 0.03
+    batch_size: int = 512
+    exploration_std: float = 0.5
+    # fields that change no shape: one compiled program serves many values
+    traced: ClassVar[tuple[str, ...]] = ("lr", "exploration_std")
+
+    def validate(self, m: str) -> None:
+        _positive(f"{m}.lr", self.lr)
+        _positive(f"{m}.batch_size", self.batch_size, integer=True)
+        _positive(f"{m}.exploration_std", self.exploration_std)
+
+
+@dataclass(frozen=True)
+class NaturalReinforceParams(ReinforceParams):
+    """Natural REINFORCE: Fisher solve and a decaying step (paper Table IV, PROTOCOL 2.6)."""
+
+    lr: float = 2.0
+    damping: float = 1e-3
+    # fields that change no shape: one compiled program serves many values
+    traced: ClassVar[tuple[str, ...]] = ("lr", "exploration_std", "damping")
+
+    def validate(self, m: str) -> None:
+        super().validate(m)
+        _nonnegative(f"{m}.damping", self.damping)
 
 
 def gaussian_policy_gradient(key, params, oracle, batch: int, beta: float, exact_score: bool,

@@ -7,6 +7,8 @@ from typing import NamedTuple
 
 import jax
 
+from .. import rng
+
 
 class Empty(NamedTuple):
     pass
@@ -37,7 +39,6 @@ def host_jit(method):
     which cost more than the environment steps at short horizons); as written when
     called inside a trace (the compiled loops, whose programs stay the same).  One
     compiled function per random generator (``rng.use``), which is read when tracing."""
-    from .. import rng
 
     @functools.wraps(method)
     def wrapper(self, *args):

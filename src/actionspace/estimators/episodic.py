@@ -19,7 +19,9 @@ ARS filter (x - mean) / std and a constant 1 (a bias), see :class:`LinearPolicy`
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -27,10 +29,44 @@ import numpy as np
 import optax
 
 from .. import rng
-from ..config import ExActParams, LQRReinforceParams
+from ..config import ConfigError, _positive
 from ..policy import linear_features
 from .base import host_jit
-from .parameter import top_b_step
+from .parameter import _validate_search, top_b_step
+
+
+@dataclass(frozen=True)
+class LQRReinforceParams:
+    """REINFORCE for LQG: a ~ N(K x, exp(log_std)^2), Adam on (K, log_std) (PROTOCOL 5A.2)."""
+
+    lr: float = 0.005
+    trajectories: int = 10
+    init_log_std: float = 0.0  # the paper: "set alpha = 0", i.e. initial std 1 (Q22)
+    # fields that change no shape: one compiled program serves many values
+    traced: ClassVar[tuple[str, ...]] = ("lr", "init_log_std")
+
+    def validate(self, m: str) -> None:
+        _positive(f"{m}.lr", self.lr)
+        _positive(f"{m}.trajectories", self.trajectories, integer=True)
+        if not isinstance(self.init_log_std, (int, float)) or not math.isfinite(
+                self.init_log_std):
+            raise ConfigError(f"{m}.init_log_std", self.init_log_std, "must be a finite number")
+
+
+@dataclass(frozen=True)
+class ExActParams:
+    """ExAct: random search over the action sequence (appendix eq. action_space_rl), with
+    ARS's machinery (N Gaussian directions in R^(H m), top b, sigma_R) and step alpha."""
+
+    step_size: float = 0.001
+    num_directions: int = 20
+    num_top_directions: int = 10
+    perturbation: float = 0.02
+    # fields that change no shape: one compiled program serves many values
+    traced: ClassVar[tuple[str, ...]] = ("step_size", "perturbation", "num_top_directions")
+
+    def validate(self, m: str) -> None:
+        _validate_search(m, self)
 
 
 class LinearPolicy(NamedTuple):

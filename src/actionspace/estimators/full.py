@@ -2,12 +2,47 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import ClassVar
+
 import jax
 import jax.numpy as jnp
 
-from ..config import NewtonParams, SGDParams
+from ..config import ConfigError, _nonnegative, _positive
 from .base import Stateless
 from .linalg import solve_gram
+
+
+@dataclass(frozen=True)
+class SGDParams:
+    """Supervised minibatch SGD on the mean loss (paper section III-B)."""
+
+    lr: float = 0.1
+    batch_size: int = 64
+    momentum: float = 0.0  # heavy ball v <- momentum v + g (PyTorch's SGD; MNIST uses 0.5)
+    # fields that change no shape: one compiled program serves many values
+    traced: ClassVar[tuple[str, ...]] = ("lr",)
+
+    def validate(self, m: str) -> None:
+        _positive(f"{m}.lr", self.lr)
+        _positive(f"{m}.batch_size", self.batch_size, integer=True)
+        _nonnegative(f"{m}.momentum", self.momentum)
+        if self.momentum >= 1:
+            raise ConfigError(f"{m}.momentum", self.momentum, "must be in [0, 1)")
+
+
+@dataclass(frozen=True)
+class NewtonParams:
+    """Newton's method on a minibatch: w -= (H + ridge I)^-1 g, full step (PROTOCOL 2.4)."""
+
+    batch_size: int = 64
+    ridge: float = 1e-8
+    # fields that change no shape: one compiled program serves many values
+    traced: ClassVar[tuple[str, ...]] = ("ridge",)
+
+    def validate(self, m: str) -> None:
+        _positive(f"{m}.batch_size", self.batch_size, integer=True)
+        _positive(f"{m}.ridge", self.ridge)
 
 
 class SGD(Stateless):

@@ -2,14 +2,45 @@
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from dataclasses import dataclass
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from .. import rng
-from ..config import ARSParams
+from ..config import ConfigError, _positive
 from .base import host_jit
+
+
+def _validate_search(m: str, hp) -> None:
+    """alpha, N, b, nu of a random search (ARS, ExAct): positive, and b <= N."""
+    _positive(f"{m}.step_size", hp.step_size)
+    _positive(f"{m}.num_directions", hp.num_directions, integer=True)
+    _positive(f"{m}.num_top_directions", hp.num_top_directions, integer=True)
+    _positive(f"{m}.perturbation", hp.perturbation)
+    if hp.num_top_directions > hp.num_directions:
+        raise ConfigError(f"{m}.num_top_directions", hp.num_top_directions,
+                          f"must be <= {m}.num_directions ({hp.num_directions})")
+
+
+@dataclass(frozen=True)
+class ARSParams:
+    """Augmented random search (Mania et al.; PROTOCOL 0.5): alpha, N, b, nu."""
+
+    step_size: float = 0.03
+    num_directions: int = 10
+    num_top_directions: int = 10
+    perturbation: float = 0.02
+    # fields that change no shape: one compiled program serves many values
+    traced: ClassVar[tuple[str, ...]] = ("step_size", "perturbation", "num_top_directions")
+
+    def validate(self, m: str) -> None:
+        _validate_search(m, self)
+        if not m.endswith("t") and self.num_top_directions != self.num_directions:
+            raise ConfigError(f"{m}.num_top_directions", self.num_top_directions,
+                              f"{m} uses every direction: must equal num_directions "
+                              f"({self.num_directions}); use {m}t for top-b selection")
 
 
 def top_b_step(r_plus, r_minus, directions, b: int, top: bool = True, key=None,

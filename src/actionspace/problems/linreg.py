@@ -13,6 +13,7 @@ The loss of a prediction is ``scale * (y_hat - y)^2`` with scale 1/2 (code) or 1
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
@@ -20,9 +21,67 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import rng
-from ..config import LinRegProtocol
+from ..config import ConfigError, _choice, _nonnegative, _positive
 from .base import Problem
 from .episodic import Episodic
+
+
+@dataclass(frozen=True)
+class LinRegProtocol:
+    """The quirks of the authors' linear-regression code, one field each.
+
+    ``faithful`` sets every field to what the authors' code did, ``corrected`` to the
+    paper's text with the mathematical defects fixed.  Flip any one alone with
+    ``--set protocol.FIELD=VALUE``.
+    """
+
+    # Q9: "train_batch" = a fresh test batch of the method's training batch size at
+    # every evaluation (code); "heldout" = a fixed held-out set of ``test_size`` points
+    # per seed; "expected" = the exact expected loss (w - w*)' E[x x'] (w - w*) + noise.
+    test_set: str = "expected"
+    test_size: int = 10_000
+    # Q10: one label-noise scalar per batch (code) or per example (paper).
+    label_noise: str = "per_example"
+    noise_std: float = 0.001
+    # Q11: "half" = 1/2 (y_hat - y)^2 in rewards, gradients and the metric (code);
+    # "full" = (y_hat - y)^2 (paper's text).
+    loss: str = "full"
+    # Q12: order of the eigenvalues that are doubled/halved: numpy ``eig`` order
+    # (code) or ``eigh`` sorted descending (deterministic fix).
+    covariance_order: str = "sorted"
+    # Q13: None = a new problem instance (w*, C) for every seed (code); an integer
+    # fixes one instance for all seeds so the spread is the algorithm's alone.
+    instance_seed: int | None = None
+    # Q14: "code" drops REINFORCE's 1/beta^2 score factor; "exact" keeps it.
+    reinforce_score: str = "exact"
+    # Q14: no baseline (code and paper) or the batch-mean reward as a baseline.
+    reinforce_baseline: str = "none"
+    # Q15: "kl" = code's step sqrt(kappa_t / g'F^-1 g), kappa_t = lr/sqrt(t);
+    # "sgd" = paper's text, w -= lr/sqrt(t) * F^-1 g.
+    natural_step: str = "kl"
+    # Q15: "code" Fisher X'X/n (1/beta^2 dropped); "exact" X'X/(n beta^2).
+    natural_fisher: str = "exact"
+
+    def validate(self) -> None:
+        _choice("protocol.test_set", self.test_set, ("train_batch", "heldout", "expected"))
+        _positive("protocol.test_size", self.test_size, integer=True)
+        _choice("protocol.label_noise", self.label_noise, ("per_batch", "per_example"))
+        _nonnegative("protocol.noise_std", self.noise_std)
+        _choice("protocol.loss", self.loss, ("half", "full"))
+        _choice("protocol.covariance_order", self.covariance_order, ("eig", "sorted"))
+        if self.instance_seed is not None and (
+            not isinstance(self.instance_seed, int) or isinstance(self.instance_seed, bool)
+        ):
+            raise ConfigError("protocol.instance_seed", self.instance_seed,
+                              "must be an integer seed or omitted")
+        _choice("protocol.reinforce_score", self.reinforce_score, ("code", "exact"))
+        _choice("protocol.reinforce_baseline", self.reinforce_baseline, ("none", "batch_mean"))
+        _choice("protocol.natural_step", self.natural_step, ("kl", "sgd"))
+        _choice("protocol.natural_fisher", self.natural_fisher, ("code", "exact"))
+
+    @property
+    def loss_scale(self) -> float:
+        return 0.5 if self.loss == "half" else 1.0
 
 
 class LinRegInstance(NamedTuple):
@@ -194,7 +253,6 @@ class LinRegEpisodic(Episodic):
 
     def __init__(self, dim: int = 10, noise_std: float | None = None, loss: str | None = None,
                  covariance_order: str | None = None):
-        from ..config import ConfigError
 
         if isinstance(dim, bool) or not isinstance(dim, int) or dim < 1:
             raise ConfigError("env-kwargs dim", dim, "a positive integer")

@@ -17,6 +17,7 @@ the parameters as one flat vector (what ARS perturbs); ``unravel`` gives the pyt
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
@@ -24,9 +25,44 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from ..config import MNISTProtocol
-from ..data import MNISTData
+from ..config import ConfigError, _choice, _positive
+from ..data import MNISTData, load
 from .base import Problem
+
+
+@dataclass(frozen=True)
+class MNISTProtocol:
+    """The quirks of the authors' MNIST code (PROTOCOL 1 and Q1 to Q8), one field each."""
+
+    # Q1: "raw" = pixel values 0-255 as float (the code: its Normalize transform is never
+    # applied); "standardized" = (x/255 - 0.1307)/0.3081 for every method.
+    pixels: str = "standardized"
+    # Q2: "bootstrap" = accuracy on ``test_draws`` indices drawn with replacement from the
+    # test set at every evaluation (code); "full" = the whole fixed test set (paper).
+    test_set: str = "full"
+    test_draws: int = 10_000
+    # Q4: dropout in ARS's perturbation scoring: "first_iteration" (code: the model is
+    # switched to eval mode at the first test and never back), "off", or "on".
+    ars_dropout: str = "off"
+    # Q5: ARS scores a perturbed network by one "sample"d action per image (code) or by
+    # its "argmax" prediction; either way one image, one +-1 reward, one sample.
+    ars_action: str = "sample"
+    # Q6: ties in ARS's top-b selection: "index" (lower index first; the code's sort is
+    # arbitrary, and directions are exchangeable, so this is equal in distribution) or
+    # "random" (a fresh random order among ties at every update).
+    ars_ties: str = "random"
+    # REINFORCE: no baseline (code and paper) or the batch-mean reward.
+    reinforce_baseline: str = "none"
+
+    def validate(self) -> None:
+        _choice("protocol.pixels", self.pixels, ("raw", "standardized"))
+        _choice("protocol.test_set", self.test_set, ("bootstrap", "full"))
+        _positive("protocol.test_draws", self.test_draws, integer=True)
+        _choice("protocol.ars_dropout", self.ars_dropout, ("first_iteration", "off", "on"))
+        _choice("protocol.ars_action", self.ars_action, ("sample", "argmax"))
+        _choice("protocol.ars_ties", self.ars_ties, ("index", "random"))
+        _choice("protocol.reinforce_baseline", self.reinforce_baseline, ("none", "batch_mean"))
+
 
 # name -> (weight shape, fan_in); every layer also has a bias of the output width
 LAYERS = {
@@ -132,8 +168,6 @@ class MNIST(Problem):
     @classmethod
     def from_config(cls, cfg) -> MNIST:
         """The problem on the config's data, checked to be the data it was made for."""
-        from ..config import ConfigError
-        from ..data import load
 
         data = load(cfg.extra.get("mnist_dir"))
         if data.source != cfg.data:

@@ -1,15 +1,10 @@
-"""The experiments by name, and what shared code needs to know about each.
-
-Tuning, the protocol effects, the presets, the plots and the report ask these
-properties instead of comparing experiment names; a new experiment is one row here
-(plus its runner and preset).
-"""
+"""What the pipeline, the presets, the tuner and the report ask of an experiment."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .config import ConfigError
+from ..config import ConfigError
 
 
 @dataclass(frozen=True)
@@ -29,6 +24,8 @@ class Experiment:
     problem: str | None = None
     # preset tables per horizon ([horizons.H.METHOD], which ``tune gym`` writes)
     per_horizon_presets: bool = False
+    # the keys a run preset's [experiment] table may hold
+    preset_keys: frozenset[str] = frozenset()
 
     def problem_class(self):
         """The experiment's Problem class (imported now: JAX comes with it)."""
@@ -38,21 +35,3 @@ class Experiment:
             raise ConfigError("experiment", self.name, "has no bandit problem class")
         module, _, cls = self.problem.partition(":")
         return getattr(importlib.import_module(module), cls)
-
-
-EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [
-    Experiment("linreg", "bandit", "grid", "loss", False, True, ("ars_v2t", "reinforce"), 3,
-               "actionspace.problems.linreg:LinReg"),
-    Experiment("mnist", "bandit", "grid", "accuracy", True, False, ("ars_v2t", "reinforce"), 3,
-               "actionspace.problems.mnist:MNIST"),
-    Experiment("lqr", "episodic", "threshold", "cost", False, False, ("ars_v1t", "reinforce"),
-               2),
-    Experiment("gym", "episodic", "grid", "return", True, False, None, None,
-               per_horizon_presets=True),
-]}
-
-
-def experiment(name: str) -> Experiment:
-    if name not in EXPERIMENTS:
-        raise ConfigError("experiment", name, "allowed: " + ", ".join(EXPERIMENTS))
-    return EXPERIMENTS[name]

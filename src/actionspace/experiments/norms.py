@@ -36,10 +36,46 @@ import pandas as pd
 from jax import lax
 
 from .. import rng
-from ..config import ConfigError, ExActParams
-from ..estimators.episodic import STATE_POLICY, ExAct
+from ..config import ConfigError
+from ..estimators.episodic import STATE_POLICY, ExAct, ExActParams
+from ..plots import _save, plt
 from ..problems.episodic import Episodic
 from ..store import atomic_write_text, check_out_dir
+from ..theory.fit import slope
+
+
+def plot_norms(df: pd.DataFrame, out: Path) -> list[Path]:
+    """Heat maps of log10(MSE parameter / MSE action) over (d, H), one per rho, with
+    the line H m = d; positive (red) = action space has the smaller error."""
+
+    rhos = sorted(df.rho.unique())
+    m = int(df.action_dim.iloc[0])
+    fig, axes = plt.subplots(1, len(rhos), figsize=(5.0 * len(rhos), 4.2), dpi=110,
+                             squeeze=False)
+    for ax, rho in zip(axes[0], rhos):
+        tab = ratio_table(df, rho)
+        ds, hs = tab.index.to_numpy(float), tab.columns.to_numpy(float)
+        v = tab.to_numpy(float)
+        lim = max(np.nanmax(np.abs(v)), 1e-9)
+        im = ax.pcolormesh(np.arange(len(hs) + 1), np.arange(len(ds) + 1), v, cmap="RdBu_r",
+                           vmin=-min(lim, 6), vmax=min(lim, 6), shading="flat")
+        for i in range(len(ds)):
+            for j in range(len(hs)):
+                ax.text(j + 0.5, i + 0.5, f"{v[i, j]:.1f}", ha="center", va="center",
+                        fontsize=6)
+        # the line H m = d in cell coordinates (log-interpolated positions)
+        xs = np.interp(np.log(ds / m), np.log(hs), np.arange(len(hs))) + 0.5
+        ax.plot(xs, np.arange(len(ds)) + 0.5, "k--", lw=1.2, label="H m = d")
+        ax.set_xticks(np.arange(len(hs)) + 0.5, [f"{int(h)}" for h in hs])
+        ax.set_yticks(np.arange(len(ds)) + 0.5, [f"{int(d)}" for d in ds])
+        ax.set_xlabel("horizon H")
+        ax.set_ylabel("state dimension d")
+        ax.set_title(f"log10 MSE(parameter) / MSE(action), rho = {rho:g}", fontsize=9)
+        ax.legend(fontsize=7, loc="lower right")
+        fig.colorbar(im, ax=ax, shrink=0.8)
+    fig.tight_layout()
+    return [_save(fig, out / "estimator-norms.png")]
+
 
 GRID = (5, 10, 20, 50, 100, 200, 500)
 
@@ -176,7 +212,6 @@ def run_norms(cfg: NormsConfig, out: str | Path,
     atomic_write_text(out / "norms.csv", df.to_csv(index=False))
     summary = crossover(df)
     atomic_write_text(out / "summary.csv", summary.to_csv(index=False))
-    from .plots import plot_norms
 
     for p in plot_norms(df, out):
         say(f"wrote {p}")
@@ -206,7 +241,6 @@ def ratio_table(df: pd.DataFrame, rho: float) -> pd.DataFrame:
 def crossover(df: pd.DataFrame) -> pd.DataFrame:
     """Per rho and d: the horizon H* where the two MSEs are equal (log-log interpolated
     along H), and the slope of log H* on log d (the appendix: H* m = d, slope 1)."""
-    from .fit import slope
 
     rows = []
     for rho in sorted(df.rho.unique()):

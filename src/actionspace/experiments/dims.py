@@ -20,10 +20,47 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..api import linreg_config, run_config
 from ..config import ConfigError
+from ..plots import COLORS, LABELS, _save, finish, plt
 from ..store import Store, atomic_write_text, check_out_dir
-from .fit import slope
+from ..theory.fit import slope
+from .bandit import linreg_config, run_config
+
+
+def plot_dims(per_seed: pd.DataFrame, summary: pd.DataFrame, out: Path, fraction: float,
+              budget: float) -> list[Path]:
+    """Median samples to ``fraction`` of the initial loss against d (log-log), per
+    method, with the seeds as dots; unreached seeds as hollow triangles at the budget."""
+
+    fig, ax = plt.subplots(figsize=(5.6, 4.2), dpi=110)
+    for m, g in per_seed.groupby("method"):
+        color = COLORS.get(m)
+        ok = g.status == "reached"
+        cens, div = g.status == "censored", g.status == "diverged"
+        ax.scatter(g.dim[ok], g.samples[ok], color=color, s=8, alpha=0.5)
+        if cens.any():
+            ax.scatter(g.dim[cens], [budget] * int(cens.sum()), marker="^", facecolors="white",
+                       edgecolors=color, s=24, zorder=3)
+        if div.any():
+            ax.scatter(g.dim[div], [budget] * int(div.sum()), marker="x", color=color, s=30,
+                       zorder=3)
+        med = g.assign(v=np.where(ok, g.samples, np.inf)).groupby("dim").v.median()
+        med[~np.isfinite(med.values)] = np.nan  # a gap in the line, not a jump over it
+        fin = np.ones(len(med), bool)
+        row = summary[summary.method == m]
+        lab = LABELS.get(m, m)
+        if len(row) and np.isfinite(row.slope_vs_d.iloc[0]):
+            r = row.iloc[0]
+            lab += f": slope {r.slope_vs_d:.2f} [{r.lo:.2f}, {r.hi:.2f}]"
+        ax.plot(med.index[fin], med.values[fin], color=color, marker="o", label=lab)
+    ax.axhline(budget, color="gray", ls=":", lw=1)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    finish(fig, ax, "dimension d", f"samples to {fraction:g} x the initial test loss",
+           "linear regression: samples against d (median over seeds)\n"
+           "triangle: not reached within the budget; x: diverged")
+    return [_save(fig, out / "linreg-dims.png")]
+
 
 DIMS = (10, 30, 100, 300, 1000)
 METHODS = ("sgd", "reinforce", "ars_v2t")
@@ -121,7 +158,6 @@ def run_dims(out: str | Path, dims: Sequence[int] = DIMS, methods: Sequence[str]
     summary = fit_dims(per_seed)
     summary.insert(1, "fraction", fraction)
     atomic_write_text(out / "summary.csv", summary.to_csv(index=False))
-    from .plots import plot_dims
 
     for p in plot_dims(per_seed, summary, out, fraction, budget):
         say(f"wrote {p}")

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -36,25 +35,31 @@ from .. import rng
 from ..config import (
     KEY_INSTANCE,
     ConfigError,
-    LQRProtocol,
     _choice,
     _positive,
     check_budget,
     check_memory,
-    code_identity,
     coerce,
     coerce_top,
     config_hash,
     lqr_seeds,
     validate_run_parts,
 )
-from ..methods import build_episodic, methods_in, resolve_episodic
+from ..methods import build_episodic, methods_in
+from ..pipeline import Spec, run_plan, run_record
 from ..problems.lqr import LQRProblem, make_system, spectral_radius
+from ..problems.protocols import LQRProtocol
+from ..settings import check_tuning_seeds, code_identity, resolve_episodic
 from ..store import Store, atomic_write_text, check_out_dir
+from ..sweep import check_executor
 from ..train import Threshold, seed_stream, threshold_loop
+from .base import Experiment
 
 STATUSES = ("reached", "censored", "diverged")
-EXPERIMENT = "lqr"  # its name in the registry (experiments.py) and in stored runs
+EXPERIMENT = "lqr"  # its name in the registry (experiments/) and in stored runs
+LQR = Experiment("lqr", "episodic", "threshold", "cost", False, False, ("ars_v1t", "reinforce"),
+                 2, preset_keys=frozenset({"dim", "action_dim", "horizons", "budget", "seeds",
+                                           "methods", "curve_horizon"}))
 # the episodic methods the compiled loop runs (a view of the one registry, methods.METHODS)
 LQR_METHODS = methods_in("episodic", compiled=True)
 
@@ -133,7 +138,7 @@ def lqr_config(horizons: Sequence[int] | str | None = None, dim: int | None = No
                protocol: str = "faithful", sets: Sequence[str] = (),
                preset: str = "lqr") -> LQRConfig:
     """Resolve the LQR preset (plus ``--set`` overrides) into a validated LQRConfig."""
-    p, hps, proto, top = resolve_episodic(preset, EXPERIMENT, LQRProtocol, protocol, methods,
+    p, hps, proto, top = resolve_episodic(preset, LQR, LQRProtocol, protocol, methods,
                                           LQR_METHODS, sets,
                                           ("divergence_factor", "rng", "curve_horizon"))
     exp = p.get("experiment", {})
@@ -143,7 +148,6 @@ def lqr_config(horizons: Sequence[int] | str | None = None, dim: int | None = No
         seed_list = tuple(int(s) for s in seeds)
         if not seed_list:
             raise ConfigError("seeds", list(seeds), "name at least one seed")
-    from ..api import check_tuning_seeds
 
     check_tuning_seeds(seed_list, p.get("tuning"))
     hs = _int_list("horizons", horizons if horizons is not None else exp.get("horizons"))
@@ -226,23 +230,74 @@ def run_lqr(cfg: LQRConfig, out: str | Path,
             workers: int | None = None, ray_address: str | None = None) -> pd.DataFrame:
     """Run the sweep (skipping finished runs in ``out``); write tables; return summary.
 
-    Each method is one job of the sweep engine (``executor``: inline, processes, ray);
-    each (method, horizon) batch is written as soon as its job returns, so an
-    interruption loses at most the jobs in flight; rerunning the same command resumes."""
-    from ..sweep import check_executor
-
+    Each method is one job of the pipeline (``executor``: inline, processes, ray): every
+    horizon and every unfinished seed of it, one compiled loop; a job's runs are written as
+    soon as it returns, so an interruption loses at most the jobs in flight, and rerunning
+    the same command resumes."""
     cfg.validate()
     check_executor(executor, workers, ray_address)
     out = check_out_dir(out)
     say = log or (lambda s: None)
-    # one process at a time computes an output folder's LQR runs; a second one waits for
-    # it, then finds them finished and skips them
-    fd = Store(out).acquire(f"lqr-d{cfg.dim}-m{cfg.action_dim}-{cfg.protocol_name}", say)
-    try:
-        with rng.use(cfg.rng):
-            return _run_lqr(cfg, out, say, executor, workers, ray_address)
-    finally:
-        os.close(fd)
+    with rng.use(cfg.rng):
+        kds, systems, j_star_all, rho, max_eig = _systems(cfg)
+        sys_tab = systems_table(cfg, systems, j_star_all, rho, max_eig)
+        _merge_csv(out / "systems.csv", sys_tab,
+                   ["protocol", "dim", "action_dim", "seed", "horizon"])
+        say(_q24_line(sys_tab, cfg))
+        run_plan(PIPELINE, [cfg], out, executor=executor, workers=workers,
+                 ray_address=ray_address, log=say, title="lqr")
+    store = Store(out)
+    everything = summary_table(store)  # the files cover every run in the store
+    atomic_write_text(out / "summary.csv", everything.to_csv(index=False))
+    atomic_write_text(out / "aggregate.csv", aggregate(everything).to_csv(index=False))
+    return summary_table(store, cfg)
+
+
+class _LQG(Spec):
+    """LQG in the pipeline: a run is (method, horizon, seed); a job is every horizon and
+    unfinished seed of one method, one compiled threshold loop (H is traced)."""
+
+    worker = "actionspace.experiments.lqr:_method_job"
+    checkpoints = False  # a job is one compiled loop per horizon: nothing to resume inside
+
+    def points(self, cfg):
+        return [(("horizon", h),) for h in cfg.horizons]
+
+    def experiment_id(self, cfg, point):
+        return experiment_id(cfg, dict(point)["horizon"])
+
+    def method_config(self, cfg, method, point):
+        return cfg.method_config(method, dict(point)["horizon"])
+
+    def group_key(self, run):
+        return (run.key[1], run.method, config_hash(run.cfg.method_config(run.method, 0)))
+
+    def payload(self, runs, out):
+        cfg = runs[0].cfg
+        index = {s: i for i, s in enumerate(cfg.seeds)}
+        todo: dict[int, list[int]] = {}
+        for r in runs:
+            todo.setdefault(dict(r.point)["horizon"], []).append(index[r.seed])
+        return {"cfg": cfg, "method": runs[0].method, "todo": todo}
+
+    def describe(self, runs):
+        hs = sorted({dict(r.point)["horizon"] for r in runs})
+        return f"{runs[0].method} H={','.join(map(str, hs))}"
+
+    def done(self, runs, records):
+        lines = []
+        for h in sorted({r["config"]["horizon"] for r in records}):
+            rs = [r for r in records if r["config"]["horizon"] == h]
+            reached = sum(r["status"] == "reached" for r in rs)
+            div = sum(r["status"] == "diverged" for r in rs)
+            lines.append(f"{runs[0].method} H={h}: {len(rs)} seed(s), "
+                         f"{rs[0]['samples_per_update']} samples/update, "
+                         f"{sum(r['wall_s'] for r in rs):.1f}s; reached {reached}/{len(rs)}"
+                         + (f", diverged {div}" if div else ""))
+        return "\n".join(lines)
+
+
+PIPELINE = _LQG()
 
 
 def _systems(cfg: LQRConfig):
@@ -251,92 +306,46 @@ def _systems(cfg: LQRConfig):
                                         max(cfg.horizons)))
 
 
-def _method_job(payload: dict) -> dict:
-    """Worker: one method at every horizon, for the seeds not yet finished at each."""
+def _method_job(payload: dict) -> list[dict]:
+    """Worker: one method at every horizon, for the seeds not yet finished at each; the
+    run records."""
     cfg, method, todo = payload["cfg"], payload["method"], payload["todo"]
+    records = []
     with rng.use(cfg.rng):
         kds, systems, j_star_all, _, _ = _systems(cfg)
         learner = build_episodic(method, cfg.methods[method], cfg.protocol)
         max_checks = max(cfg.budget // learner.samples_per_update(h) for h in cfg.horizons) + 1
         loop = make_loop(learner, cfg.protocol, max_checks, cfg.divergence_factor)
-        out = {}
         for h, idx in todo.items():
             ix = np.asarray(idx)
             sub = jax.tree_util.tree_map(lambda a, ix=ix: a[ix], systems)
-            js = j_star_all[ix, h - 1]
+            js = np.asarray(j_star_all[ix, h - 1])
             t0 = time.time()
             res = jax.block_until_ready(loop(sub, js, kds[ix], h, cfg.budget))
-            out[h] = tuple(np.asarray(v) for v in res) + (np.asarray(js), time.time() - t0,
-                                                           int(learner.samples_per_update(h)))
-    return out
+            e, used, reached, bad, costs, gains = (np.asarray(v) for v in res)
+            wall, per = time.time() - t0, int(learner.samples_per_update(h))
+            records += [_record(cfg, method, h, cfg.seeds[i], per, wall / len(idx), len(idx),
+                                e[j], used[j], reached[j], bad[j], costs[j], gains[j], js[j])
+                        for j, i in enumerate(idx)]
+    return records
 
 
-def _run_lqr(cfg: LQRConfig, out: Path, say, executor, workers, ray_address) -> pd.DataFrame:
-    from ..api import versions
-    from ..sweep import Job, execute
-
-    store = Store(out)
-    kds, systems, j_star_all, rho, max_eig = _systems(cfg)
-    sys_tab = systems_table(cfg, systems, j_star_all, rho, max_eig)
-    _merge_csv(out / "systems.csv", sys_tab,
-               ["protocol", "dim", "action_dim", "seed", "horizon"])
-    say(_q24_line(sys_tab, cfg))
-    jobs = []
-    for method in cfg.methods:
-        todo = {}
-        for h in cfg.horizons:
-            chash = config_hash(cfg.method_config(method, h))
-            idx = [i for i, s in enumerate(cfg.seeds)
-                   if not store.has_run(experiment_id(cfg, h), cfg.protocol_name, method, s,
-                                        chash)]
-            if idx:
-                todo[h] = idx
-            else:
-                say(f"{method} H={h}: all {len(cfg.seeds)} seeds already finished, skipped")
-        if todo:
-            n = sum(len(v) for v in todo.values())
-            jobs.append(Job(f"lqr-{method}-{config_hash([cfg.method_config(method, 0), todo])}",
-                            "actionspace.lqr.experiment:_method_job",
-                            {"cfg": cfg, "method": method, "todo": todo}, runs=n,
-                            samples=n * cfg.budget))
-
-    def write(job, res):
-        method = job.payload["method"]
-        for h, (e, used, reached, bad, costs, gains, js, wall, per) in res.items():
-            idx = job.payload["todo"][h]
-            mcfg = cfg.method_config(method, h)
-            chash = config_hash(mcfg)
-            for j, i in enumerate(idx):
-                status = "reached" if reached[j] else ("diverged" if bad[j] else "censored")
-                n_checks = int(e[j]) + 1
-                vals = [float(v) if np.isfinite(v) else None for v in costs[j, :n_checks]]
-                store.write_run({
-                    "experiment": EXPERIMENT, "experiment_id": experiment_id(cfg, h),
-                    "coords": {"dim": cfg.dim, "action_dim": cfg.action_dim, "horizon": h},
-                    "columns": {"optimal_cost": float(js[j])},
-                    "protocol": cfg.protocol_name, "method": method,
-                    "seed": int(cfg.seeds[i]), "config_hash": chash, "config": mcfg,
-                    "status": status, "updates": int(e[j]),
-                    "samples_to_threshold": int(used[j]) if reached[j] else None,
-                    "samples_used": int(used[j]),
-                    "diverged_at": int(used[j]) if status == "diverged" else None,
-                    "samples_per_update": per, "metric": "cost",
-                    "samples": [k * per for k in range(n_checks)], "values": vals,
-                    "optimal_cost": float(js[j]), "final_gain": gains[j].tolist(),
-                    "wall_s": wall / len(idx), "batch_seeds": len(idx),
-                    "versions": versions(),
-                })
-            say(f"{method} H={h}: {len(idx)} seed(s), {per} samples/update, "
-                f"{wall:.1f}s; reached {int(reached.sum())}/{len(idx)}"
-                + (f", diverged {int(bad.sum())}" if bad.any() else ""))
-
-    execute(jobs, write, "inline" if len(jobs) <= 1 else executor, workers, ray_address,
-            progress=False, title="lqr")
-    store.write_tables()
-    everything = summary_table(store)  # the files cover every run in the store
-    atomic_write_text(out / "summary.csv", everything.to_csv(index=False))
-    atomic_write_text(out / "aggregate.csv", aggregate(everything).to_csv(index=False))
-    return summary_table(store, cfg)
+def _record(cfg, method, h, seed, per, wall, batch, e, used, reached, bad, costs, gain,
+            j_star) -> dict:
+    mcfg = cfg.method_config(method, h)
+    status = "reached" if reached else ("diverged" if bad else "censored")
+    n_checks = int(e) + 1
+    return run_record(
+        EXPERIMENT, experiment_id(cfg, h), cfg.protocol_name, method, int(seed), mcfg,
+        config_hash(mcfg), status=status, metric="cost",
+        samples=[k * per for k in range(n_checks)],
+        values=[float(v) if np.isfinite(v) else None for v in costs[:n_checks]],
+        samples_used=int(used), wall_s=wall,
+        coords={"dim": cfg.dim, "action_dim": cfg.action_dim, "horizon": h},
+        columns={"optimal_cost": float(j_star)}, updates=int(e),
+        samples_to_threshold=int(used) if reached else None,
+        diverged_at=int(used) if status == "diverged" else None, samples_per_update=per,
+        optimal_cost=float(j_star), final_gain=gain.tolist(), batch_seeds=batch)
 
 
 def _merge_csv(path: Path, new: pd.DataFrame, key: list[str]) -> None:

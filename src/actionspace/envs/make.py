@@ -1,0 +1,153 @@
+"""Making the environment a run names: a gymnasium id, ``package.module:Class`` or
+``path/to/file.py:Class``, without importing JAX (``actionspace eval`` acts with NumPy)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+
+import numpy as np
+
+from ..config import ConfigError
+from ..plugins import load_file, source_digest
+from ..problems.episodic import Episodic
+
+
+class EnvFactory:
+    """Makes the environment ``spec`` with ``kwargs``; picklable, so spawned workers of
+    an async vector environment can call it.  ``actionspace/...`` ids import
+    ``actionspace.envs`` (no JAX) first."""
+
+    def __init__(self, spec: str, kwargs: dict | None = None):
+        self.spec, self.kwargs = spec, dict(kwargs or {})
+
+    def __call__(self):
+        import gymnasium as gym
+
+        if self.spec.startswith("actionspace/"):
+            importlib.import_module("actionspace.envs")
+        cls = env_class(self.spec)
+        if cls is not None:
+            obj = cls(**self.kwargs)
+            return JaxEpisodicEnv(obj) if not isinstance(obj, gym.Env) else obj
+        quiet_mujoco_deprecations(self.spec)
+        return gym.make(self.spec, **self.kwargs)
+
+
+# MuJoCo warnings about gymnasium's own model files that change nothing here: mujoco >= 3.3
+# prints the first at every compile of HalfCheetah, Hopper, Walker2d, ... (their XML sets
+# ``settotalmass``), once per environment made, thousands of lines in a sweep's log
+KNOWN_MUJOCO_WARNINGS = ("compiler attribute 'settotalmass' is deprecated",)
+
+
+def quiet_mujoco_deprecations(spec: str) -> None:
+    """Before making a gymnasium MuJoCo environment: drop MuJoCo's warnings of
+    KNOWN_MUJOCO_WARNINGS; every other warning is passed on (to the handler that was
+    installed, else printed as MuJoCo prints it).  Installed once per process."""
+    import sys
+
+    if spec.startswith("actionspace/") or ":" in spec or (
+            "mujoco" not in sys.modules and importlib.util.find_spec("mujoco") is None):
+        return
+    import mujoco
+
+    prev = mujoco.get_mju_user_warning()
+    if getattr(prev, "_actionspace", False):
+        return
+
+    def handler(msg: str) -> None:
+        if any(k in msg for k in KNOWN_MUJOCO_WARNINGS):
+            return
+        if prev is not None:
+            prev(msg)
+        else:
+            print(f"WARNING: {msg}", file=sys.stderr, flush=True)
+
+    handler._actionspace = True
+    mujoco.set_mju_user_warning(handler)
+
+
+class JaxEpisodicEnv:
+    """A JAX episodic problem (``problems.episodic.Episodic`` with ``obs_dim``,
+    ``action_dim``, ``horizon`` and ``make_instance(key)``) as the runner sees it: its
+    spaces and sizes.  Its updates and evaluations run compiled, through its
+    ``JaxOracle``, not on the host."""
+
+    spec = None
+
+    def __init__(self, problem):
+        from gymnasium import spaces
+
+        for attr in ("obs_dim", "action_dim", "make_instance"):
+            if not hasattr(problem, attr):
+                raise ConfigError("env", type(problem).__name__,
+                                  f"a JAX episodic problem needs {attr}")
+        self.problem, self.unwrapped = problem, self
+        self.horizon = getattr(problem, "horizon", None)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (problem.obs_dim,), np.float64)
+        self.action_space = spaces.Box(-np.inf, np.inf, (problem.action_dim,), np.float64)
+
+    def close(self) -> None:
+        pass
+
+
+def env_class(spec: str):
+    """The class ``package.module:Class`` names, or None for a gymnasium id."""
+    import gymnasium as gym
+
+    if ":" not in spec:
+        return None
+    mod, name = spec.rsplit(":", 1)
+    if not name.isidentifier():
+        return None  # gymnasium's own "module:env-id" form
+    if mod.endswith(".py"):
+
+        module = load_file(mod, "env", spec)
+    else:
+        try:
+            module = importlib.import_module(mod)
+        except ImportError as e:
+            raise ConfigError("env", spec, f"cannot import {mod}: {e}") from None
+
+    cls = getattr(module, name, None)
+    if not (isinstance(cls, type) and issubclass(cls, (gym.Env, Episodic))):
+        raise ConfigError("env", spec, f"{mod}.{name} is not a gymnasium.Env subclass (nor "
+                          "an actionspace Episodic problem)")
+    return cls
+
+
+def env_code(spec: str) -> dict[str, str]:
+    """``{"env_code": DIGEST}`` for an environment class of yours (the SHA-256 of its
+    file), so that editing it reruns its runs; ``{}`` for a gymnasium id or a class of
+    actionspace's own."""
+
+    cls = env_class(spec)
+    digest = None if cls is None else source_digest(cls)
+    return {} if digest is None else {"env_code": digest}
+
+
+def make_env(spec: str, kwargs: dict | None = None):
+    """The environment, or a one-line error naming ``env``."""
+    import gymnasium as gym
+
+    try:
+        return EnvFactory(spec, kwargs)()
+    except ConfigError:
+        raise
+    except gym.error.DependencyNotInstalled as e:
+        extra = " (pip install 'actionspace[mujoco]')" if "mujoco" in str(e).lower() else ""
+        raise ConfigError("env", spec, f"needs a package that is not installed{extra}: "
+                                       f"{e}") from None
+    except gym.error.Error as e:
+        raise ConfigError("env", spec, f"gymnasium cannot make it: {e}") from None
+    except TypeError as e:
+        raise ConfigError("env-kwargs", json.dumps(kwargs or {}), str(e)) from None
+
+
+def _check_spaces(spec: str, env) -> None:
+    from gymnasium import spaces
+
+    for what, space in (("observation", env.observation_space), ("action", env.action_space)):
+        if not isinstance(space, spaces.Box) or len(space.shape) != 1:
+            raise ConfigError("env", spec, f"needs a 1-D Box {what} space (a linear policy); "
+                              f"it has {space}")

@@ -1,0 +1,206 @@
+"""Presets and code identity: what a run's settings come from and which code made it.
+
+This module sits above the method registry (``methods.py``) and below every experiment:
+it reads a run preset whole and checks it against the experiment's spec (its tables and
+keys, each method's hyperparameter class), resolves an episodic experiment's methods and
+protocol with ``--set`` overrides, refuses evaluation seeds that tuned a preset, and
+stamps every run with the code that made it (the package's fingerprint, a method file's
+digest).
+"""
+
+from __future__ import annotations
+
+import platform
+import sys
+from typing import Any
+
+import jax
+import numpy as np
+import pandas as pd
+
+from . import __version__
+from .config import ConfigError, code_fingerprint, load_preset, replace_fields, require_protocol
+from .methods import _OWN_HINT, method_code, methods_in, resolve_settings
+
+
+def horizon_values(p: dict, horizon: int, hps: dict, where: str) -> dict:
+    """``hps`` with a tuned preset's ``[horizons.H.METHOD]`` values for this horizon."""
+    table = p.get("horizons", {}).get(str(horizon), {})
+    out = dict(hps)
+    for m, values in table.items():
+        if m in out:
+            out[m] = replace_fields(out[m], values, f"{where} [horizons.{horizon}.{m}]")
+    return out
+
+
+def check_tuning_seeds(seeds, tuning: dict | None) -> None:
+    """A tuned preset records its tuning seeds: evaluating on them is refused (Q30)."""
+    used = set((tuning or {}).get("seeds", []))
+    both = sorted(set(seeds) & used)
+    if both:
+        raise ConfigError("seeds", list(seeds),
+                          f"seeds {', '.join(map(str, both))} tuned this preset (its "
+                          "[tuning] seeds); evaluation seeds must be disjoint from tuning "
+                          "seeds (PROTOCOL Q30)")
+
+
+def versions() -> dict[str, str]:
+    import matplotlib
+    import optax
+
+
+    return {"actionspace": __version__, "actionspace_code": code_fingerprint(),
+            "python": sys.version.split()[0], "jax": jax.__version__,
+            "optax": optax.__version__, "numpy": np.__version__, "pandas": pd.__version__,
+            "matplotlib": matplotlib.__version__, "machine": platform.machine(),
+            "processor": platform.processor() or platform.machine()}
+
+
+def resolve_episodic(preset: str, spec, protocol_cls: type, protocol: str,
+                     methods, registry: dict, sets, run_keys: tuple[str, ...]):
+    """An episodic experiment's preset, methods and protocol, with ``--set`` overrides.
+
+    ``methods``: a list or comma string (None: the preset's [experiment] methods);
+    each method's hyperparameters are its preset table ([methods.ars] for every ARS
+    variant), then a table of its own name (a tuned preset), then ``--set``.
+    Returns (the preset, hyperparameters by method, protocol, the ``run.*`` overrides)."""
+
+    if protocol not in ("faithful", "corrected"):
+        raise ConfigError("protocol", protocol, "allowed: faithful, corrected")
+    p = load_run_preset(preset, spec, protocol_cls)
+    proto = replace_fields(protocol_cls(), require_protocol(p, protocol, preset), "protocol")
+
+    if methods is None:
+        methods = list(p.get("experiment", {}).get("methods", ["ars_v1t", "reinforce", "exact"]))
+    if isinstance(methods, str):
+        methods = [m.strip() for m in methods.split(",") if m.strip()]
+    if not methods:
+        raise ConfigError("methods", "", "name at least one method; allowed: "
+                          + ", ".join(registry))
+    if len(set(methods)) != len(methods):
+        raise ConfigError("methods", ",".join(methods), "each method at most once")
+    for m in methods:
+        if m not in registry:
+            raise ConfigError("methods", m, f"unknown method for {spec.name}; allowed: "
+                              + ", ".join(registry) + _OWN_HINT)
+    hps, proto, run = resolve_settings(methods, registry, p.get("methods", {}), proto, sets,
+                                       run_keys)
+    return p, hps, proto, run
+
+
+def code_identity(method: str | None = None) -> dict[str, str]:
+    """What every run's config carries about the code that made it: the package version
+    and :func:`code_fingerprint`, and for a ``method`` of yours (registered from a file
+    of yours) that file's digest."""
+
+    out = {"actionspace_version": __version__, "code": code_fingerprint()}
+    if method is not None:
+
+        out.update(method_code(method))
+    return out
+
+
+_FIGURE_KEYS = {"methods", "xscale", "grid"}
+
+
+_TUNING_KEYS = {"seeds", "grid", "criterion", "threshold", "protocol", "tuning_samples",
+                "command", "methods", "dim", "horizon"}
+
+
+def _method_classes(spec) -> dict[str, type]:
+    """Preset table name -> hyperparameter class: every method and every shared table."""
+    if spec.kind == "episodic":
+        # the compiled threshold loop runs the methods that need no visited states
+        specs = methods_in("episodic", compiled=spec.stop == "threshold")
+    else:
+        specs = methods_in("bandit")
+    out = {name: s.params_cls for name, s in specs.items()}
+    out.update({s.preset_key: s.params_cls for s in specs.values()})
+    return out
+
+
+def load_run_preset(name: str, spec, protocol_cls: type) -> dict[str, Any]:
+    """A run preset (shipped or a file) of the experiment ``spec``
+    (:class:`~actionspace.experiments.base.Experiment`), checked whole before any work:
+    unknown tables or keys and mistyped values are refused like unknown ``--set`` keys,
+    not ignored."""
+    per_dim = spec.per_dim_presets
+    per_horizon = spec.per_horizon_presets
+    p = load_preset(name)
+    where = "preset" if not name.endswith(".toml") else f"preset {name}"
+
+    def bad(table: str, value: Any, allowed: str):
+        raise ConfigError(f"{where} [{table}]", value, allowed)
+
+    def table_of(value: Any, table: str) -> dict:
+        if not isinstance(value, dict):
+            bad(table, value, "must be a table")
+        return value
+
+    def methods_table(tables: Any, prefix: str) -> None:
+        classes = _method_classes(spec)
+        for m, values in table_of(tables, prefix).items():
+            if m not in classes:
+                bad(f"{prefix}.{m}", m, "unknown method table; allowed: "
+                    + ", ".join(sorted(classes)))
+            replace_fields(classes[m](), table_of(values, f"{prefix}.{m}"),
+                           f"{where} [{prefix}.{m}]")
+
+    def keys(table: str, values: Any, allowed: set[str]) -> None:
+        for k in table_of(values, table):
+            if k not in allowed:
+                bad(table, k, "unknown key; allowed: " + ", ".join(sorted(allowed)))
+
+    dims = [k for k in p if k.startswith("d") and k[1:].isdigit()]
+    allowed = {"experiment", "protocol", "protocol_overrides", "tuning", "figure"}
+    allowed |= set(dims) if per_dim else {"methods"}
+    if per_horizon:  # `tune gym` writes the values chosen at each horizon
+        allowed.add("horizons")
+    for k in p:
+        if k not in allowed:
+            bad(k, k, "unknown table; allowed: " + ", ".join(
+                sorted(allowed - set(dims)) + (["dN (e.g. d100)"] if per_dim
+                                               else [])))
+    if "protocol" not in p:
+        bad("protocol", None, "the preset has no [protocol.faithful] / [protocol.corrected] "
+                              "tables")
+    for pname, values in table_of(p["protocol"], "protocol").items():
+        if pname not in ("faithful", "corrected"):
+            bad(f"protocol.{pname}", pname, "unknown protocol; allowed: faithful, corrected")
+        replace_fields(protocol_cls(), table_of(values, f"protocol.{pname}"),
+                       f"{where} [protocol.{pname}]")
+    keys("experiment", p.get("experiment", {}), set(spec.preset_keys))
+    keys("tuning", p.get("tuning", {}), _TUNING_KEYS)
+    if per_dim:
+        if not dims:
+            bad("d100", None, "the preset has no [dN.METHOD] tables (e.g. [d100.sgd])")
+        for d in dims:
+            methods_table(p[d], d)
+        for d, values in table_of(p.get("figure", {}), "figure").items():
+            if d not in dims:
+                bad(f"figure.{d}", d, "a figure for a d with no [dN] tables; have: "
+                    + ", ".join(dims))
+            keys(f"figure.{d}", values, _FIGURE_KEYS)
+    else:
+        if "methods" not in p:
+            bad("methods", None, "the preset has no [methods.METHOD] tables")
+        methods_table(p["methods"], "methods")
+        keys("figure", p.get("figure", {}), _FIGURE_KEYS)
+        for h, tables in table_of(p.get("horizons", {}), "horizons").items():
+            if not str(h).isdigit() or int(h) < 1:
+                bad(f"horizons.{h}", h, "a table per horizon: [horizons.H.METHOD], H >= 1")
+            methods_table(tables, f"horizons.{h}")
+    for pname, tables in table_of(p.get("protocol_overrides", {}),
+                                  "protocol_overrides").items():
+        if pname not in ("faithful", "corrected"):
+            bad(f"protocol_overrides.{pname}", pname,
+                "unknown protocol; allowed: faithful, corrected")
+        if per_dim:
+            for d, t in table_of(tables, f"protocol_overrides.{pname}").items():
+                if d not in dims:
+                    bad(f"protocol_overrides.{pname}.{d}", d, "no [dN] tables for this d; "
+                        "have: " + ", ".join(dims))
+                methods_table(t, f"protocol_overrides.{pname}.{d}")
+        else:
+            methods_table(tables, f"protocol_overrides.{pname}")
+    return p

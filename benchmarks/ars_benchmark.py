@@ -77,7 +77,8 @@ def _sets(s: dict, method: str, args) -> list[str]:
 
 
 def ours(env: str, method: str, seed: int, budget_steps: int, args) -> dict:
-    from actionspace.experiments.gym import gym_config, run_one
+    from actionspace.experiments.gym import gym_config
+    from actionspace.host import run_one
 
     s = SETTINGS[env]
     cfg = gym_config(env, horizon=H, methods=[method], seeds=[seed], budget=budget_steps,

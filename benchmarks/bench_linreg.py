@@ -32,7 +32,8 @@ import pandas as pd
 
 import actionspace  # noqa: F401  (float64)
 from actionspace import rng
-from actionspace.experiments.bandit import linreg_config, make_problem
+from actionspace.experiments.bandit import make_problem
+from actionspace.experiments.linreg import linreg_config
 from actionspace.methods import get_method
 from actionspace.train import Runner, sample_grid, samples_per_update, seed_key, stack_instances
 

@@ -37,7 +37,8 @@ import pandas as pd
 
 import actionspace  # noqa: F401
 from actionspace import rng
-from actionspace.experiments.bandit import make_problem, mnist_config
+from actionspace.experiments.bandit import make_problem
+from actionspace.experiments.mnist import mnist_config
 from actionspace.methods import get_method
 from actionspace.train import Runner, sample_grid, samples_per_update, seed_key, stack_instances
 

@@ -93,7 +93,7 @@ def ours(env_id: str, method: str, H: int, updates: int) -> float:
     from actionspace.envs.make import EnvFactory
     from actionspace.estimators.episodic import ExActParams, LinearPolicy
     from actionspace.estimators.parameter import ARSParams
-    from actionspace.experiments.gym import _update_keys
+    from actionspace.host import _update_keys
     from actionspace.methods import build_episodic
     from actionspace.problems.gym import EnvList, GymOracle
     from actionspace.problems.protocols import EpisodicProtocol

@@ -29,7 +29,8 @@ import pandas as pd
 
 import actionspace  # noqa: F401  (float64 on, as in a run)
 from actionspace import rng
-from actionspace.experiments.bandit import make_problem, mnist_config
+from actionspace.experiments.bandit import make_problem
+from actionspace.experiments.mnist import mnist_config
 from actionspace.methods import get_method
 from actionspace.problems import mnist as M
 from actionspace.train import own_step

@@ -430,7 +430,8 @@ def classify(code, err: str, expect: str) -> str:
 
 def damaged_store_cases(tmp: Path):
     """Each damage to a finished store, then ``run`` and ``plot`` on it."""
-    from actionspace.experiments.bandit import linreg_config, run_config
+    from actionspace.experiments.bandit import run_config
+    from actionspace.experiments.linreg import linreg_config
 
     ref = tmp / "ref"
     cfg = linreg_config(6, ["sgd"], 2, 2000, "faithful", grid_points=5)

@@ -25,7 +25,8 @@ def main(argv=None) -> int:
 
     from actionspace.config import lqr_seeds
     from actionspace.envs.lqr import LQREnv
-    from actionspace.experiments.gym import gym_config, run_one
+    from actionspace.experiments.gym import gym_config
+    from actionspace.host import run_one
     from actionspace.lqr import lqr_config, run_lqr
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

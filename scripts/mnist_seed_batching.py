@@ -24,7 +24,8 @@ import numpy as np
 
 def curves(method: str, n_seeds: int, budget: int, batching: str):
     from actionspace import rng
-    from actionspace.experiments.bandit import make_problem, mnist_config
+    from actionspace.experiments.bandit import make_problem
+    from actionspace.experiments.mnist import mnist_config
     from actionspace.methods import get_method
     from actionspace.train import Runner, sample_grid, samples_per_update, seed_key, stack_instances
 

@@ -9,7 +9,8 @@ import pandas as pd
 import pytest
 
 from actionspace.cli import main
-from actionspace.experiments.bandit import linreg_config, run_config
+from actionspace.experiments.bandit import run_config
+from actionspace.experiments.linreg import linreg_config
 from actionspace.store import Store
 
 SMALL = ["run", "linreg", "--dim", "6", "--seeds", "2", "--budget", "3000", "--grid-points",
@@ -124,8 +125,16 @@ def test_cli_help_and_argparse_errors_exit_2():
     exe = [sys.executable, "-m", "actionspace.cli"]
     help_ = subprocess.run(exe + ["run", "--help"], capture_output=True, text=True)
     assert help_.returncode == 0
+    for word in ["linreg", "mnist", "lqr", "gym", "regret", "estimator-norms", "linreg-dims"]:
+        assert word in help_.stdout
+    # each experiment lists its own flags, and only those
+    help_ = subprocess.run(exe + ["run", "linreg", "--help"], capture_output=True, text=True)
+    assert help_.returncode == 0
     for word in ["--dim", "--methods", "--seeds", "--budget", "--protocol", "--set", "--out"]:
         assert word in help_.stdout
+    assert "--env" not in help_.stdout and "--mnist-dir" not in help_.stdout
+    lqr = subprocess.run(exe + ["run", "lqr", "--help"], capture_output=True, text=True).stdout
+    assert "--horizons" in lqr and "--grid-points" not in lqr
     bad = subprocess.run(exe + ["run", "linreg", "--protocol", "nope"], capture_output=True,
                          text=True)
     assert bad.returncode == 2 and "invalid choice: 'nope'" in bad.stderr

@@ -4,7 +4,8 @@ import jax
 import numpy as np
 import pytest
 
-from actionspace.experiments.bandit import linreg_config, make_problem, run_config
+from actionspace.experiments.bandit import make_problem, run_config
+from actionspace.experiments.linreg import linreg_config
 from actionspace.methods import get_method
 from actionspace.train import sample_grid, samples_per_update
 

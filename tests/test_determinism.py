@@ -5,7 +5,8 @@ last bit (XLA vectorises a batch of 1 and a batch of 3 differently)."""
 
 import numpy as np
 
-from actionspace.experiments.bandit import linreg_config, run_config
+from actionspace.experiments.bandit import run_config
+from actionspace.experiments.linreg import linreg_config
 
 METHODS = ["sgd", "newton", "natural_reinforce", "ars_v2t"]
 # Batching changes the last bits of float64 matmuls (XLA vectorises a batch of 1 and of 3

@@ -13,10 +13,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from actionspace import api
 from actionspace.cli import main
 from actionspace.config import ConfigError, coerce
 from actionspace.data import IDX_FILES, write_idx
-from actionspace.experiments import bandit as api
+from actionspace.experiments import bandit
 from actionspace.store import Store, atomic_write_text
 
 RUN = ["run", "linreg", "--dim", "6", "--seeds", "2", "--budget", "3000", "--grid-points",
@@ -154,7 +155,7 @@ def test_damaged_checkpoint_is_set_aside_and_recomputed(tmp_path, capsys, how):
 # 2. presets
 
 
-LINREG_PRESET = (Path(api.__file__).parent.parent / "presets" / "linreg.toml").read_text()
+LINREG_PRESET = (Path(api.__file__).parent / "presets" / "linreg.toml").read_text()
 
 
 def _preset(tmp_path: Path, kind: str) -> str:
@@ -220,9 +221,9 @@ def _no_work(monkeypatch):
     def refuse(*a, **k):
         raise AssertionError("work started before --out was checked")
 
-    monkeypatch.setattr(api, "per_update", refuse)
-    monkeypatch.setattr(api, "run_method", refuse)
-    monkeypatch.setattr(api, "Runner", refuse)
+    monkeypatch.setattr(bandit, "per_update", refuse)
+    monkeypatch.setattr(bandit, "run_method", refuse)
+    monkeypatch.setattr(bandit, "Runner", refuse)
 
 
 def _read_only_dir() -> Path | None:
@@ -543,14 +544,17 @@ def test_lqr_cost_axis_starts_at_zero(tmp_path):
 
 def test_help_shows_only_real_defaults(capsys):
     from actionspace.cli import build_parser
+    from actionspace.experiments import EXPERIMENTS
 
-    for cmd in ("run", "tune", "plot", "reproduce", "methods"):
+    cmds = [[c] for c in ("run", "tune", "plot", "reproduce", "methods")]
+    cmds += [["run", e] for e in EXPERIMENTS] + [["tune", e] for e in ("linreg", "lqr", "gym")]
+    for cmd in cmds:
         with pytest.raises(SystemExit):
-            build_parser().parse_args([cmd, "--help"])
+            build_parser().parse_args(cmd + ["--help"])
         text = capsys.readouterr().out
         assert "default: None" not in text, cmd
     with pytest.raises(SystemExit):
-        build_parser().parse_args(["run", "--help"])
+        build_parser().parse_args(["run", "regret", "--help"])
     assert "(default 0.06)" in " ".join(capsys.readouterr().out.split())
 
 
@@ -572,7 +576,8 @@ def test_flags_an_experiment_does_not_read_are_refused_not_ignored(tmp_path, cap
     # found by scripts/bad_inputs.py: both used to start a run with the flag ignored
     assert main(["run", "mnist", "--dim", "10", "--seeds", "1", "--budget", "1000",
                  "--quiet", "--out", str(tmp_path / "m")]) == 2
-    assert "--dim = 10: not for mnist" in _one_line(capsys.readouterr().err)
+    assert "unrecognized arguments: --dim 10" in capsys.readouterr().err  # argparse's usage
+    assert not (tmp_path / "m").exists()
     assert main(["run", "linreg-dims", "--budget", "0", "--dims", "6", "--seeds", "1",
                  "--quiet", "--out", str(tmp_path / "d")]) == 2
     assert "budget = 0" in _one_line(capsys.readouterr().err)

@@ -4,7 +4,8 @@ check that such a run really is the same, bit for bit, and that the table is san
 import numpy as np
 
 from actionspace import effects
-from actionspace.experiments.bandit import linreg_config, run_config
+from actionspace.experiments.bandit import run_config
+from actionspace.experiments.linreg import linreg_config
 from actionspace.experiments.lqr import summary_table
 from actionspace.lqr import lqr_config, run_lqr
 from actionspace.store import Store
@@ -46,7 +47,7 @@ def test_lqr_ars_ignores_the_reinforce_fields(tmp_path):
 
 
 def test_hyperparameter_quirks_are_flipped_through_set():
-    from actionspace.experiments.bandit import mnist_config
+    from actionspace.experiments.mnist import mnist_config
 
     q = effects.quirks("mnist")
     assert ("reinforce.batch_size", 256, 512) in q  # Q7

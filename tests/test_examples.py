@@ -215,3 +215,47 @@ def test_a_bandit_method_of_your_own_runs_and_tunes(tmp_path):
                    check=True, cwd=ROOT, env=_env(), timeout=300, capture_output=True)
     c = pd.read_csv(tmp_path / "run" / "curves.csv")
     assert set(c.method) == {"plain_sgd"} and c.value.notna().all()
+
+
+def test_a_bandit_problem_of_your_own_is_one_file(tmp_path, capsys):
+    """examples/iris_bandit.py: a Problem subclass in one file runs with every method of
+    its information levels from the CLI (``run FILE.py:Class``) and the API (the same
+    numbers), is tuned by ``tune FILE.py:Class`` (the default grid), and the tuned preset
+    runs; editing the file reruns its runs (its digest is in their config)."""
+    import shutil
+    import tomllib
+
+    import actionspace
+    from actionspace.cli import main
+
+    problem = tmp_path / "iris_bandit.py"
+    shutil.copy(ROOT / "examples" / "iris_bandit.py", problem)
+    target = f"{problem}:Iris"
+    small = ["--seeds", "2", "--budget", "3000", "--grid-points", "4", "--quiet"]
+    assert main(["run", target, *small, "--out", str(tmp_path / "cli")]) == 0
+    assert "final values at the budget" in capsys.readouterr().out
+    cli = pd.read_csv(tmp_path / "cli" / "curves.csv")
+    assert set(cli.method) == {"sgd", "reinforce", "ars_v2t"}
+    assert set(cli.experiment) == {"iris"} and cli.value.between(0, 1).all()
+    assert (tmp_path / "cli" / "iris.png").exists()
+    api = actionspace.run(target, seeds=2, budget=3000, grid_points=4, out=tmp_path / "api")
+    key = ["method", "seed", "samples"]
+    pd.testing.assert_series_equal(cli.sort_values(key).value.reset_index(drop=True),
+                                   api.sort_values(key).value.reset_index(drop=True))
+    assert main(["tune", target, "--methods", "reinforce", "--grid", "default",
+                 "--threshold", "2000", "--tuning-seeds", "2", "--executor", "inline",
+                 "--out", str(tmp_path / "tune"), "--quiet"]) == 0
+    t = pd.read_csv(tmp_path / "tune" / "tuning.csv")
+    assert sorted(t[t.in_grid].lr) == [0.003, 0.009, 0.03, 0.09, 0.3]  # x 0.1 ... 10 of 0.03
+    chosen = t[t.chosen].iloc[0]
+    preset = tmp_path / "tune" / "tuned.toml"
+    assert tomllib.loads(preset.read_text())["methods"]["reinforce"]["lr"] == chosen.lr
+    assert main(["run", target, "--methods", "reinforce", "--preset", str(preset), *small,
+                 "--out", str(tmp_path / "tuned")]) == 0
+    rec = next((tmp_path / "tuned" / "runs").rglob("*.json")).read_text()
+    assert f'"lr": {chosen.lr}' in rec and '"problem_code"' in rec
+    capsys.readouterr()
+    problem.write_text(problem.read_text() + "\n# edited\n")
+    assert main(["run", target, "--methods", "sgd", *small[:-1], "--out",
+                 str(tmp_path / "cli")]) == 0
+    assert "already finished" not in capsys.readouterr().err  # the file changed: rerun

@@ -22,8 +22,10 @@ from actionspace.config import ConfigError
 from actionspace.envs.lqr import LQREnv
 from actionspace.estimators.episodic import ExActParams, LinearPolicy, LQRReinforceParams
 from actionspace.estimators.parameter import ARSParams
-from actionspace.experiments.gym import gym_config, load_policy, run_gym, run_one
+from actionspace.experiments.gym import gym_config, run_gym
+from actionspace.host import run_one
 from actionspace.methods import build_episodic
+from actionspace.policy import policy_of_run as load_policy
 from actionspace.problems.gym import GymOracle, ReplayError
 from actionspace.problems.lqr import LQR, policy_cost
 
@@ -285,7 +287,7 @@ def test_lqr_env_action_bound_clips_and_opens_it_to_sb3():
     """``action_bound``: a bounded box, actions clipped before they act and are costed,
     no exact-cost stop rule; SB3's checker refuses the unbounded default and passes the
     bounded env (skipped without SB3: the `bench` extra installs it)."""
-    from actionspace.experiments.gym import _exact_cost
+    from actionspace.host import _exact_cost
 
     free = LQREnv(dim=3, horizon=5, seed=1)
     arrays = free.system_arrays()
@@ -348,7 +350,7 @@ def test_mujoco_inverted_pendulum_runs_with_ars_and_exact(tmp_path):
 
 def test_a_horizon_sweep_writes_the_table_the_crossover_and_the_figure(tmp_path):
     from actionspace.cli import main
-    from actionspace.experiments.gym import crossover
+    from actionspace.experiments.horizons import crossover
 
     env = f"{ROOT / 'examples' / 'point_mass.py'}:PointMass"
     assert main(["run", "gym", "--env", env, "--horizons", "2,5", "--methods",
@@ -455,7 +457,7 @@ def test_an_exploding_return_is_recorded_as_diverged(tmp_path):
     """A return far below the initial policy's (R0 - explode max(1, |R0|)) is diverged:
     the run stops, the value is not recorded as a number, and a stored run judged
     before the rule is judged by it in the summary."""
-    from actionspace.experiments.gym import exploded
+    from actionspace.stoprules import exploded
 
     assert exploded(-1001.0, 0.0, 1000.0) and not exploded(-999.0, 0.0, 1000.0)
     assert exploded(-30.0, -10.0, 1.0) and not exploded(-19.0, -10.0, 1.0)
@@ -481,7 +483,7 @@ def test_an_interrupted_run_continues_from_its_checkpoint_to_the_same_numbers(
         tmp_path, monkeypatch, method):
     """Ctrl-C in the middle of a run leaves a checkpoint (estimator state, curve, best
     policy, counters); the rerun continues from it to the uninterrupted run's record."""
-    import actionspace.experiments.gym as gymrun
+    import actionspace.host as gymrun
 
     cfg = gym_config(f"{ROOT / 'examples' / 'point_mass.py'}:PointMass", {"horizon": 6},
                      methods=[method], seeds=[4], budget=1200,
@@ -511,7 +513,7 @@ def test_an_interrupted_run_continues_from_its_checkpoint_to_the_same_numbers(
 
 def test_run_gym_drops_the_checkpoint_it_wrote_and_sets_aside_a_damaged_one(tmp_path,
                                                                           capsys):
-    from actionspace.experiments.gym import checkpoint_id
+    from actionspace.host import checkpoint_id
 
     cfg = gym_config(f"{ROOT / 'examples' / 'point_mass.py'}:PointMass", {"horizon": 6},
                      methods=["ars_v1t"], seeds=[2], budget=300,

@@ -18,7 +18,8 @@ from actionspace.config import ConfigError
 from actionspace.estimators import ARS, CategoricalReinforce
 from actionspace.estimators.action import ReinforceParams
 from actionspace.estimators.parameter import ARSParams, BanditPolicy
-from actionspace.experiments.bandit import mnist_config, run_config
+from actionspace.experiments.bandit import run_config
+from actionspace.experiments.mnist import mnist_config
 from actionspace.methods import get_method
 from actionspace.problems.mnist import (
     LAYERS,

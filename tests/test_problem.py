@@ -111,7 +111,8 @@ def test_running_stat_conventions():
 
 
 def test_instance_seed_fixes_the_problem_across_seeds():
-    from actionspace.experiments.bandit import _instance_key, linreg_config
+    from actionspace.experiments.bandit import _instance_key
+    from actionspace.experiments.linreg import linreg_config
 
     cfg = linreg_config(6, ["sgd"], 2, 1000, "corrected", ["protocol.instance_seed=5"])
     assert jnp.all(jax.random.key_data(_instance_key(cfg, 1)) ==

@@ -74,8 +74,8 @@ def test_one_set_path_for_every_experiment():
     import pytest
 
     from actionspace.config import ConfigError
-    from actionspace.experiments.bandit import linreg_config
     from actionspace.experiments.gym import gym_config
+    from actionspace.experiments.linreg import linreg_config
     from actionspace.lqr import lqr_config
 
     makers = [lambda sets, m: linreg_config(6, [m], 1, 1000, sets=sets),

@@ -26,8 +26,8 @@ from actionspace.config import (
 )
 from actionspace.estimators.action import ReinforceParams
 from actionspace.estimators.parameter import ARSParams, top_b_step
-from actionspace.experiments.bandit import _instance_key, linreg_config, make_problem, run_config
-from actionspace.lqr import LQR_METHODS
+from actionspace.experiments.bandit import _instance_key, make_problem, run_config
+from actionspace.experiments.linreg import linreg_config
 from actionspace.methods import METHODS, get_method
 from actionspace.train import Runner, seed_key, stack_instances
 from actionspace.tune import expand, load_grid, select, structure, tune, tuning_seeds
@@ -51,18 +51,18 @@ def pkey(m):
 
 
 def test_paper_and_code_grids_expand_with_b_at_most_n():
-    g = load_grid("paper", "linreg", ["ars_v2t"], pkey)["ars_v2t"]
+    g = load_grid("paper", "linreg", ["ars_v2t"])["ars_v2t"]
     pts, skipped = expand("ars_v2t", ARSParams(), g)
     assert (len(pts), skipped) == (475, 150)  # Table I: 625 combinations, b > N skipped
     assert all(p.num_top_directions <= p.num_directions for p in pts)
     assert len({structure(p) for p in pts}) == 5  # one compiled program per N
-    g = load_grid("paper", "lqr", ["ars_v1t"], lambda m: LQR_METHODS[m].preset_key)["ars_v1t"]
+    g = load_grid("paper", "lqr", ["ars_v1t"])["ars_v1t"]
     pts, skipped = expand("ars_v1t", ARSParams(), g)
     assert (len(pts), skipped) == (112, 32)  # Table V
-    g = load_grid("code", "mnist", ["ars_v2t"], pkey)["ars_v2t"]
+    g = load_grid("code", "mnist", ["ars_v2t"])["ars_v2t"]
     pts, skipped = expand("ars_v2t", ARSParams(), g)
     assert (len(pts), skipped) == (72, 9)  # tune_hyperparams_ars_mnist.sh
-    g = load_grid("paper", "linreg", ["reinforce"], pkey)["reinforce"]
+    g = load_grid("paper", "linreg", ["reinforce"])["reinforce"]
     assert [p.lr for p in expand("reinforce", ReinforceParams(), g)[0]][:3] == [0.1, 0.08, 0.05]
     # ARS V2 uses every direction: b follows N, so b's values collapse
     pts, skipped = expand("ars_v2", ARSParams(), {"num_directions": [10, 50],
@@ -77,13 +77,13 @@ def test_grid_errors_name_the_setting(tmp_path):
     with pytest.raises(ConfigError, match="unknown key"):
         expand("ars_v2t", ARSParams(), {"stepsize": [0.1]})
     with pytest.raises(ConfigError, match="no table for reinforce"):
-        load_grid("paper", "mnist", ["reinforce"], pkey)
+        load_grid("paper", "mnist", ["reinforce"])
     bad = tmp_path / "g.toml"
     bad.write_text("[ars]\nstep_size = 0.1\n")
     with pytest.raises(ConfigError, match="non-empty list"):
-        load_grid(str(bad), "linreg", ["ars_v2t"], pkey)
+        load_grid(str(bad), "linreg", ["ars_v2t"])
     with pytest.raises(ConfigError, match="allowed: paper, code"):
-        load_grid("table1", "linreg", ["ars_v2t"], pkey)
+        load_grid("table1", "linreg", ["ars_v2t"])
 
 
 # --------------------------------------------------------------------------------------
@@ -325,8 +325,9 @@ def test_cli_tune_rejects_bad_input_before_work(tmp_path, capsys):
                  "--out", str(tmp_path)]) == 2
     assert not (tmp_path / "jobs").exists()
     capsys.readouterr()
+    # regret runs in this process (one vmapped pass): it has no --executor to set
     assert main(["run", "regret", "--executor", "processes", "--out", str(tmp_path)]) == 2
-    assert "only inline" in capsys.readouterr().err
+    assert "unrecognized arguments: --executor" in capsys.readouterr().err
 
 
 def test_a_damaged_tuning_job_is_set_aside_and_redone(tmp_path, grid_file, capsys):
@@ -376,10 +377,10 @@ def test_tune_gym_chooses_per_horizon_and_run_gym_applies_it(tmp_path):
     assert len(t) == 4 and set(t.horizon) == {2, 3}
     assert t.groupby("horizon").chosen.sum().eq(1).all()
     assert {"seed_10000", "seed_10001", "score", "rank"} <= set(t.columns)
-    runs = sorted((out / "runs").glob("*.json"))
+    runs = sorted((out / "jobs").glob("*.json"))
     assert len(runs) == 8  # 2 horizons x 2 points x 2 tuning seeds
     again = tune_gym("Pendulum-v1", out, **kw)  # everything stored: nothing reruns
-    assert sorted((out / "runs").glob("*.json")) == runs and again.equals(t)
+    assert sorted((out / "jobs").glob("*.json")) == runs and again.equals(t)
     tuned = str(out / "tuned.toml")
     from actionspace.experiments.gym import gym_horizons
 

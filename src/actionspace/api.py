@@ -5,6 +5,8 @@
     ...                      budget=20_000, out="results/demo")      # doctest: +SKIP
 
 Data flows one way: preset -> validated config -> runs (vmapped over seeds) -> store.
+Each experiment says what it takes (``experiments/``: its ``api``); a bandit problem of
+yours is named as ``"file.py:Class"``.
 """
 
 from __future__ import annotations
@@ -14,14 +16,16 @@ from pathlib import Path
 
 import pandas as pd
 
-from .config import (
-    ConfigError,
-)
-from .experiments import EXPERIMENTS
-from .experiments.bandit import linreg_config, mnist_config, run_config
+from .config import ConfigError
+from .experiments import experiment as experiment_spec
+from .experiments.bandit import run_config
+from .experiments.linreg import linreg_config
+from .experiments.mnist import mnist_config
+
+__all__ = ["linreg_config", "mnist_config", "run", "run_config"]
 
 
-def run(experiment: str = "linreg", *, out: str | Path = "results/run", dim: int = 100,
+def run(experiment: str = "linreg", *, out: str | Path = "results/run", dim: int | None = None,
         methods: Sequence[str] | str | None = None, seeds: int | Sequence[int] = 10,
         budget: int | None = None, protocol: str = "faithful", sets: Sequence[str] = (),
         grid: str | None = None, grid_points: int | None = None,
@@ -31,33 +35,19 @@ def run(experiment: str = "linreg", *, out: str | Path = "results/run", dim: int
         ray_address: str | None = None, preset: str | None = None) -> pd.DataFrame:
     """Run an experiment and return its tidy curves table (also written to ``out``).
 
+    ``experiment``: linreg, mnist, lqr, or a bandit problem of yours ("file.py:Class").
     ``lqr`` returns its summary table instead: one row per (method, horizon, seed) with
-    the samples to the threshold and the run's status; ``dim`` is the state dimension.
+    the samples to the threshold and the run's status.  ``dim``: linreg's input dimension
+    or LQG's state dimension (default 100), a problem of yours its size (default 1).
+    A gymnasium environment runs through ``actionspace.experiments.gym`` (``gym_config``,
+    ``run_gym``).
     """
-    if experiment not in _RUNS:
-        raise ConfigError("experiment", experiment, "allowed: " + ", ".join(_RUNS))
-    ex = dict(executor=executor, workers=workers, ray_address=ray_address)
-    if EXPERIMENTS[experiment].stop == "threshold":
-        cfg = _RUNS[experiment](horizons, dim, None, methods, seeds, budget, protocol, sets,
-                                preset=preset or experiment)
-        from .lqr import run_lqr
-
-        return run_lqr(cfg, out, log=log, **ex)
-    cfg = _RUNS[experiment](dim=dim, methods=methods, seeds=seeds, budget=budget,
-                            protocol=protocol, sets=sets, grid=grid, grid_points=grid_points,
-                            mnist_dir=mnist_dir, preset=preset or experiment)
-    return run_config(cfg, out, progress=progress, log=log, **ex)
-
-
-def _lqr_config(*args, **kw):
-    from .lqr import lqr_config
-
-    return lqr_config(*args, **kw)
-
-
-# the config builder of each experiment `run` takes (gym runs through experiments.gym.run_gym)
-_RUNS = {
-    "linreg": lambda dim, mnist_dir, **kw: linreg_config(dim, **kw),
-    "mnist": lambda dim, **kw: mnist_config(**kw),
-    "lqr": _lqr_config,
-}
+    spec = experiment_spec(experiment)
+    if spec.api is None:
+        raise ConfigError("experiment", experiment, "has no run() form here; see its module "
+                          f"in actionspace.experiments (`actionspace run {experiment}`)")
+    return spec.api(out=out, dim=dim, methods=methods, seeds=seeds, budget=budget,
+                    protocol=protocol, sets=sets, grid=grid, grid_points=grid_points,
+                    mnist_dir=mnist_dir, horizons=horizons, progress=progress, log=log,
+                    executor=executor, workers=workers, ray_address=ray_address,
+                    preset=preset)

@@ -98,6 +98,51 @@ def lqr_seeds(n: int) -> tuple[int, ...]:
 
 
 MAX_LQR_SEEDS = 100_000  # 4 n draws from 1e8 values always hold n distinct ones
+MAX_TUNING_SEEDS = 100
+
+
+def _tuning_count(n) -> int:
+    if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= MAX_TUNING_SEEDS:
+        raise ConfigError("tuning_seeds", n, f"a count from 1 to {MAX_TUNING_SEEDS}, or a "
+                          "comma list of seeds (one seed: write it with a comma, e.g. 17,)")
+    return n
+
+
+def tuning_seeds_paper(n: int) -> tuple[int, ...]:
+    """The first ``n`` tuning seeds of the bandit experiments: the authors' three (283,
+    457, 623), then 10,000, 10,001, ...: above every evaluation seed (floor(1e4 u) <
+    10,000), so they never collide (Q30)."""
+    n = _tuning_count(n)
+    return tuple(TUNING_SEEDS[:n]) + tuple(10_000 + i for i in range(n - len(TUNING_SEEDS)))
+
+
+def tuning_seeds_lqr(n: int) -> tuple[int, ...]:
+    """The first ``n`` LQR tuning seeds: the authors' RandomState(100).randint(1, 1e8)
+    stream (Table V used two), continued past its first three."""
+    n = _tuning_count(n)
+    out = list(LQR_TUNING_SEEDS[:n])
+    import numpy as np
+
+    drawn = np.random.RandomState(100).randint(1, int(1e8), 4 * n + 8)
+    for s in drawn[len(LQR_TUNING_SEEDS):]:
+        if len(out) >= n:
+            break
+        if int(s) not in out:
+            out.append(int(s))
+    return tuple(out)
+
+
+def tuning_seeds_index(n: int) -> tuple[int, ...]:
+    """10,000, 10,001, ...: the tuning seeds of an experiment whose evaluation seeds are
+    0, 1, 2, ... (``run gym``)."""
+    return tuple(10_000 + i for i in range(_tuning_count(n)))
+
+
+def index_seeds(n: int) -> tuple[int, ...]:
+    """0, 1, ..., n - 1: ``run gym``'s evaluation seeds by count."""
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise ConfigError("seeds", n, "must be a positive integer count of seeds")
+    return tuple(range(n))
 
 
 def check_seeds(seeds) -> None:

@@ -67,7 +67,7 @@ def _override_quirks(pre: dict, experiment: str, dim: int | None) -> list:
     if EXPERIMENTS[experiment].per_dim_presets:  # [protocol_overrides.P.dD.method]
         if dim is None:
             return []
-        from .experiments.bandit import _nearest_preset_dim
+        from .experiments.linreg import _nearest_preset_dim
 
         d = f"d{_nearest_preset_dim(pre, dim)}"
         base = pre.get(d, {})

@@ -120,38 +120,51 @@ def space_of(level: str) -> str:
 WORLDS = ("bandit", "episodic", "online")
 
 
+# what a bandit method reads of a protocol, where the problem's protocol does not say (a
+# problem of yours): the paper's text, the mathematically exact forms
+BANDIT_DEFAULTS = {"loss_scale": 1.0, "reinforce_score": "exact", "reinforce_baseline": "none",
+                   "natural_fisher": "exact", "natural_step": "sgd", "ars_ties": "index"}
+
+
+def _read(protocol, field: str):
+    return getattr(protocol, field, BANDIT_DEFAULTS[field])
+
+
 def _sgd(problem, hp: SGDParams, protocol):
     # heavy ball v <- momentum v + g, theta <- theta - lr v (PyTorch's SGD, PROTOCOL 1.3)
     return SGD(hp), optax.sgd(hp.lr, momentum=hp.momentum or None)
 
 
 def _newton(problem, hp: NewtonParams, protocol):
-    return Newton(hp, protocol.loss_scale), optax.sgd(1.0)  # full step (PROTOCOL 2.4)
+    return Newton(hp, _read(protocol, "loss_scale")), optax.sgd(1.0)  # full step (PROTOCOL 2.4)
 
 
 def _reinforce(problem, hp: ReinforceParams, protocol):
     adam = optax.adam(hp.lr, b1=0.9, b2=0.999, eps=1e-8)  # PROTOCOL 0.4
     if problem.discrete_actions:
-        return CategoricalReinforce(hp, protocol.reinforce_baseline), adam
-    return Reinforce(hp, protocol.reinforce_score, protocol.reinforce_baseline), adam
+        return CategoricalReinforce(hp, _read(protocol, "reinforce_baseline")), adam
+    return Reinforce(hp, _read(protocol, "reinforce_score"),
+                     _read(protocol, "reinforce_baseline")), adam
 
 
 def _natural(problem, hp: NaturalReinforceParams, protocol):
-    if protocol.natural_step == "kl":
+    step = _read(protocol, "natural_step")
+    if step == "kl":
         # eta_t = sqrt(kappa_t), kappa_t = lr / sqrt(t), t = 1, 2, ... (PROTOCOL 2.6)
         def rate(count):
             return jnp.sqrt(hp.lr / jnp.sqrt(count + 1.0))
     else:
         def rate(count):  # the paper's text: an O(1/sqrt(T)) learning rate
             return hp.lr / jnp.sqrt(count + 1.0)
-    return NaturalReinforce(hp, protocol.reinforce_score, protocol.reinforce_baseline,
-                            protocol.natural_fisher, protocol.natural_step), optax.sgd(rate)
+    return NaturalReinforce(hp, _read(protocol, "reinforce_score"),
+                            _read(protocol, "reinforce_baseline"),
+                            _read(protocol, "natural_fisher"), step), optax.sgd(rate)
 
 
 def _ars(use_filter: bool, top: bool):
     def build(problem, hp: ARSParams, protocol):
         est = ARS(hp, BanditPolicy(problem), top=top, use_filter=use_filter,
-                  ties=getattr(protocol, "ars_ties", "index"))
+                  ties=_read(protocol, "ars_ties"))
         return est, None  # ARS takes its own step (estimators/parameter.py)
 
     return build

@@ -34,7 +34,7 @@ import numpy as np
 from .config import config_hash
 from .settings import versions
 from .store import Store, check_out_dir
-from .sweep import Job, check_executor, execute
+from .sweep import Job, SweepError, check_executor, execute
 
 RunKey = tuple  # (experiment id, protocol, method, seed, config hash): a run's name
 
@@ -232,10 +232,14 @@ def run_plans(spec: Spec, items: Sequence[tuple[Sequence[Any], str | Path]], *,
         store = Store(out)
         by_key = {r.key: r for r in g.runs}
         for rec in records:
+            key = (rec["experiment_id"], rec["protocol"], rec["method"], rec["seed"],
+                   rec["config_hash"])
+            if key not in by_key:
+                raise SweepError(f"a worker returned run {key}, which this sweep did not plan "
+                                 "(did the package's code change while it ran?); the runs "
+                                 "stored so far are kept: run the same command again")
             store.write_run(rec)
-            run = by_key[(rec["experiment_id"], rec["protocol"], rec["method"], rec["seed"],
-                          rec["config_hash"])]
-            spec.written(out, run, rec)
+            spec.written(out, by_key[key], rec)
         Checkpoint(out, job.key).drop()
         line = spec.done(g.runs, records)
         if line:

@@ -22,11 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from .config import ConfigError, load_preset
-from .experiments import EXPERIMENTS  # noqa: E402
-from .experiments.gym import plot_gym
-from .experiments.lqr import aggregate, summary_table
-from .store import Store
+from .config import ConfigError
 
 # the authors' colours: ars red, reinforce blue, sgd green, n_reinforce black, newton magenta
 COLORS = {"ars_v2t": "tab:red", "ars_v2": "salmon", "ars_v1t": "darkred", "ars_v1": "orange",
@@ -193,53 +189,6 @@ def figure_paths(root: Path, names: list[str], out: str | Path | None) -> list[P
     return [out.with_name(f"{out.stem}-{n}{out.suffix}") for n in names]
 
 
-def plot_store(root: str | Path, xscale: str | None = None, yscale: str | None = None,
-               out: str | Path | None = None) -> list[Path]:
-    """Write ``linreg-d{d}.png`` (one per dim and protocol) or ``mnist.png`` for ``root``
-    (``out``: one file, or a stem for several, in the format its suffix names)."""
-
-    check_figure_options(yscale, out)
-    root = Path(root)
-    df = Store(root).curves()
-    written: list[Path] = []
-    if df.empty:
-        return written
-    to_threshold = df["experiment"].map(lambda e: EXPERIMENTS[e].stop == "threshold")
-    if to_threshold.any():
-        written += plot_lqr(root, out)
-        df = df[~to_threshold]
-    episodic = df["experiment"].map(lambda e: EXPERIMENTS[e].kind == "episodic")
-    if episodic.any():  # a gymnasium run: return against environment steps
-
-        written += [p for p in [plot_gym(root)] if p is not None]
-        df = df[~episodic]
-    if df.empty:
-        return written
-    protocols = df["protocol"].unique()
-    jobs = []
-    for (exp, dim, protocol), g in df.groupby(["experiment", "dim", "protocol"]):
-        suffix = "" if len(protocols) == 1 else f"-{protocol}"
-        n_seeds = g["seed"].nunique()
-        if EXPERIMENTS[exp].metric == "accuracy":
-            title = f"MNIST contextual bandit ({protocol}, {n_seeds} seeds)"
-            jobs.append((f"mnist{suffix}", g, dict(title=title, xscale=xscale or "linear",
-                                                   ylim=(0.0, 1.0), yscale=yscale)))
-            continue
-        title = f"linear regression, d = {int(dim)} ({protocol}, {n_seeds} seeds)"
-        jobs.append((f"{exp}-d{int(dim)}{suffix}", g,
-                     dict(title=title, xscale=xscale or _default_xscale(int(dim)),
-                          yscale=yscale)))
-    for path, (_, g, kw) in zip(figure_paths(root, [j[0] for j in jobs], out), jobs):
-        written.append(plot_curves(g, path, **kw))
-    return written
-
-
-def _default_xscale(dim: int) -> str:
-
-    fig = load_preset("linreg").get("figure", {}).get(f"d{dim}", {})
-    return fig.get("xscale", "log")
-
-
 # ---------------------------------------------------------------------------------------
 # LQG (PROTOCOL 5A.6): samples to within 5% of J* against the horizon
 
@@ -317,37 +266,3 @@ def _save(fig, path) -> Path:
     return path
 
 
-def plot_lqr(root: str | Path, out: str | Path | None = None) -> list[Path]:
-    """``lqr[-PROTOCOL].png`` and ``lqr-cost-H{H}[-PROTOCOL].png`` from a store (``out``:
-    as for :func:`plot_store`)."""
-
-    root = Path(root)
-    store = Store(root)
-    summary = summary_table(store)
-    if summary.empty:
-        return []
-    curves = store.curves()
-    curves = curves[curves["experiment"].map(lambda e: EXPERIMENTS[e].stop == "threshold")]
-    figs = []  # (name, draw(path))
-    protocols = summary["protocol"].unique()
-    for (protocol, dim, m), g in summary.groupby(["protocol", "dim", "action_dim"]):
-        suffix = "" if len(protocols) == 1 else f"-{protocol}"
-        agg = aggregate(g)
-        n_seeds = g["seed"].nunique()
-        budget = int(g["budget"].max())
-        what = f"LQG d = {dim}" + (f", m = {m}" if m != 1 else "")
-        figs.append((f"lqr{suffix}", lambda p, agg=agg, budget=budget, what=what,
-                     protocol=protocol, n_seeds=n_seeds: plot_lqr_samples(
-            agg, p, budget=budget,
-            title=f"{what}: samples to 5% of J* ({protocol}, mean $\\pm$ SE, {n_seeds} seeds;"
-                  "\nhollow = some runs censored at the budget: a lower bound)")))
-        hs = sorted(g["horizon"].unique())
-        h = 40 if 40 in hs else hs[0]
-        c = curves[(curves["protocol"] == protocol) & (curves["horizon"] == h)
-                   & (curves["dim"] == dim)]
-        if not c.empty:
-            figs.append((f"lqr-cost-H{h}{suffix}", lambda p, c=c, what=what, h=h,
-                         protocol=protocol: plot_lqr_costs(
-                c, p, title=f"{what}, H = {h}: cost gap before every update ({protocol})")))
-    return [draw(path) for path, (_, draw) in zip(figure_paths(root, [f[0] for f in figs],
-                                                               out), figs)]

@@ -36,7 +36,9 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,6 +48,35 @@ import numpy as np
 from . import __version__
 from .config import ConfigError
 from .envs.make import make_env
+from .store import atomic_write_bytes
+
+
+def policy_path(out: str | Path, rec: dict) -> Path:
+    """Where ``run gym`` keeps a run's policies: OUT/policies/METHOD-seedSEED-HASH.npz."""
+    return Path(out) / "policies" / f"{rec['method']}-seed{rec['seed']}-{rec['config_hash']}.npz"
+
+
+def write_policy(out: str | Path, cfg, rec: dict) -> Path:
+    """The run's final and best policies as one ``.npz`` (``actionspace.policy``)."""
+
+    pol, bp = rec["policy"], rec.get("best_policy") or rec["policy"]
+    values = [v for v in rec["values"] if v is not None]
+
+    def pair(p):
+        return np.asarray(p["gain"]), None if p["filter"] is None else tuple(p["filter"])
+
+    data = policy_bytes(
+        final=pair(pol), best=pair(bp), bias=bool(pol["bias"]), metric=rec["metric"],
+        env_id=cfg.env, env_kwargs=cfg.env_kwargs, horizon=cfg.horizon,
+        method=rec["method"], seed=rec["seed"], config=rec["config"],
+        final_value=rec["values"][-1] if rec["values"] and rec["values"][-1] is not None
+        else math.nan, final_samples=rec["samples_used"],
+        best_value=bp.get("value", values[-1] if values else math.nan),
+        best_samples=bp.get("samples", rec["samples_used"]))
+    path = policy_path(out, rec)
+    atomic_write_bytes(path, data)
+    return path
+
 
 FORMAT = 1
 WHICH = ("final", "best")
@@ -250,3 +281,12 @@ def _write_video(frames: list, video, env) -> None:
     made = video.parent / f"{video.stem}-episode-0.mp4"  # save_video's own name
     if made != video:
         made.replace(video)
+
+
+def policy_of_run(path: str | Path) -> Callable[[np.ndarray], np.ndarray]:
+    """The trained policy of a run file: ``act(obs) -> action`` (NumPy), as evaluated."""
+    rec = json.loads(Path(path).read_text())
+    pol = rec["policy"]
+    K = np.asarray(pol["gain"], np.float64)
+    ps = None if pol["filter"] is None else tuple(np.asarray(v) for v in pol["filter"])
+    return lambda obs: linear_action(K, np.asarray(obs, np.float64), ps, pol["bias"])

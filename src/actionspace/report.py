@@ -20,7 +20,8 @@ import pandas as pd
 from . import claims
 from .config import load_preset
 from .experiments import EXPERIMENTS
-from .experiments.bandit import linreg_config, mnist_config
+from .experiments.linreg import linreg_config
+from .experiments.mnist import mnist_config
 from .plots import LABELS, band_stats, plot_curves
 from .settings import versions
 from .stats import diff_ci

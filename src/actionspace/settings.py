@@ -119,11 +119,14 @@ def _method_classes(spec) -> dict[str, type]:
     return out
 
 
-def load_run_preset(name: str, spec, protocol_cls: type) -> dict[str, Any]:
+def load_run_preset(name: str, spec, protocol_cls: type,
+                    protocols: bool = True) -> dict[str, Any]:
     """A run preset (shipped or a file) of the experiment ``spec``
     (:class:`~actionspace.experiments.base.Experiment`), checked whole before any work:
     unknown tables or keys and mistyped values are refused like unknown ``--set`` keys,
-    not ignored."""
+    not ignored.  ``protocols``: the preset has [protocol.faithful] / [protocol.corrected]
+    tables (the built-in problems); else at most a [protocol.default] one (a problem of
+    yours), and no [methods] table is needed."""
     per_dim = spec.per_dim_presets
     per_horizon = spec.per_horizon_presets
     p = load_preset(name)
@@ -161,12 +164,13 @@ def load_run_preset(name: str, spec, protocol_cls: type) -> dict[str, Any]:
             bad(k, k, "unknown table; allowed: " + ", ".join(
                 sorted(allowed - set(dims)) + (["dN (e.g. d100)"] if per_dim
                                                else [])))
-    if "protocol" not in p:
+    names = ("faithful", "corrected") if protocols else ("default",)
+    if "protocol" not in p and protocols:
         bad("protocol", None, "the preset has no [protocol.faithful] / [protocol.corrected] "
                               "tables")
-    for pname, values in table_of(p["protocol"], "protocol").items():
-        if pname not in ("faithful", "corrected"):
-            bad(f"protocol.{pname}", pname, "unknown protocol; allowed: faithful, corrected")
+    for pname, values in table_of(p.get("protocol", {}), "protocol").items():
+        if pname not in names:
+            bad(f"protocol.{pname}", pname, "unknown protocol; allowed: " + ", ".join(names))
         replace_fields(protocol_cls(), table_of(values, f"protocol.{pname}"),
                        f"{where} [protocol.{pname}]")
     keys("experiment", p.get("experiment", {}), set(spec.preset_keys))
@@ -182,9 +186,9 @@ def load_run_preset(name: str, spec, protocol_cls: type) -> dict[str, Any]:
                     + ", ".join(dims))
             keys(f"figure.{d}", values, _FIGURE_KEYS)
     else:
-        if "methods" not in p:
+        if "methods" not in p and protocols:
             bad("methods", None, "the preset has no [methods.METHOD] tables")
-        methods_table(p["methods"], "methods")
+        methods_table(p.get("methods", {}), "methods")
         keys("figure", p.get("figure", {}), _FIGURE_KEYS)
         for h, tables in table_of(p.get("horizons", {}), "horizons").items():
             if not str(h).isdigit() or int(h) < 1:

@@ -310,8 +310,8 @@ def _json_default(o):
 
 
 # config keys that name the run or its code, not a setting that tells runs apart
-_NOT_SETTINGS = ("actionspace_version", "code", "method_code", "env_code", "experiment",
-                 "method", "protocol_name")
+_NOT_SETTINGS = ("actionspace_version", "code", "method_code", "env_code", "problem_code",
+                 "experiment", "method", "protocol_name")
 
 
 def _flat_settings(config: dict) -> dict[str, Any]:

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import sys
 
 import numpy as np
 
 from ..config import ConfigError
 from ..plugins import load_file, source_digest
-from ..problems.episodic import Episodic
 
 
 class EnvFactory:
@@ -110,7 +110,13 @@ def env_class(spec: str):
             raise ConfigError("env", spec, f"cannot import {mod}: {e}") from None
 
     cls = getattr(module, name, None)
-    if not (isinstance(cls, type) and issubclass(cls, (gym.Env, Episodic))):
+    if cls is None:
+        raise ConfigError("env", spec, f"{mod} has no {name}")
+    # a JAX episodic problem's module imported actionspace.problems.episodic itself: this
+    # module stays free of JAX (``actionspace eval`` acts with NumPy)
+    episodic = sys.modules.get("actionspace.problems.episodic")
+    kinds = (gym.Env,) + (() if episodic is None else (episodic.Episodic,))
+    if not (isinstance(cls, type) and issubclass(cls, kinds)):
         raise ConfigError("env", spec, f"{mod}.{name} is not a gymnasium.Env subclass (nor "
                           "an actionspace Episodic problem)")
     return cls

@@ -4,8 +4,8 @@ compiled runner over the seeds of a method, the evaluation grid as its stop rule
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import json
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -17,6 +17,8 @@ import numpy as np
 import pandas as pd
 
 from .. import rng
+from ..cliargs import common_flags, integer, progress_display, set_flag
+from ..cliargs import log as cli_log
 from ..config import (
     ConfigError,
     _choice,
@@ -27,33 +29,222 @@ from ..config import (
     config_hash,
     evaluation_seeds,
     replace_fields,
-    require_protocol,
+    tuning_seeds_paper,
     validate_run_parts,
 )
-from ..data import load
 from ..methods import get_method, methods_in, resolve_settings
 from ..pipeline import Checkpoint, Spec, run_plans, run_record
-from ..problems.linreg import LinRegProtocol
-from ..problems.mnist import MNIST as MNISTProblem
-from ..problems.mnist import MNISTProtocol
+from ..plots import figure_paths, plot_curves
+from ..plugins import load_file, source_digest
+from ..problems.base import Problem
 from ..settings import check_tuning_seeds, code_identity, load_run_preset
 from ..store import Store
 from ..train import KEY_INSTANCE, Runner, sample_grid, samples_per_update, seed_key, stack_instances
 from .base import Experiment
 
-_GRID_KEYS = frozenset({"budget", "grid", "grid_points", "seeds"})
-LINREG = Experiment("linreg", "bandit", "grid", "loss", False, True, ("ars_v2t", "reinforce"), 3,
-                    "actionspace.problems.linreg:LinReg", preset_keys=_GRID_KEYS)
-MNIST = Experiment("mnist", "bandit", "grid", "accuracy", True, False, ("ars_v2t", "reinforce"),
-                   3, "actionspace.problems.mnist:MNIST", preset_keys=_GRID_KEYS)
-BANDITS = {e.name: e for e in (LINREG, MNIST)}
+
+@dataclass(frozen=True)
+class NoProtocol:
+    """The protocol of a problem that has none (a problem of yours without
+    ``protocol_cls``): no quirks; the methods read the paper's text's choices
+    (``methods.BANDIT_DEFAULTS``)."""
+
+    def validate(self) -> None:
+        pass
+
+
+def problem_of(target: str) -> type:
+    """The ``problems.Problem`` subclass ``target`` names ("module:Class" or
+    "file.py:Class"), or a one-line error."""
+    module, _, name = target.rpartition(":")
+    if not module or not name.isidentifier():
+        raise ConfigError("problem", target, "name a class: module:Class or file.py:Class")
+    if module.endswith(".py"):
+        mod = load_file(module, "problem", target)
+    else:
+        try:
+            mod = importlib.import_module(module)
+        except ImportError as e:
+            raise ConfigError("problem", target, f"cannot import {module}: {e}") from None
+    cls = getattr(mod, name, None)
+    if cls is None:
+        raise ConfigError("problem", target, f"{module} has no {name}")
+    if not (isinstance(cls, type) and issubclass(cls, Problem)):
+        raise ConfigError("problem", target, f"{name} is not a bandit problem (a subclass of "
+                          "actionspace.problems.Problem); an environment runs with `run gym "
+                          "--env`")
+    return cls
+
+
+def default_methods(cls: type) -> list[str]:
+    """What a bandit problem of yours runs by default: one method of each information
+    level, as the paper's figures do (SGD, REINFORCE, ARS V2-t), less its unsupported."""
+    return [m for m in ("sgd", "reinforce", "ars_v2t") if m not in cls.unsupported]
+
+
+def bandit_config(target: str, methods: Sequence[str] | str | None = None,
+                  seeds: int | Sequence[int] = 10, budget: int | None = None,
+                  sets: Sequence = (), grid: str | None = None, grid_points: int | None = None,
+                  preset: str | None = None, xscale: str | None = None,
+                  dim: int | None = None) -> RunConfig:
+    """A validated RunConfig for a bandit problem of yours (``target``: "file.py:Class"):
+    each method's hyperparameters from its dataclass's defaults, a ``preset`` file's
+    ``[methods.METHOD]`` tables, then ``--set``; its protocol is the class's
+    ``protocol_cls()`` (or none), under the name "default"."""
+    cls = problem_of(target)
+    proto_cls = getattr(cls, "protocol_cls", None) or NoProtocol
+    spec = problem_experiment(target)
+    p = {"methods": {}, "experiment": {}, "figure": {}}
+    if preset is not None:
+        p = load_run_preset(preset, spec, proto_cls, protocols=False)
+    proto = replace_fields(proto_cls(), p.get("protocol", {}).get("default", {}), "protocol")
+    methods = _method_list(methods, p.get("experiment", {}).get("methods",
+                                                                default_methods(cls)),
+                           cls.unsupported, cls.name)
+    return _resolve(cls.name, dim or 1, p.get("methods", {}), {}, p.get("figure", {}),
+                    p.get("experiment", {}), proto, methods, seeds, budget, "default", sets,
+                    grid, grid_points, xscale, extra={}, problem=target,
+                    tuning=p.get("tuning"))
+
+
+def problem_experiment(target: str) -> Experiment:
+    """The experiment of a bandit problem of yours: ``actionspace run FILE.py:Class`` and
+    ``actionspace tune FILE.py:Class`` run it like ``linreg``."""
+    cls = problem_of(target)
+
+    def flags(p) -> None:
+        p.add_argument("--dim", type=integer, default=None,
+                       help="the problem's size, if it takes one (cfg.dim; default 1)")
+        bandit_flags(p, f"results/{cls.name}", protocol=False)
+
+    def command(args) -> int:
+        cfg = bandit_config(target, args.methods, 10 if args.seeds is None else args.seeds,
+                            args.budget, args.sets, args.grid, args.grid_points, args.preset,
+                            args.xscale, args.dim)
+        return run_bandit_command(args, cfg, args.out or f"results/{cls.name}")
+
+    def api(out, methods=None, seeds=10, budget=None, sets=(), grid=None, grid_points=None,
+            preset=None, dim=None, progress=None, log=None, executor="inline", workers=None,
+            ray_address=None, **_):
+        cfg = bandit_config(target, methods, seeds, budget, sets, grid, grid_points, preset,
+                            dim=dim)
+        return run_config(cfg, out, progress=progress, log=log, executor=executor,
+                          workers=workers, ray_address=ray_address)
+
+    def tune_configs(methods=None, seeds=3, threshold=None, sets=(), preset=None, dim=None,
+                     **_):
+        return [bandit_config(target, methods or default_methods(cls)[-1:], seeds,
+                              threshold or TUNING_BUDGET, sets, preset=preset, dim=dim)]
+
+    return Experiment(target, "bandit", "grid", cls.metric, cls.higher_is_better, False,
+                      ("ars_v2t", "reinforce"), 3, target, preset_keys=GRID_KEYS | {"methods"},
+                      flags=flags, command=command, tune_flags=_problem_tune_flags, api=api,
+                      seed_pool=evaluation_seeds, tuning_pool=tuning_seeds_paper,
+                      tune_configs=tune_configs,
+                      summary=f"{cls.__name__}: a bandit problem of yours")
+
+
+def _problem_tune_flags(p) -> None:
+    p.add_argument("--dim", type=integer, default=None,
+                   help="the problem's size, if it takes one (cfg.dim; default 1)")
+
+
+def final_table(cfg, curves) -> str:
+    """The final metric of this command's runs, per method over its seeds (a diverged seed
+    is counted, never averaged)."""
+    rows = []
+    for m in cfg.methods:
+        c = curves[(curves["method"] == m) & (curves["protocol"] == cfg.protocol_name)
+                   & (curves["config_hash"] == config_hash(cfg.method_config(m)))
+                   & curves["seed"].isin(cfg.seeds)]
+        last = c[c["samples"] == c["samples"].max()]
+        vals = last["value"].to_numpy(float)
+        ok = vals[np.isfinite(vals)]
+        rows.append({"method": m, "seeds": len(last), "diverged": int((last["status"]
+                                                                        == "diverged").sum()),
+                     "samples": int(c["samples"].max()) if len(c) else 0,
+                     f"mean {last['metric'].iloc[0] if len(last) else ''}":
+                         ok.mean() if ok.size else np.nan,
+                     "std": ok.std() if ok.size else np.nan,
+                     "min": ok.min() if ok.size else np.nan,
+                     "max": ok.max() if ok.size else np.nan})
+    with pd.option_context("display.width", 200, "display.max_columns", 20):
+        table = pd.DataFrame(rows).to_string(index=False, float_format=lambda v: f"{v:.4g}")
+    return f"{experiment_id(cfg)} {cfg.protocol_name}: final values at the budget\n{table}"
+
+
+def figures(root: Path, df: pd.DataFrame, xscale: str | None = None,
+            yscale: str | None = None, out: str | Path | None = None,
+            styles: Callable[[str], Callable | None] = lambda exp: None) -> list[Path]:
+    """The bandit experiments' figures of a store, from its curves ``df`` (their rows):
+    one per experiment, dimension and protocol, named and titled by the experiment's
+    ``figure_style`` (``styles(experiment)``; a problem of yours: ``EXPERIMENT.png``)
+    (``out``: one file, or a stem for several, in the format its suffix names)."""
+    if df.empty:
+        return []
+    protocols = df["protocol"].unique()
+    df = df.assign(dim=df["dim"].fillna(0) if "dim" in df else 0)  # a problem without a size
+    jobs = []
+    for (exp, dim, protocol), g in df.groupby(["experiment", "dim", "protocol"]):
+        style = (styles(exp) or _generic_style(exp))(int(dim), protocol, g["seed"].nunique())
+        suffix = "" if len(protocols) == 1 else f"-{protocol}"
+        kw = dict(title=style["title"], xscale=xscale or style["xscale"], yscale=yscale)
+        if "ylim" in style:
+            kw["ylim"] = style["ylim"]
+        jobs.append((style["name"] + suffix, g, kw))
+    return [plot_curves(g, path, **kw)
+            for path, (_, g, kw) in zip(figure_paths(root, [j[0] for j in jobs], out), jobs)]
+
+
+def bandit_flags(p, out: str, protocol: bool = True) -> None:
+    """The ``run`` flags of every bandit experiment."""
+    common_flags(p, methods="those of the paper's figure",
+                 seeds_help="a count (the paper's evaluation seeds 5488, 7151, ... in order) "
+                            "or a comma list of seeds (default 10)",
+                 budget="samples per run (default: the preset's; the paper's linreg 300000, "
+                        "mnist 1000000)", out=out, protocol=protocol)
+    set_flag(p, "divergence_factor, dtype, rng")
+    p.add_argument("--grid", choices=["log", "linear"], default=None,
+                   help="spacing of the evaluation points (default log)")
+    p.add_argument("--grid-points", type=integer, default=None,
+                   help="number of evaluation points after 0 (default 100)")
+    p.add_argument("--xscale", choices=["log", "linear"], default=None,
+                   help="x axis of the figure (default: the paper's for that d)")
+    p.add_argument("--yscale", choices=["log", "linear"], default=None,
+                   help="y axis of the figure (default: log for losses, linear for accuracies)")
+
+
+def run_bandit_command(args, cfg: RunConfig, out: str, lines: Sequence[str] = (),
+                       style: Callable | None = None) -> int:
+    """``actionspace run`` for a bandit config: the runs, the final table, the figures."""
+    log = cli_log(args.quiet)
+    for line in lines if log else ():
+        log(line)
+    with progress_display(not args.quiet) as prog:
+        curves = run_config(cfg, out, progress=prog, log=log, executor=args.executor,
+                            workers=args.workers, ray_address=args.ray_address)
+    print(final_table(cfg, curves))
+    df = curves[curves["experiment"] == cfg.experiment]
+    for path in figures(Path(out), df, cfg.xscale, args.yscale,
+                        styles=lambda e: style):
+        if log:
+            log(f"wrote {path}")
+    if log:
+        log(f"wrote {out}/curves.csv and {out}/runs.csv")
+    return 0
+
+
+def _generic_style(exp: str):
+    def style(dim: int, protocol: str, n_seeds: int) -> dict:
+        return {"name": exp, "title": f"{exp} bandit ({protocol}, {n_seeds} seeds)",
+                "xscale": "log"}
+    return style
+
+
+TUNING_BUDGET = 100_000  # samples per tuning run of a bandit (PROTOCOL 1.7 / 2.8)
+GRID_KEYS = frozenset({"budget", "grid", "grid_points", "seeds"})  # a preset's [experiment]
 
 PROTOCOLS = ("faithful", "corrected")
-
-
-def _nearest_preset_dim(preset: dict, dim: int) -> int:
-    dims = sorted(int(k[1:]) for k in preset if k.startswith("d") and k[1:].isdigit())
-    return min(dims, key=lambda d: abs(math.log(d) - math.log(dim)))
 
 
 def _method_list(methods, default: Sequence[str], unsupported: Sequence[str] = (),
@@ -79,7 +270,7 @@ def _method_list(methods, default: Sequence[str], unsupported: Sequence[str] = (
 def _resolve(experiment: str, dim: int, table: dict, overrides: dict, fig: dict, exp: dict,
              proto, methods: list[str], seeds, budget, protocol: str, sets, grid, grid_points,
              xscale, extra: dict, data: str = "", default_dtype: str = "float64",
-             tuning: dict | None = None) -> RunConfig:
+             tuning: dict | None = None, problem: str = "") -> RunConfig:
     """Hyperparameters from the preset tables, then ``--set`` overrides; validated."""
     for m in methods:
         get_method(m)  # an unknown method, or one of another world, is named here
@@ -100,66 +291,33 @@ def _resolve(experiment: str, dim: int, table: dict, overrides: dict, fig: dict,
         budget=budget if budget is not None else int(exp.get("budget", 300_000)),
         grid=grid or fig.get("grid") or exp.get("grid", "log"),
         grid_points=grid_points if grid_points is not None else int(exp.get("grid_points", 100)),
-        xscale=xscale or fig.get("xscale", "log"), data=data, extra=extra, **top,
+        xscale=xscale or fig.get("xscale", "log"), data=data, extra=extra, problem=problem,
+        **top,
     )
     cfg.validate()
     return cfg
 
 
-def _check_protocol(protocol: str) -> None:
+def _check_protocol(protocol: str) -> None:  # the built-in problems' two protocols
     if protocol not in PROTOCOLS:
         raise ConfigError("protocol", protocol, "allowed: " + ", ".join(PROTOCOLS))
 
 
-def linreg_config(dim: int, methods: Sequence[str] | None = None, seeds: int | Sequence[int] = 10,
-                  budget: int | None = None, protocol: str = "faithful",
-                  sets: Sequence[str] | Sequence[tuple[str, str, Any]] = (),
-                  grid: str | None = None, grid_points: int | None = None,
-                  preset: str = "linreg", xscale: str | None = None) -> RunConfig:
-    """Resolve the linear-regression preset for ``dim`` into a validated RunConfig."""
-    if not isinstance(dim, int) or isinstance(dim, bool) or dim < 1:
-        raise ConfigError("dim", dim, "must be a positive integer")
-    _check_protocol(protocol)
-    p = load_run_preset(preset, LINREG, LinRegProtocol)
-    pdim = _nearest_preset_dim(p, dim)
-    fig = p.get("figure", {}).get(f"d{pdim}", {})
-    methods = _method_list(methods, fig.get("methods", ["sgd", "reinforce", "ars_v2t"]))
-    proto = replace_fields(LinRegProtocol(), require_protocol(p, protocol, preset), "protocol")
-    overrides = p.get("protocol_overrides", {}).get(protocol, {}).get(f"d{pdim}", {})
-    return _resolve("linreg", dim, p[f"d{pdim}"], overrides, fig, p.get("experiment", {}), proto,
-                    methods, seeds, budget, protocol, sets, grid, grid_points, xscale,
-                    extra={"preset_dim": pdim}, tuning=p.get("tuning"))
-
-
-def mnist_config(methods: Sequence[str] | None = None, seeds: int | Sequence[int] = 10,
-                 budget: int | None = None, protocol: str = "faithful",
-                 sets: Sequence[str] | Sequence[tuple[str, str, Any]] = (),
-                 grid: str | None = None, grid_points: int | None = None,
-                 preset: str = "mnist", xscale: str | None = None,
-                 mnist_dir: str | Path | None = None) -> RunConfig:
-    """Resolve the MNIST preset into a validated RunConfig.
-
-    ``mnist_dir`` None uses the built-in 5,000-image subset; else the IDX files there
-    (checked now, before any work starts).
-    """
-
-    _check_protocol(protocol)
-    p = load_run_preset(preset, MNIST, MNISTProtocol)
-    fig = p.get("figure", {})
-    methods = _method_list(methods, fig.get("methods", ["sgd", "reinforce", "ars_v2t"]),
-                           MNISTProblem.unsupported, "mnist")
-    proto = replace_fields(MNISTProtocol(), require_protocol(p, protocol, preset), "protocol")
-    overrides = p.get("protocol_overrides", {}).get(protocol, {})
-    data = load(mnist_dir)
-    return _resolve("mnist", 784, p["methods"], overrides, fig, p.get("experiment", {}), proto,
-                    methods, seeds, budget, protocol, sets, grid, grid_points, xscale,
-                    extra={"mnist_dir": None if mnist_dir is None else str(mnist_dir)},
-                    data=data.source, default_dtype="float32", tuning=p.get("tuning"))
+def problem_class(cfg) -> type:
+    """The Problem class a bandit config runs on: its ``problem`` ("module:Class" or
+    "file.py:Class"), else its built-in experiment's."""
+    target = cfg.problem
+    module, _, name = target.rpartition(":")
+    if module.endswith(".py"):
+        mod = load_file(module, "problem", target)
+    else:
+        mod = importlib.import_module(module)
+    return getattr(mod, name)
 
 
 def make_problem(cfg: RunConfig):
     """The bandit problem ``cfg`` runs on, built by its experiment's Problem class."""
-    return BANDITS[cfg.experiment].problem_class().from_config(cfg)
+    return problem_class(cfg).from_config(cfg)
 
 
 def _instance_key(cfg: RunConfig, seed: int):
@@ -185,12 +343,12 @@ def _instance(cfg: RunConfig, problem, seed: int):
 
 def n_params(cfg: RunConfig) -> int:
     """The learned parameters of the experiment's model (a rough cost per sample)."""
-    return BANDITS[cfg.experiment].problem_class().params_of(cfg)
+    return problem_class(cfg).params_of(cfg)
 
 
 def experiment_id(cfg: RunConfig) -> str:
     """The name of a config's problem in the store (its dimension or its data)."""
-    return BANDITS[cfg.experiment].problem_class().run_id(cfg)
+    return problem_class(cfg).run_id(cfg)
 
 
 def run_config(cfg: RunConfig, out: str | Path, progress: Callable | None = None,
@@ -389,6 +547,9 @@ class RunConfig:
     rng: str = "philox"
     data: str = ""  # the data set's id (MNIST); part of every run id
     extra: dict[str, Any] = field(default_factory=dict)
+    # the Problem class, "module:Class" or "file.py:Class" (a problem of yours: its file's
+    # digest goes into every run's config)
+    problem: str = ""
 
     def validate(self) -> None:
         _positive("dim", self.dim, integer=True)
@@ -412,7 +573,7 @@ class RunConfig:
         hps = list(self.methods.values())
         batch = max([getattr(h, "batch_size", 1) for h in hps] + [1])
         dirs = max([getattr(h, "num_directions", 0) for h in hps] + [0])
-        per_seed, once, setting, value = BANDITS[self.experiment].problem_class().memory(
+        per_seed, once, setting, value = problem_class(self).memory(
             self, batch, dirs, item)
         check_memory(per_seed, once, len(self.seeds), setting, value)
 
@@ -420,9 +581,13 @@ class RunConfig:
         """Everything that determines one method's curves (hashed into run ids).
 
         The package version and the code fingerprint are part of it
-        (:func:`code_identity`), so runs are reused only by the code that made them."""
+        (:func:`code_identity`), so runs are reused only by the code that made them; a
+        problem of yours adds its file's digest (``problem_code``)."""
+        digest = source_digest(problem_class(self)) if self.problem.endswith(".py") or \
+            ".py:" in self.problem else None
         return {
             **code_identity(method),
+            **({"problem_code": digest} if digest else {}),
             "experiment": self.experiment,
             "dim": self.dim,
             "protocol_name": self.protocol_name,

@@ -20,11 +20,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..cliargs import int_list, integer, progress_display
+from ..cliargs import log as cli_log
+from ..cliargs import seeds as seeds_arg
 from ..config import ConfigError
 from ..plots import COLORS, LABELS, _save, finish, plt
 from ..store import Store, atomic_write_text, check_out_dir
 from ..theory.fit import slope
-from .bandit import linreg_config, run_config
+from .bandit import run_config
+from .base import Experiment
+from .linreg import linreg_config
 
 
 def plot_dims(per_seed: pd.DataFrame, summary: pd.DataFrame, out: Path, fraction: float,
@@ -162,3 +167,45 @@ def run_dims(out: str | Path, dims: Sequence[int] = DIMS, methods: Sequence[str]
     for p in plot_dims(per_seed, summary, out, fraction, budget):
         say(f"wrote {p}")
     return summary
+
+
+# ---------------------------------------------------------------------------------------
+# The command line
+
+
+def _flags(p) -> None:
+    p.add_argument("--dims", default=None, metavar="D1,D2,...",
+                   help="dimensions (default 10,30,100,300,1000)")
+    p.add_argument("--fraction", type=float, default=None,
+                   help="samples to this fraction of the initial test loss (default 0.1)")
+    p.add_argument("--methods", default=None,
+                   help="comma list of methods (default sgd,reinforce,ars_v2t)")
+    p.add_argument("--seeds", type=seeds_arg, default=None,
+                   help="a count (the paper's evaluation seeds) or a comma list (default 10)")
+    p.add_argument("--budget", type=integer, default=None,
+                   help="samples per run (default 300000)")
+    p.add_argument("--protocol", default=None, choices=["faithful", "corrected"],
+                   help="default corrected (the exact expected loss: a clean threshold)")
+    p.add_argument("--out", default=None, help="output directory (default results/linreg-dims)")
+    p.add_argument("--quiet", action="store_true", help="no progress display or log lines")
+
+
+def _command(args) -> int:
+    out = args.out or "results/linreg-dims"
+    methods = tuple(m.strip() for m in args.methods.split(",")) if args.methods else METHODS
+    dims = int_list("--dims", args.dims) if args.dims else DIMS
+    log = cli_log(args.quiet)
+    with progress_display(not args.quiet) as prog:
+        summary = run_dims(out, dims, methods, 10 if args.seeds is None else args.seeds,
+                           300_000 if args.budget is None else args.budget,
+                           args.protocol or "corrected",
+                           args.fraction if args.fraction is not None else 0.1, log=log,
+                           progress=prog)
+    print(summary.to_string(index=False, float_format=lambda v: f"{v:,.3g}"))
+    return 0
+
+
+DIMS_EXPERIMENT = Experiment(
+    "linreg-dims", "theory", "cells", "samples", False, False, None, None, flags=_flags,
+    command=_command, summary="the paper's thesis as one curve: samples to a fraction of "
+                              "the initial loss on linear regression, against d")

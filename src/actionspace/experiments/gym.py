@@ -32,7 +32,7 @@ continues it exactly where it stopped (every update's keys and episode seeds dep
 on the seed and the update's index); the checkpoint goes once the run is written.
 
 Outputs in ``--out``: ``runs/gym-ENV-HH/PROTOCOL/METHOD/seedS-HASH.json`` (curve, status,
-the trained policy: gain, filter and bias, loadable with :func:`load_policy`),
+the trained policy: gain, filter and bias, loadable with ``policy.policy_of_run``),
 ``curves.csv``, ``runs.csv``, ``summary.csv`` and ``gym.png``.
 """
 
@@ -42,37 +42,34 @@ import dataclasses
 import json
 import math
 import re
-import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pandas as pd
 
+from ..cliargs import common_flags, int_list, integer, set_flag
+from ..cliargs import log as cli_log
 from ..config import (
-    KEY_ALG,
-    KEY_ENV,
-    KEY_EVAL,
-    KEY_INSTANCE,
     ConfigError,
     _choice,
     _positive,
     check_budget,
     coerce,
     config_hash,
+    index_seeds,
+    load_preset,
+    tuning_seeds_index,
     validate_run_parts,
 )
-from ..envs.make import EnvFactory, JaxEpisodicEnv, _check_spaces, env_code, make_env
-from ..estimators.episodic import LinearPolicy
-from ..methods import METHODS, build_episodic, methods_in
+from ..envs.make import JaxEpisodicEnv, _check_spaces, env_code, make_env
+from ..host import checkpoint_id, run_one
+from ..methods import build_episodic, methods_in
 from ..pipeline import Checkpoint, Spec, run_plan
-from ..policy import linear_action, policy_bytes
-from ..problems.gym import EnvList, GymOracle
+from ..policy import policy_path, write_policy
 from ..problems.protocols import EpisodicProtocol
 from ..settings import (
     check_tuning_seeds,
@@ -81,23 +78,22 @@ from ..settings import (
     load_run_preset,
     resolve_episodic,
 )
-from ..stats import bootstrap_ci
-from ..store import Store, atomic_write_bytes, atomic_write_text, check_out_dir
+from ..stoprules import EXPLODE, exploded
+from ..store import Store, atomic_write_text, check_out_dir
 from .base import Experiment
+from .horizons import crossover, crossover_sentence, horizon_table, plot_horizons
 
 RUN_KEYS = ("bias", "eval_every", "eval_episodes", "threshold", "budget_per_step",
             "target_return", "reward_shift", "eval_updates", "explode", "checkpoint_every")
 EXPERIMENT = "gym"  # its name in the registry (experiments/) and in stored runs
-GYM = Experiment("gym", "episodic", "grid", "return", True, False, None, None,
-                 per_horizon_presets=True,
-                 preset_keys=frozenset({"budget", "seeds", "methods", "eval_every",
-                                        "eval_episodes", "bias", "threshold", "horizon",
-                                        "horizons", "budget_per_step"}))
-EXPLODE = 1000.0  # run.explode's default (runs stored before it was a setting are judged by it)
 
 
 @dataclass(frozen=True)
 class GymConfig:
+    """One ``run gym`` config at one horizon: the environment, the methods, the seeds, the
+    budget and the run's settings (``run.KEY``); ``host.run_one`` runs a (method, seed)."""
+
+    experiment: ClassVar[str] = EXPERIMENT
     env: str
     horizon: int
     protocol_name: str
@@ -271,358 +267,6 @@ def gym_horizons(preset: str = "gym", horizons: Sequence[int] | None = None) -> 
 # One run
 
 
-def _vector_maker(cfg: GymConfig, factory: EnvFactory) -> Callable[[int], Any]:
-    import gymnasium as gym
-
-
-    def make_vec(n: int):
-        if cfg.vector == "async":
-            # spawn, never fork: forking a process that has JAX loaded can hang forever
-            return gym.vector.AsyncVectorEnv([factory] * n, context="spawn")
-        return EnvList([factory] * n)  # sync: gymnasium's SyncVectorEnv, minus its overhead
-
-    return make_vec
-
-
-def _exact_cost(env, cfg: GymConfig):
-    """(J(K) function, J*) when the environment has exact costs and the policy is a
-    plain state feedback (no bias), else None."""
-    u = env.unwrapped
-    if cfg.bias or getattr(u, "action_bound", None) is not None or not (
-            hasattr(u, "policy_cost") and hasattr(u, "optimal_cost")):
-        return None
-    if any(m in ("ars_v2", "ars_v2t") for m in cfg.methods):
-        return None
-    return u.policy_cost, float(u.optimal_cost)
-
-
-def run_one(cfg: GymConfig, method: str, seed: int, oracle=None, env=None,
-            store_root: str | Path | None = None) -> dict[str, Any]:
-    """One (method, seed) run: the run record (not yet written).  With ``store_root``
-    (a results folder) the run is checkpointed there while in progress (``partial/``,
-    every ``cfg.checkpoint_every`` seconds and when an error or Ctrl-C stops it) and
-    continues from its checkpoint if one is there."""
-    import jax
-    import jax.numpy as jnp
-
-
-    factory = EnvFactory(cfg.env, cfg.env_kwargs)
-    own_env = env is None
-    env = env or factory()
-    d, m = env.observation_space.shape[0], env.action_space.shape[0]
-    policy = LinearPolicy(bias=cfg.bias)
-    est = build_episodic(method, cfg.methods[method], cfg.protocol, policy, compiled=False)
-    per = est.samples_per_update(cfg.horizon)
-    jax_problem = isinstance(env, JaxEpisodicEnv)
-    own_oracle = oracle is None and not jax_problem
-    if own_oracle:
-        if hasattr(env.unwrapped, "system_arrays"):  # workers rebuild it without JAX
-            factory = EnvFactory(cfg.env, {**cfg.env_kwargs,
-                                           "system": env.unwrapped.system_arrays()})
-        width = cfg.num_envs or est.samples_per_update(1)  # one update's episodes
-        oracle = GymOracle(_vector_maker(cfg, factory), width, d, m, cfg.env,
-                           reward_shift=cfg.reward_shift)
-    K0 = np.zeros((m, d + int(cfg.bias)))
-    k0 = getattr(env.unwrapped, "K0", None)
-    if k0 is not None and np.shape(k0) == (m, d):
-        K0[:, :d] = k0
-    exact = _exact_cost(env, cfg)
-    key = jax.random.key(int(seed))
-    k_env, k_alg = jax.random.fold_in(key, KEY_ENV), jax.random.fold_in(key, KEY_ALG)
-    eval_seeds = GymOracle.seeds(jax.random.fold_in(key, KEY_EVAL), cfg.eval_episodes)
-    state = est.init(jnp.asarray(K0))
-
-    if jax_problem:  # compiled updates and evaluations through the problem's JaxOracle
-        step, evaluate_jax = _compiled_runner(env.problem, est, policy, cfg,
-                                              jax.random.fold_in(key, KEY_INSTANCE))
-    else:
-        def step(state, ka, ke):
-            return est.update(state, oracle, ka, ke, cfg.horizon)
-
-    def evaluate(state) -> float:
-        if jax_problem:
-            return float(evaluate_jax(est.gain(state), jax.random.fold_in(key, KEY_EVAL)))
-        K = np.asarray(est.gain(state))
-        if exact is not None:
-            return float(exact[0](K))
-        ps = est.pstate(state) if hasattr(est, "pstate") else None
-        ps = None if ps is None else tuple(np.asarray(v) for v in ps)
-        return float(np.mean(_episode_returns(env, K, ps, policy, eval_seeds, cfg.horizon)))
-
-    samples, values = [], []
-    lower = exact is not None  # an exact cost: lower is better; a return: higher
-    best = {"value": math.nan, "samples": 0, "K": None, "ps": None}
-
-    def keep_best(v: float) -> None:
-        if math.isfinite(v) and (best["K"] is None or (v < best["value"] if lower
-                                                       else v > best["value"])):
-            ps_ = est.pstate(state) if hasattr(est, "pstate") else None
-            best.update(value=v, samples=used, K=np.asarray(est.gain(state)),
-                        ps=None if ps_ is None else tuple(np.asarray(x) for x in ps_))
-
-    used, e, status, reached_at, reached_episodes = 0, 0, "finished", None, None
-    blown_value, elapsed, resumes, next_eval = None, 0.0, 0, 0
-    ckpt = None
-    if store_root is not None and cfg.checkpoint_every > 0:
-        ckpt = RunCheckpoint(store_root, cfg, method, seed)
-        part = ckpt.load(state)
-        if part is not None:
-            state, meta, samples, values, best_arrays = part
-            used, e, next_eval = meta["used"], meta["e"], meta["next_eval"]
-            elapsed, resumes = meta["elapsed"], meta["resumes"] + 1
-            best.update(value=meta["best_value"], samples=meta["best_samples"],
-                        K=best_arrays[0], ps=best_arrays[1])
-            if oracle is not None:
-                oracle.check_steps, oracle._checked = meta["check_steps"], meta["checked"]
-
-    def blown(v: float) -> bool:
-        """Non-finite, or (a return) exploded below the initial policy's."""
-        return not math.isfinite(v) or (exact is None and bool(values) and values[0] is not None
-                                        and exploded(v, values[0], cfg.explode))
-    episodes = est.samples_per_update(1)  # training episodes per update
-    t0 = time.time() - elapsed
-    last_save = time.monotonic()
-    snap = None
-    try:
-        while True:
-            if ckpt is not None:  # the loop's state between updates: consistent
-                snap = ckpt.snapshot(state, used, e, next_eval, samples, values, best,
-                                     oracle, time.time() - t0, resumes)
-                if time.monotonic() - last_save >= cfg.checkpoint_every:
-                    ckpt.save(snap)
-                    last_save = time.monotonic()
-            due = e % cfg.eval_updates == 0 if cfg.eval_updates else used >= next_eval
-            if exact is not None or due:
-                v = evaluate(state)
-                samples.append(used)
-                bad = blown(v)
-                values.append(None if bad else v)
-                keep_best(v)
-                next_eval = (used // cfg.eval_every + 1) * cfg.eval_every
-                if bad:
-                    status, blown_value = "diverged", v
-                    break
-                if exact is not None and abs(v - exact[1]) / exact[1] < cfg.threshold:
-                    status, reached_at = "reached", used
-                    break
-                if cfg.target_return is not None and v >= cfg.target_return:
-                    status, reached_at, reached_episodes = "reached", used, e * episodes
-                    break
-            if used + per > cfg.budget:
-                status = "censored" if exact is not None or cfg.target_return is not None \
-                    else "finished"
-                break
-            state, n = step(state, *_update_keys(k_alg, k_env, e))
-            used += int(n)
-            e += 1
-            leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(state)]
-            if not all(np.isfinite(x).all() for x in leaves
-                       if np.issubdtype(x.dtype, np.floating)):
-                samples.append(used)
-                values.append(None)
-                status = "diverged"
-                break
-        if status == "finished" and samples[-1] != used:
-            samples.append(used)  # the final policy
-            v = evaluate(state)
-            bad = blown(v)
-            values.append(None if bad else v)
-            keep_best(v)
-            if bad:
-                status, blown_value = "diverged", v
-    except BaseException:  # an error or Ctrl-C: keep the last state between updates
-        if snap is not None:
-            ckpt.save(snap)
-        raise
-    finally:  # an error or Ctrl-C also ends the vector env's worker processes
-        if own_oracle and oracle is not None:
-            oracle.close()
-        if own_env:
-            env.close()
-    K = np.asarray(est.gain(state))
-    ps = est.pstate(state) if hasattr(est, "pstate") else None
-    mcfg = cfg.method_config(method)
-    return {
-        "experiment": EXPERIMENT, "experiment_id": cfg.experiment_id,
-        "coords": {"env": cfg.env, "horizon": cfg.horizon},
-        "protocol": cfg.protocol_name, "method": method, "seed": int(seed),
-        "config_hash": config_hash(mcfg), "config": mcfg, "status": status,
-        "metric": "cost" if exact is not None else "return",
-        "samples": samples, "values": values, "samples_used": used, "updates": e,
-        "diverged_at": used if status == "diverged" else None,
-        "diverged_value": blown_value,
-        "samples_to_threshold": reached_at, "samples_per_update": per,
-        "episodes": e * episodes, "episodes_to_threshold": reached_episodes,
-        "optimal_cost": exact[1] if exact is not None else None,
-        "policy": {"gain": K.tolist(), "bias": cfg.bias,
-                   "filter": None if ps is None else [np.asarray(v).tolist() for v in ps]},
-        "best_policy": None if best["K"] is None else {
-            "gain": best["K"].tolist(), "value": best["value"], "samples": best["samples"],
-            "filter": None if best["ps"] is None else [v.tolist() for v in best["ps"]]},
-        "check_steps": 0 if oracle is None else oracle.check_steps,
-        "wall_s": time.time() - t0, "resumes": resumes,
-    }
-
-
-class RunCheckpoint:
-    """The checkpoint of one (method, seed) gym run in progress, ``partial/ID.npz``
-    (:class:`~actionspace.pipeline.Checkpoint`): the estimator state's leaves, the curve so
-    far, the best policy and the loop's counters.  Its identity is the run's config hash,
-    method and seed; it is used only if that and its leaf shapes are the run's, else it is
-    set aside."""
-
-    def __init__(self, store_root: str | Path, cfg: GymConfig, method: str, seed: int,
-                 name: str | None = None):
-        self.method, self.seed = method, int(seed)
-        self.chash = config_hash(cfg.method_config(method))
-        self.ckpt = Checkpoint(store_root, name or checkpoint_id(cfg, method, seed),
-                               {"config_hash": self.chash, "method": method,
-                                "seed": self.seed})
-
-    def snapshot(self, state, used, e, next_eval, samples, values, best, oracle, elapsed,
-                 resumes) -> tuple:
-        """What :meth:`save` writes, taken between updates (a tuple of references: it is
-        taken at every update).  The lists are only appended to, so their lengths now mark
-        this point; ``best``'s entries are replaced, never changed in place."""
-        return (state, used, e, next_eval, samples, len(samples), values, len(values),
-                best["value"], best["samples"], best["K"], best["ps"],
-                None if oracle is None else (oracle.check_steps,
-                                             getattr(oracle, "_checked", False)),
-                elapsed, resumes)
-
-    def save(self, snap) -> None:
-        (state, used, e, next_eval, samples, ns, values, nv, best_value, best_samples, K, ps,
-         check, elapsed, resumes) = snap
-        samples, values = samples[:ns], values[:nv]
-        leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(state)]
-        extra = [] if K is None else [np.asarray(K)] + ([] if ps is None else list(ps))
-        meta = {"next": int(e), "used": int(used), "e": int(e), "next_eval": int(next_eval),
-                "best_value": float(best_value), "best_samples": int(best_samples),
-                "check_steps": 0 if check is None else int(check[0]),
-                "checked": False if check is None else bool(check[1]),
-                "elapsed": float(elapsed), "resumes": int(resumes),
-                "n_state": len(leaves), "best": len(extra)}
-        self.ckpt.save(leaves + extra, [(np.asarray(values, np.float64),
-                                         np.asarray(samples, np.int64))], meta)
-
-    def load(self, template):
-        """(state, counters, samples, values, (best K, best filter)) or None."""
-        want = [np.shape(x) for x in jax.tree_util.tree_leaves(template)]
-
-        def check(meta, leaves, outputs):
-            got = [np.shape(x) for x in leaves[:meta.get("n_state", -1)]]
-            if got != want or len(outputs) != 1:
-                return "its state does not have the estimator's shapes"
-            return None
-
-        part = self.ckpt.load(check)
-        if part is None:
-            return None
-        meta, leaves, [(values, samples)] = part
-        n = meta["n_state"]
-        treedef = jax.tree_util.tree_structure(template)
-        state = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(x) for x in leaves[:n]])
-        extra = leaves[n:]
-        best = (extra[0] if extra else None, tuple(extra[1:]) if len(extra) > 1 else None)
-        return (state, meta, [int(x) for x in samples], [float(v) for v in values], best)
-
-
-def checkpoint_id(cfg: GymConfig, method: str, seed: int) -> str:
-    """The name of a gym run's checkpoint under ``partial/``."""
-    return (f"{cfg.experiment_id}-{cfg.protocol_name}-{method}-seed{int(seed)}-"
-            f"{config_hash(cfg.method_config(method))}")
-
-
-def _update_keys(k_alg, k_env, e: int):
-    """The algorithm and environment keys of update e, in one compiled call."""
-    global _KEYS_JIT
-    if _KEYS_JIT is None:
-        import jax
-
-        _KEYS_JIT = jax.jit(lambda ka, ke, i: (jax.random.fold_in(ka, i),
-                                                 jax.random.fold_in(ke, i)))
-    return _KEYS_JIT(k_alg, k_env, e)
-
-
-_KEYS_JIT = None
-
-
-def _compiled_runner(problem, est, policy, cfg: GymConfig, key_instance):
-    """(update, evaluate) of a JAX episodic problem: one compiled update from the
-    problem's oracle, and the mean return of ``eval_episodes`` episodes of the
-    deterministic policy (not counted)."""
-    import jax
-    import jax.numpy as jnp
-
-    inst = problem.make_instance(key_instance)
-    H, E = cfg.horizon, cfg.eval_episodes
-
-    @jax.jit
-    def update(state, inst, ka, ke):
-        return est.update(state, problem.oracle(inst), ka, ke, H)
-
-    @jax.jit
-    def evaluate(K, inst, key):
-        gains = jnp.broadcast_to(K, (E,) + K.shape)
-        return jnp.mean(problem.oracle(inst).returns(policy.apply_each, gains, None, key,
-                                                     H).returns)
-
-    return (lambda state, ka, ke: update(state, inst, ka, ke),
-            lambda K, key: evaluate(K, inst, key))
-
-
-def _episode_returns(env, K, pstate, policy, seeds, horizon) -> list[float]:
-    """Returns of the deterministic policy K on one environment (evaluation; not counted)."""
-    out = []
-    for s in seeds:
-        x, _ = env.reset(seed=int(s))
-        total = 0.0
-        for _ in range(horizon):
-            a = linear_action(K, np.asarray(x, np.float64), pstate, policy.bias)
-            x, r, term, trunc, _ = env.step(a.astype(env.action_space.dtype))
-            total += float(r)
-            if term or trunc:
-                break
-        out.append(total)
-    return out
-
-
-def policy_path(out: str | Path, rec: dict) -> Path:
-    """Where ``run gym`` keeps a run's policies: OUT/policies/METHOD-seedSEED-HASH.npz."""
-    return Path(out) / "policies" / f"{rec['method']}-seed{rec['seed']}-{rec['config_hash']}.npz"
-
-
-def write_policy(out: str | Path, cfg: GymConfig, rec: dict) -> Path:
-    """The run's final and best policies as one ``.npz`` (``actionspace.policy``)."""
-
-    pol, bp = rec["policy"], rec.get("best_policy") or rec["policy"]
-    values = [v for v in rec["values"] if v is not None]
-
-    def pair(p):
-        return np.asarray(p["gain"]), None if p["filter"] is None else tuple(p["filter"])
-
-    data = policy_bytes(
-        final=pair(pol), best=pair(bp), bias=bool(pol["bias"]), metric=rec["metric"],
-        env_id=cfg.env, env_kwargs=cfg.env_kwargs, horizon=cfg.horizon,
-        method=rec["method"], seed=rec["seed"], config=rec["config"],
-        final_value=rec["values"][-1] if rec["values"] and rec["values"][-1] is not None
-        else math.nan, final_samples=rec["samples_used"],
-        best_value=bp.get("value", values[-1] if values else math.nan),
-        best_samples=bp.get("samples", rec["samples_used"]))
-    path = policy_path(out, rec)
-    atomic_write_bytes(path, data)
-    return path
-
-
-def load_policy(path: str | Path) -> Callable[[np.ndarray], np.ndarray]:
-    """The trained policy of a run file: ``act(obs) -> action`` (NumPy), as evaluated."""
-    rec = json.loads(Path(path).read_text())
-    pol = rec["policy"]
-    K = np.asarray(pol["gain"], np.float64)
-    ps = None if pol["filter"] is None else tuple(np.asarray(v) for v in pol["filter"])
-    return lambda obs: linear_action(K, np.asarray(obs, np.float64), ps, pol["bias"])
-
-
 # ---------------------------------------------------------------------------------------
 # The sweep
 
@@ -754,97 +398,6 @@ def run_gym_horizons(cfgs: Sequence[GymConfig], out: str | Path,
     return table, cross
 
 
-def horizon_table(summary: pd.DataFrame) -> pd.DataFrame:
-    """Per (method, H): seeds, mean final evaluation, its 95% bootstrap interval, the
-    median, and the runs that diverged (left out of the mean, counted here)."""
-
-    rows = []
-    for (m, h), g in summary.groupby(["method", "horizon"]):
-        ok = g.final[np.isfinite(g.final) & (g.status != "diverged")].to_numpy(float)
-        mean, lo, hi = bootstrap_ci(ok)
-        rows.append({"method": m, "horizon": int(h), "seeds": len(g), "mean": mean,
-                     "ci_lo": lo, "ci_hi": hi,
-                     "median": float(np.median(ok)) if ok.size else math.nan,
-                     "diverged": int(len(g) - ok.size)})
-    return pd.DataFrame(rows).sort_values(["method", "horizon"], ignore_index=True)
-
-
-def crossover(table: pd.DataFrame, inputs: int, actions: int) -> list[dict]:
-    """For each (parameter-space, action-space) pair of methods in ``table``: H*, the
-    first horizon of the sweep where the parameter-space method's mean return is above
-    the action-space one's (None: never), whether it stays above at every longer H,
-    and H* x m beside d = inputs x m, the gain's parameter count (the paper's thesis:
-    parameter space wins once H m is past d).  Means alone can cross by chance: at the
-    longest H the two means are given with ``apart_at_last`` (their 95% intervals do not
-    overlap) when the table has ``ci_lo`` / ``ci_hi``."""
-
-    methods = list(dict.fromkeys(table.method))
-    par = [m for m in methods if METHODS[m].space == "parameter"]
-    actn = [m for m in methods if METHODS[m].space == "action"]
-    rows = []
-    for p in par:
-        for a in actn:
-            tp = table[table.method == p].set_index("horizon")["mean"]
-            ta = table[table.method == a].set_index("horizon")["mean"]
-            hs = sorted(set(tp.index) & set(ta.index))
-            ahead = [h for h in hs if tp[h] > ta[h]]
-            h_star = ahead[0] if ahead else None
-            stays = h_star is not None and all(tp[h] > ta[h] for h in hs if h >= h_star)
-            last = hs[-1] if hs else None
-            apart = None
-            if last is not None and {"ci_lo", "ci_hi"} <= set(table.columns) and \
-                    math.isfinite(tp[last]) and math.isfinite(ta[last]):
-                rp = table[(table.method == p) & (table.horizon == last)].iloc[0]
-                ra = table[(table.method == a) & (table.horizon == last)].iloc[0]
-                apart = bool(rp.ci_lo > ra.ci_hi or ra.ci_lo > rp.ci_hi)
-            rows.append({"parameter_method": p, "action_method": a,
-                         "horizons": " ".join(map(str, hs)), "H_star": h_star,
-                         "stays_ahead": stays, "m": actions, "H_star_m": None if h_star is None
-                         else h_star * actions, "d": inputs * actions, "last_H": last,
-                         "parameter_mean_last": None if last is None else float(tp[last]),
-                         "action_mean_last": None if last is None else float(ta[last]),
-                         "apart_at_last": apart})
-    return rows
-
-
-def plot_horizons(table: pd.DataFrame, path: Path, env: str, cross: list[dict]) -> Path:
-    """Final return against H, per method: mean over seeds and its 95% interval."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)
-    for i, (m, g) in enumerate(table.groupby("method", sort=False)):
-        div = int(g.diverged.sum()) if "diverged" in g else 0
-        gone = [int(h) for h, d, n in zip(g.horizon, g.get("diverged", 0 * g.seeds), g.seeds,
-                                          strict=True) if d == n]
-        note = f"; {div} of {int(g.seeds.sum())} runs diverged, left out" if div else ""
-        note += f"; all at H = {', '.join(map(str, gone))}" if gone else ""
-        ax.plot(g.horizon, g["mean"], "o-", color=f"C{i}",
-                label=f"{m} ({int(g.seeds.max())} seeds{note})")
-        ax.fill_between(g.horizon, g.ci_lo, g.ci_hi, color=f"C{i}", alpha=0.2)
-    for r in cross:
-        if r["H_star"] is not None:
-            ax.axvline(r["H_star"], color="grey", lw=0.8, ls="--")
-    ax.set_xlabel("horizon H (episode length; budget and evaluation scale with it)")
-    ax.set_ylabel("final return (mean, 95% interval)")
-    ax.set_title(f"{env}: exploring in parameter or in action space")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
-
-
-def exploded(value: float, initial: float, factor: float) -> bool:
-    """A return more than ``factor`` x max(1, |R0|) below the initial policy's R0: the
-    gain has grown until its actions' costs swamp every reward (an unbounded action space
-    with a quadratic action cost, as MuJoCo's tasks have).  Recorded as diverged."""
-    return value < initial - factor * max(1.0, abs(initial))
-
-
 def summary_table(store: Store, cfg: GymConfig | None = None) -> pd.DataFrame:
     rows = []
     for r in store.read_runs():
@@ -926,3 +479,108 @@ def plot_gym(root: str | Path) -> Path | None:
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+# ---------------------------------------------------------------------------------------
+# The command line
+
+
+def _flags(p) -> None:
+    p.add_argument("--env", required=True, metavar="ID|module:Class|file.py:Class",
+                   help="a registered gymnasium id (e.g. Pendulum-v1, actionspace/LQR-v0) or "
+                        "your own gymnasium.Env class (or JAX episodic problem)")
+    p.add_argument("--env-kwargs", default=None, metavar="JSON",
+                   help='keyword arguments for the environment, e.g. \'{"dim": 10}\'')
+    h = p.add_mutually_exclusive_group()
+    h.add_argument("--horizon", type=integer, default=None,
+                   help="episode length H (default: the environment's limit)")
+    h.add_argument("--horizons", default=None, metavar="H1,H2,...",
+                   help="a sweep over horizons (horizons.csv, crossover.csv, horizons.png)")
+    p.add_argument("--num-envs", type=integer, default=None,
+                   help="episodes stepped at once (default: one update's batch); results do "
+                        "not depend on it")
+    p.add_argument("--vector", choices=["sync", "async"], default=None,
+                   help="step the episodes in this process (sync, default) or one spawned "
+                        "process each (async: for slow environments)")
+    common_flags(p, methods="ars_v1t, reinforce, exact",
+                 seeds_help="a count (seeds 0, 1, 2, ...) or a comma list of seeds (default 3)",
+                 budget="environment steps per run (default 100000)", out="results/gym")
+    set_flag(p, ", ".join(RUN_KEYS))
+
+
+def _command(args) -> int:
+    preset = args.preset or "gym"
+    sweep = None if args.horizon is not None else gym_horizons(
+        preset, None if args.horizons is None else int_list("--horizons", args.horizons))
+    kw = dict(methods=args.methods, seeds=args.seeds, budget=args.budget,
+              protocol=args.protocol or "faithful", sets=args.sets, preset=preset,
+              num_envs=args.num_envs, vector=args.vector or "sync")
+    out = args.out or "results/gym"
+    log = cli_log(args.quiet)
+    ex = dict(executor=args.executor, workers=args.workers, ray_address=args.ray_address)
+    if sweep is not None:  # every config is checked before the first run starts
+        cfgs = [gym_config(args.env, args.env_kwargs, h, **kw) for h in sweep]
+        table, cross = run_gym_horizons(cfgs, out, log=log, **ex)
+        print(table.to_string(index=False))
+        for r in cross:
+            print(crossover_sentence(r))
+        if log:
+            log(f"wrote {out}/horizons.csv, {out}/crossover.csv, {out}/horizons.png, "
+                f"{out}/summary.csv, {out}/runs/ and {out}/policies/")
+        return 0
+    cfg = gym_config(args.env, args.env_kwargs, args.horizon, **kw)
+    summary = run_gym(cfg, out, log=log, **ex)
+    cols = ["method", "seed", "status", "metric", "final", "samples_used",
+            "samples_to_threshold"]
+    print(summary[cols].to_string(index=False))
+    if log:
+        log(f"wrote {out}/summary.csv, {out}/curves.csv, {out}/runs/ and {out}/gym.png")
+    return 0
+
+
+def _tune_flags(p) -> None:
+    p.add_argument("--env", required=True, metavar="ID|module:Class|file.py:Class",
+                   help="the environment (as for `run gym`)")
+    p.add_argument("--env-kwargs", default=None, metavar="JSON",
+                   help="keyword arguments for the environment")
+    p.add_argument("--horizons", default=None, metavar="H1,H2,...",
+                   help="tune at each of these horizons (default: the preset's, or the "
+                        "environment's limit)")
+
+
+def _tune_configs(env=None, env_kwargs=None, horizons=None, methods=None, seeds=3,
+                  threshold=None, protocol="faithful", sets=(), preset=None, **_):
+    hs = gym_horizons(preset or "gym", int_list("--horizons", horizons)
+                      if isinstance(horizons, str) else horizons) or [None]
+    return [gym_config(env, env_kwargs, h, methods=methods, seeds=list(seeds),
+                       protocol=protocol, sets=sets, preset=preset or "gym", budget=threshold)
+            for h in hs]
+
+
+def family(env: str) -> str:
+    """Swimmer-v5 -> Swimmer (the follow-up's grids are per environment, not version)."""
+    return env.rsplit(":", 1)[-1].split("/")[-1].split("-v")[0]
+
+
+def _grid_tables(source: str, cfg) -> tuple[dict, str]:
+    """The follow-up's tuning scripts' grids for the environment's family."""
+    known = load_preset("grids").get(source, {}).get("gym", {})
+    fam = family(cfg.env)
+    if fam not in known:
+        raise ConfigError("grid", source, f"the follow-up's scripts have grids for "
+                          f"{', '.join(sorted(known)) or 'no environment'} only, not "
+                          f"{cfg.env}: give a FILE.toml")
+    return known[fam], f"the follow-up's {fam} grids"
+
+
+GYM = Experiment("gym", "episodic", "grid", "return", True, False, None, 3,
+                 per_horizon_presets=True,
+                 preset_keys=frozenset({"budget", "seeds", "methods", "eval_every",
+                                        "eval_episodes", "bias", "threshold", "horizon",
+                                        "horizons", "budget_per_step"}),
+                 flags=_flags, command=_command, tune_flags=_tune_flags,
+                 seed_pool=index_seeds, tuning_pool=tuning_seeds_index,
+                 tune_configs=_tune_configs, grid_tables=_grid_tables,
+                 tuning_compares_preset=False,
+                 summary="ARS, REINFORCE and ExAct on any gymnasium environment (or JAX "
+                         "episodic problem of yours)")

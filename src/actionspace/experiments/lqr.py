@@ -32,6 +32,8 @@ import numpy as np
 import pandas as pd
 
 from .. import rng
+from ..cliargs import common_flags, int_list, integer, set_flag
+from ..cliargs import log as cli_log
 from ..config import (
     KEY_INSTANCE,
     ConfigError,
@@ -43,10 +45,12 @@ from ..config import (
     coerce_top,
     config_hash,
     lqr_seeds,
+    tuning_seeds_lqr,
     validate_run_parts,
 )
 from ..methods import build_episodic, methods_in
 from ..pipeline import Spec, run_plan, run_record
+from ..plots import figure_paths, plot_lqr_costs, plot_lqr_samples
 from ..problems.lqr import LQRProblem, make_system, spectral_radius
 from ..problems.protocols import LQRProtocol
 from ..settings import check_tuning_seeds, code_identity, resolve_episodic
@@ -55,11 +59,45 @@ from ..sweep import check_executor
 from ..train import Threshold, seed_stream, threshold_loop
 from .base import Experiment
 
+
+def plot_lqr(root: str | Path, out: str | Path | None = None) -> list[Path]:
+    """``lqr[-PROTOCOL].png`` and ``lqr-cost-H{H}[-PROTOCOL].png`` from a store (``out``:
+    as for :func:`plot_store`)."""
+
+    root = Path(root)
+    store = Store(root)
+    summary = summary_table(store)
+    if summary.empty:
+        return []
+    curves = store.curves()
+    curves = curves[curves["experiment"] == EXPERIMENT]
+    figs = []  # (name, draw(path))
+    protocols = summary["protocol"].unique()
+    for (protocol, dim, m), g in summary.groupby(["protocol", "dim", "action_dim"]):
+        suffix = "" if len(protocols) == 1 else f"-{protocol}"
+        agg = aggregate(g)
+        n_seeds = g["seed"].nunique()
+        budget = int(g["budget"].max())
+        what = f"LQG d = {dim}" + (f", m = {m}" if m != 1 else "")
+        figs.append((f"lqr{suffix}", lambda p, agg=agg, budget=budget, what=what,
+                     protocol=protocol, n_seeds=n_seeds: plot_lqr_samples(
+            agg, p, budget=budget,
+            title=f"{what}: samples to 5% of J* ({protocol}, mean $\\pm$ SE, {n_seeds} seeds;"
+                  "\nhollow = some runs censored at the budget: a lower bound)")))
+        hs = sorted(g["horizon"].unique())
+        h = 40 if 40 in hs else hs[0]
+        c = curves[(curves["protocol"] == protocol) & (curves["horizon"] == h)
+                   & (curves["dim"] == dim)]
+        if not c.empty:
+            figs.append((f"lqr-cost-H{h}{suffix}", lambda p, c=c, what=what, h=h,
+                         protocol=protocol: plot_lqr_costs(
+                c, p, title=f"{what}, H = {h}: cost gap before every update ({protocol})")))
+    return [draw(path) for path, (_, draw) in zip(figure_paths(root, [f[0] for f in figs],
+                                                               out), figs)]
+
+
 STATUSES = ("reached", "censored", "diverged")
 EXPERIMENT = "lqr"  # its name in the registry (experiments/) and in stored runs
-LQR = Experiment("lqr", "episodic", "threshold", "cost", False, False, ("ars_v1t", "reinforce"),
-                 2, preset_keys=frozenset({"dim", "action_dim", "horizons", "budget", "seeds",
-                                           "methods", "curve_horizon"}))
 # the episodic methods the compiled loop runs (a view of the one registry, methods.METHODS)
 LQR_METHODS = methods_in("episodic", compiled=True)
 
@@ -435,3 +473,78 @@ def aggregate(summary: pd.DataFrame) -> pd.DataFrame:
             "min": float(val.min()), "max": float(val.max()),
         })
     return pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------------------------------
+# The command line
+
+
+def _flags(p) -> None:
+    p.add_argument("--horizons", default=None, metavar="H1,H2,...",
+                   help="horizons (default 10,20,40,...,160)")
+    p.add_argument("--dim", type=integer, default=None, help="state dimension (default 100)")
+    p.add_argument("--action-dim", type=integer, default=None,
+                   help="action dimension m (default 1)")
+    common_flags(p, methods="ars_v1t, reinforce, exact",
+                 seeds_help="a count (the authors' evaluation seeds 77402712, ... in order) "
+                            "or a comma list of seeds (default 10)",
+                 budget="the censoring budget in samples (default 100000)", out="results/lqr")
+    set_flag(p, "divergence_factor, rng, curve_horizon")
+
+
+def _command(args) -> int:
+    cfg = lqr_config(args.horizons, args.dim, args.action_dim, args.methods,
+                     10 if args.seeds is None else args.seeds, args.budget,
+                     args.protocol or "faithful", args.sets, preset=args.preset or "lqr")
+    out = args.out or "results/lqr"
+    log = cli_log(args.quiet)
+    summary = run_lqr(cfg, out, log=log, executor=args.executor, workers=args.workers,
+                      ray_address=args.ray_address)
+    paths = plot_lqr(out)
+    agg = aggregate(summary)
+    cols = ["method", "horizon", "n", "n_reached", "n_censored", "n_diverged", "mean", "se",
+            "median"]
+    with pd.option_context("display.width", 200, "display.max_columns", 20):
+        print(agg[cols].to_string(index=False, float_format=lambda v: f"{v:,.0f}"))
+    if log:
+        log("mean and se count a run that did not reach the threshold at the budget (a lower "
+            "bound); median only where more than half reached it")
+        for p in paths:
+            log(f"wrote {p}")
+        log(f"wrote {out}/summary.csv, aggregate.csv, systems.csv, curves.csv, runs.csv")
+    return 0
+
+
+def _api(out, horizons=None, dim=None, methods=None, seeds=10, budget=None, protocol="faithful",
+         sets=(), preset=None, log=None, executor="inline", workers=None, ray_address=None,
+         **_):
+    cfg = lqr_config(horizons, dim, None, methods, seeds, budget, protocol, sets,
+                     preset=preset or "lqr")
+    return run_lqr(cfg, out, log=log, executor=executor, workers=workers,
+                   ray_address=ray_address)
+
+
+def _tune_flags(p) -> None:
+    p.add_argument("--dim", type=integer, default=None, help="state dimension (default 100)")
+    h = p.add_mutually_exclusive_group()
+    h.add_argument("--horizon", type=integer, default=None,
+                   help="the tuning horizon H (default 50, Table V's)")
+    h.add_argument("--horizons", default=None, metavar="H1,H2,...",
+                   help="tune at each of these horizons (each its own choice)")
+
+
+def _tune_configs(methods=None, seeds=2, threshold=None, protocol="faithful", sets=(),
+                  preset=None, dim=None, horizon=None, horizons=None, **_):
+    hs = int_list("--horizons", horizons) if isinstance(horizons, str) else horizons
+    return [lqr_config([h], dim, None, methods or ["ars_v1t"], seeds, threshold or 100_000,
+                       protocol, sets, preset=preset or "lqr")
+            for h in (hs or [horizon or 50])]
+
+
+LQR = Experiment("lqr", "episodic", "threshold", "cost", False, False, ("ars_v1t", "reinforce"),
+                 2, preset_keys=frozenset({"dim", "action_dim", "horizons", "budget", "seeds",
+                                           "methods", "curve_horizon"}),
+                 flags=_flags, command=_command, tune_flags=_tune_flags, api=_api,
+                 seed_pool=lqr_seeds, tuning_pool=tuning_seeds_lqr,
+                 tune_configs=_tune_configs,
+                 summary="LQG: samples until the policy is within 5% of J*, against H")

@@ -36,12 +36,16 @@ import pandas as pd
 from jax import lax
 
 from .. import rng
+from ..cliargs import int_list, integer
+from ..cliargs import log as cli_log
+from ..cliargs import seeds as seeds_arg
 from ..config import ConfigError
 from ..estimators.episodic import STATE_POLICY, ExAct, ExActParams
 from ..plots import _save, plt
 from ..problems.episodic import Episodic
 from ..store import atomic_write_text, check_out_dir
 from ..theory.fit import slope
+from .base import Experiment
 
 
 def plot_norms(df: pd.DataFrame, out: Path) -> list[Path]:
@@ -269,3 +273,45 @@ def crossover(df: pd.DataFrame) -> pd.DataFrame:
                      "slope_log_Hstar_vs_log_d": slope(ds, hs_) if len(ds) >= 2 else math.nan,
                      "theory_slope": 1.0})
     return pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------------------------------
+# The command line
+
+
+def _flags(p) -> None:
+    p.add_argument("--dims", default=None, metavar="D1,D2,...",
+                   help="state dimensions (default 5,10,...,500)")
+    p.add_argument("--horizons", default=None, metavar="H1,H2,...",
+                   help="horizons (default 5,10,...,500)")
+    p.add_argument("--action-dim", type=integer, default=None,
+                   help="action dimension m (default 1)")
+    p.add_argument("--seeds", type=seeds_arg, default=None,
+                   help="a count (systems 0, 1, ...) or a comma list (default 2 systems per "
+                        "cell)")
+    p.add_argument("--out", default=None,
+                   help="output directory (default results/estimator-norms)")
+    p.add_argument("--quiet", action="store_true", help="no log lines")
+
+
+def _command(args) -> int:
+    kw = {}
+    if args.dims is not None:
+        kw["dims"] = int_list("--dims", args.dims)
+    if args.horizons is not None:
+        kw["horizons"] = int_list("--horizons", args.horizons)
+    if args.action_dim is not None:
+        kw["action_dim"] = args.action_dim
+    if args.seeds is not None:
+        kw["seeds"] = tuple(range(args.seeds)) if isinstance(args.seeds, int) \
+            else tuple(args.seeds)
+    cfg = NormsConfig(**kw)
+    summary = run_norms(cfg, args.out or "results/estimator-norms", log=cli_log(args.quiet))
+    print(summary.to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+    return 0
+
+
+NORMS = Experiment("estimator-norms", "theory", "cells", "mse", False, False, None, None,
+                   flags=_flags, command=_command,
+                   summary="appendix B: parameter- against action-space gradient estimates of "
+                           "a linear system, over d and H")

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -26,6 +27,9 @@ import jax
 import numpy as np
 import pandas as pd
 
+from ..cliargs import int_list
+from ..cliargs import log as cli_log
+from ..cliargs import seeds as seeds_arg
 from ..config import ConfigError, evaluation_seeds
 from ..plots import _save, finish, plt
 from ..problems.regret import StreamParams, make_stream
@@ -33,6 +37,7 @@ from ..store import atomic_write_text, check_out_dir
 from ..theory.fit import bootstrap_slope, first_crossing, slope
 from ..theory.online import LEARNERS, THEORY, best_in_ball, bound, schedule
 from ..train import regret_loop
+from .base import Experiment
 
 NAMES = {"ogd": "OGD (full information)", "bgd": "BGD (parameter space)",
          "rsas": "random search in action space"}
@@ -320,3 +325,51 @@ def _rounds_row(g: pd.DataFrame, m: str, metric: str, target: float) -> dict:
             "measured": est, "lo": lo, "hi": hi, "theory": THEORY[m]["rounds"],
             "theory_kind": "upper bound (O(d^2 / eps^4) / O(1 / eps^4))",
             "max_regret_over_bound": math.nan}
+
+
+# ---------------------------------------------------------------------------------------
+# The command line
+
+
+def _flags(p) -> None:
+    p.add_argument("--dims", default=None, metavar="D1,D2,...",
+                   help="dimensions (default 10,30,100,300,1000)")
+    p.add_argument("--rounds", default=None, metavar="T1,T2,...",
+                   help="horizons T, multiples of 1000 (default 1e3,3e3,...,1e6)")
+    p.add_argument("--target", type=float, default=None,
+                   help=f"the average regret for 'rounds to target' (default "
+                        f"{RegretConfig.target})")
+    p.add_argument("--seeds", type=seeds_arg, default=None,
+                   help="a count (the paper's evaluation seeds 5488, 7151, ...) or a comma "
+                        "list (default 10)")
+    p.add_argument("--out", default=None, help="output directory (default results/regret)")
+    p.add_argument("--quiet", action="store_true", help="no log lines")
+
+
+def _command(args) -> int:
+    seeds = args.seeds if args.seeds is not None else 10
+    seeds = evaluation_seeds(seeds) if isinstance(seeds, int) else tuple(seeds)
+    kw = {"seeds": seeds}
+    if args.dims is not None:
+        kw["dims"] = int_list("--dims", args.dims)
+    if args.rounds is not None:
+        kw["rounds"] = int_list("--rounds", args.rounds)
+    if args.target is not None:
+        kw["target"] = args.target
+    cfg = RegretConfig(**kw)
+    out = args.out or "results/regret"
+    summary = run_regret(cfg, out, log=cli_log(args.quiet))
+    cols = ["fit", "method", "metric", "dim", "measured", "lo", "hi", "theory", "verdict"]
+    show = summary[summary.metric == "regret_played"][cols]
+    with pd.option_context("display.width", 200, "display.max_colwidth", 60):
+        print(show.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+    if not args.quiet:
+        print(f"wrote {out}/curves.csv, summary.csv, constants.json and the figures",
+              file=sys.stderr)
+    return 0
+
+
+REGRET = Experiment("regret", "theory", "regret", "regret", False, False, None, None,
+                    flags=_flags, command=_command,
+                    summary="the appendix's online learners (OGD, BGD, random search in "
+                            "action space) against its regret bounds")

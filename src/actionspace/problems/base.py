@@ -79,6 +79,28 @@ class Problem:
     # ones, as for MNIST's LeNet on XLA:CPU)
     seed_batching: str = "vmap"
 
+    # what the runner asks the class (a problem of yours may keep these defaults) ------
+    @classmethod
+    def from_config(cls, cfg) -> Problem:
+        """The problem a bandit run config (``experiments.bandit.RunConfig``) runs on."""
+        return cls()
+
+    @staticmethod
+    def run_id(cfg) -> str:
+        """Its name in the store (a problem with sizes names them, ``linreg-d100``)."""
+        return cfg.experiment
+
+    @staticmethod
+    def params_of(cfg) -> int:
+        """About how many parameters it learns (orders a sweep's jobs, sizes tuning jobs)."""
+        return 1
+
+    @staticmethod
+    def memory(cfg, batch: int, dirs: int, item: int) -> tuple[int, int, str, Any]:
+        """(bytes per seed, bytes once, the setting that sets them, its value): the size
+        check before a run (default: nothing to check)."""
+        return 0, 0, "problem", cfg.experiment
+
     def coords(self) -> dict[str, Any]:
         return {}
 

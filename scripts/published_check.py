@@ -21,7 +21,7 @@ import pandas as pd
 
 def main(argv=None) -> int:
     from actionspace.config import evaluation_seeds, load_preset
-    from actionspace.report import published_rows
+    from actionspace.report.published import published_rows
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dirs", nargs="+", type=Path, help="run output folders (curves.csv)")

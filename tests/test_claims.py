@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from actionspace import claims, effects
-from actionspace.report import lqr_claims, mnist_claims, values_at
+from actionspace.report.claims import lqr_claims, mnist_claims, values_at
 from actionspace.stats import bootstrap_ci, diff_ci, iqm, summary
 
 
@@ -161,7 +161,8 @@ def test_protocol_effect_rows():
 def test_published_check_near_far_and_reasons():
     """Ours beside each published number: near within the reading error plus the
     standard errors; a far point gives its known reason or says unexplained."""
-    from actionspace.report import _published_md, published_rows
+    from actionspace.report.published import published_rows
+    from actionspace.report.render import _published_md
 
     def curves(method, values_by_seed):
         return pd.DataFrame([{"method": method, "seed": s, "samples": x, "value": v}
@@ -190,7 +191,7 @@ def test_published_check_heavy_tails():
     outside every resampled mean is still far."""
     import numpy as np
 
-    from actionspace.report import published_rows
+    from actionspace.report.published import published_rows
     from actionspace.stats import mean_spread
 
     finals = [0.1] * 8 + [4.0, 14.0]
@@ -209,7 +210,7 @@ def test_published_check_heavy_tails():
 def test_a_failing_claim_says_why():
     import pandas as pd
 
-    from actionspace.report import lqr_claims, mnist_claims, why_fails
+    from actionspace.report.claims import lqr_claims, mnist_claims, why_fails
 
     v = claims.Verdict(-1.0, -2.0, -0.5, "fails", "a note")
     assert why_fails(v, "a reason").note == "why: a reason; a note"

@@ -351,7 +351,9 @@ def test_reproduce_on_full_data_checks_it_first_and_says_which(tmp_path, capsys)
     import pandas as pd
 
     from actionspace.cli import main
-    from actionspace.report import _mnist_md, mnist_claims, published_rows
+    from actionspace.report.claims import mnist_claims
+    from actionspace.report.published import published_rows
+    from actionspace.report.render import _mnist_md
 
     assert main(["reproduce", "--out", str(tmp_path / "o"), "--mnist-dir",
                  str(tmp_path / "none")]) == 2

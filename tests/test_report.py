@@ -5,7 +5,8 @@ import re
 
 import pandas as pd
 
-from actionspace.report import lqr_checks, mean_at, ordering_check, reproduce
+from actionspace.report import reproduce
+from actionspace.report.claims import lqr_checks, mean_at, ordering_check
 
 
 def test_reproduce_builds_the_report(tmp_path):
@@ -140,7 +141,7 @@ def test_reproduce_from_python_records_a_command_to_copy(tmp_path):
     import shlex
 
     from actionspace.cli import build_parser
-    from actionspace.report import reproduce_command
+    from actionspace.report.parts import reproduce_command
 
     cmd = reproduce_command(False, "both", tmp_path / "my out", True, "processes")
     assert cmd.startswith("actionspace reproduce --paper")

@@ -23,10 +23,10 @@ from .cliargs import Help, command_line, executor_flags, integer, plugin_flag, p
 from .cliargs import log as cli_log
 from .config import ConfigError
 from .experiments import EXPERIMENTS, figures
-from .experiments.bandit import problem_experiment
 from .experiments.linreg import linreg_config
 from .experiments.lqr import lqr_config
 from .experiments.mnist import mnist_config
+from .experiments.own import problem_experiment
 from .methods import METHODS, methods_in
 from .plugins import load_plugins
 from .policy import evaluate_policy, load_policy, policy_files
@@ -96,6 +96,12 @@ def build_parser(extra: dict | None = None) -> argparse.ArgumentParser:
             tp = tunes.add_parser(e.name, help=f"tune {e.name}", formatter_class=Help)
             e.tune_flags(tp)
             tune_flags(tp, e)
+    _generic_parsers(sub)
+    return p
+
+
+def _generic_parsers(sub) -> None:
+    """plot, reproduce, data, eval and methods: the commands that are not experiments."""
     pl = sub.add_parser("plot", help="(re)draw the figures of an output directory",
                         formatter_class=Help)
     pl.add_argument("dir", help="an output directory of `actionspace run`")
@@ -136,6 +142,11 @@ def build_parser(extra: dict | None = None) -> argparse.ArgumentParser:
     executor_flags(rp, default="inline")
     rp.add_argument("--quiet", action="store_true", help="no progress display or log lines")
 
+    _info_parsers(sub)
+
+
+def _info_parsers(sub) -> None:
+    """data, eval and methods."""
     da = sub.add_parser("data", help="describe, check or download a data set",
                         description="Without options: describe the built-in MNIST subset.  "
                                     "--check DIR: load and check the IDX files in DIR.  "
@@ -180,7 +191,6 @@ def build_parser(extra: dict | None = None) -> argparse.ArgumentParser:
                     help="also print the LQR preset hyperparameters and protocol")
     me.add_argument("--protocol", default="faithful", choices=["faithful", "corrected"])
     plugin_flag(me)
-    return p
 
 
 def cmd_run(args) -> int:

@@ -29,6 +29,7 @@ import pandas as pd
 
 from .config import load_preset
 from .experiments import EXPERIMENTS
+from .experiments.linreg import _nearest_preset_dim
 from .stats import bootstrap_ci, diff_ci
 
 # which protocol fields the headline methods read (the others touch other methods only)
@@ -67,7 +68,6 @@ def _override_quirks(pre: dict, experiment: str, dim: int | None) -> list:
     if EXPERIMENTS[experiment].per_dim_presets:  # [protocol_overrides.P.dD.method]
         if dim is None:
             return []
-        from .experiments.linreg import _nearest_preset_dim
 
         d = f"d{_nearest_preset_dim(pre, dim)}"
         base = pre.get(d, {})

@@ -18,7 +18,7 @@ from .config import KEY_ALG, KEY_ENV, KEY_EVAL, KEY_INSTANCE, config_hash
 from .envs.make import EnvFactory, JaxEpisodicEnv
 from .estimators.episodic import LinearPolicy
 from .methods import build_episodic
-from .pipeline import Checkpoint
+from .pipeline import Checkpoint, run_record
 from .policy import linear_action
 from .problems.gym import EnvList, GymOracle
 from .stoprules import exploded
@@ -55,166 +55,207 @@ def run_one(cfg, method: str, seed: int, oracle=None, env=None,
     (a results folder) the run is checkpointed there while in progress (``partial/``,
     every ``cfg.checkpoint_every`` seconds and when an error or Ctrl-C stops it) and
     continues from its checkpoint if one is there."""
-    import jax
-    import jax.numpy as jnp
-
-
-    factory = EnvFactory(cfg.env, cfg.env_kwargs)
-    own_env = env is None
-    env = env or factory()
-    d, m = env.observation_space.shape[0], env.action_space.shape[0]
-    policy = LinearPolicy(bias=cfg.bias)
-    est = build_episodic(method, cfg.methods[method], cfg.protocol, policy, compiled=False)
-    per = est.samples_per_update(cfg.horizon)
-    jax_problem = isinstance(env, JaxEpisodicEnv)
-    own_oracle = oracle is None and not jax_problem
-    if own_oracle:
-        if hasattr(env.unwrapped, "system_arrays"):  # workers rebuild it without JAX
-            factory = EnvFactory(cfg.env, {**cfg.env_kwargs,
-                                           "system": env.unwrapped.system_arrays()})
-        width = cfg.num_envs or est.samples_per_update(1)  # one update's episodes
-        oracle = GymOracle(_vector_maker(cfg, factory), width, d, m, cfg.env,
-                           reward_shift=cfg.reward_shift)
-    K0 = np.zeros((m, d + int(cfg.bias)))
-    k0 = getattr(env.unwrapped, "K0", None)
-    if k0 is not None and np.shape(k0) == (m, d):
-        K0[:, :d] = k0
-    exact = _exact_cost(env, cfg)
-    key = jax.random.key(int(seed))
-    k_env, k_alg = jax.random.fold_in(key, KEY_ENV), jax.random.fold_in(key, KEY_ALG)
-    eval_seeds = GymOracle.seeds(jax.random.fold_in(key, KEY_EVAL), cfg.eval_episodes)
-    state = est.init(jnp.asarray(K0))
-
-    if jax_problem:  # compiled updates and evaluations through the problem's JaxOracle
-        step, evaluate_jax = _compiled_runner(env.problem, est, policy, cfg,
-                                              jax.random.fold_in(key, KEY_INSTANCE))
-    else:
-        def step(state, ka, ke):
-            return est.update(state, oracle, ka, ke, cfg.horizon)
-
-    def evaluate(state) -> float:
-        if jax_problem:
-            return float(evaluate_jax(est.gain(state), jax.random.fold_in(key, KEY_EVAL)))
-        K = np.asarray(est.gain(state))
-        if exact is not None:
-            return float(exact[0](K))
-        ps = est.pstate(state) if hasattr(est, "pstate") else None
-        ps = None if ps is None else tuple(np.asarray(v) for v in ps)
-        return float(np.mean(_episode_returns(env, K, ps, policy, eval_seeds, cfg.horizon)))
-
-    samples, values = [], []
-    lower = exact is not None  # an exact cost: lower is better; a return: higher
-    best = {"value": math.nan, "samples": 0, "K": None, "ps": None}
-
-    def keep_best(v: float) -> None:
-        if math.isfinite(v) and (best["K"] is None or (v < best["value"] if lower
-                                                       else v > best["value"])):
-            ps_ = est.pstate(state) if hasattr(est, "pstate") else None
-            best.update(value=v, samples=used, K=np.asarray(est.gain(state)),
-                        ps=None if ps_ is None else tuple(np.asarray(x) for x in ps_))
-
-    used, e, status, reached_at, reached_episodes = 0, 0, "finished", None, None
-    blown_value, elapsed, resumes, next_eval = None, 0.0, 0, 0
+    run = HostRun(cfg, method, seed, oracle, env)
     ckpt = None
     if store_root is not None and cfg.checkpoint_every > 0:
         ckpt = RunCheckpoint(store_root, cfg, method, seed)
-        part = ckpt.load(state)
-        if part is not None:
-            state, meta, samples, values, best_arrays = part
-            used, e, next_eval = meta["used"], meta["e"], meta["next_eval"]
-            elapsed, resumes = meta["elapsed"], meta["resumes"] + 1
-            best.update(value=meta["best_value"], samples=meta["best_samples"],
-                        K=best_arrays[0], ps=best_arrays[1])
-            if oracle is not None:
-                oracle.check_steps, oracle._checked = meta["check_steps"], meta["checked"]
-
-    def blown(v: float) -> bool:
-        """Non-finite, or (a return) exploded below the initial policy's."""
-        return not math.isfinite(v) or (exact is None and bool(values) and values[0] is not None
-                                        and exploded(v, values[0], cfg.explode))
-    episodes = est.samples_per_update(1)  # training episodes per update
-    t0 = time.time() - elapsed
-    last_save = time.monotonic()
-    snap = None
+        run.resume(ckpt)
     try:
-        while True:
-            if ckpt is not None:  # the loop's state between updates: consistent
-                snap = ckpt.snapshot(state, used, e, next_eval, samples, values, best,
-                                     oracle, time.time() - t0, resumes)
-                if time.monotonic() - last_save >= cfg.checkpoint_every:
-                    ckpt.save(snap)
-                    last_save = time.monotonic()
-            due = e % cfg.eval_updates == 0 if cfg.eval_updates else used >= next_eval
-            if exact is not None or due:
-                v = evaluate(state)
-                samples.append(used)
-                bad = blown(v)
-                values.append(None if bad else v)
-                keep_best(v)
-                next_eval = (used // cfg.eval_every + 1) * cfg.eval_every
-                if bad:
-                    status, blown_value = "diverged", v
-                    break
-                if exact is not None and abs(v - exact[1]) / exact[1] < cfg.threshold:
-                    status, reached_at = "reached", used
-                    break
-                if cfg.target_return is not None and v >= cfg.target_return:
-                    status, reached_at, reached_episodes = "reached", used, e * episodes
-                    break
-            if used + per > cfg.budget:
-                status = "censored" if exact is not None or cfg.target_return is not None \
-                    else "finished"
-                break
-            state, n = step(state, *_update_keys(k_alg, k_env, e))
-            used += int(n)
-            e += 1
-            leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(state)]
-            if not all(np.isfinite(x).all() for x in leaves
-                       if np.issubdtype(x.dtype, np.floating)):
-                samples.append(used)
-                values.append(None)
-                status = "diverged"
-                break
-        if status == "finished" and samples[-1] != used:
-            samples.append(used)  # the final policy
-            v = evaluate(state)
-            bad = blown(v)
-            values.append(None if bad else v)
-            keep_best(v)
-            if bad:
-                status, blown_value = "diverged", v
+        run.loop(ckpt)
+        run.final()
     except BaseException:  # an error or Ctrl-C: keep the last state between updates
-        if snap is not None:
-            ckpt.save(snap)
+        if run.snap is not None:
+            ckpt.save(run.snap)
         raise
     finally:  # an error or Ctrl-C also ends the vector env's worker processes
-        if own_oracle and oracle is not None:
-            oracle.close()
-        if own_env:
-            env.close()
-    K = np.asarray(est.gain(state))
-    ps = est.pstate(state) if hasattr(est, "pstate") else None
-    mcfg = cfg.method_config(method)
-    return {
-        "experiment": cfg.experiment, "experiment_id": cfg.experiment_id,
-        "coords": {"env": cfg.env, "horizon": cfg.horizon},
-        "protocol": cfg.protocol_name, "method": method, "seed": int(seed),
-        "config_hash": config_hash(mcfg), "config": mcfg, "status": status,
-        "metric": "cost" if exact is not None else "return",
-        "samples": samples, "values": values, "samples_used": used, "updates": e,
-        "diverged_at": used if status == "diverged" else None,
-        "diverged_value": blown_value,
-        "samples_to_threshold": reached_at, "samples_per_update": per,
-        "episodes": e * episodes, "episodes_to_threshold": reached_episodes,
-        "optimal_cost": exact[1] if exact is not None else None,
-        "policy": {"gain": K.tolist(), "bias": cfg.bias,
-                   "filter": None if ps is None else [np.asarray(v).tolist() for v in ps]},
-        "best_policy": None if best["K"] is None else {
-            "gain": best["K"].tolist(), "value": best["value"], "samples": best["samples"],
-            "filter": None if best["ps"] is None else [v.tolist() for v in best["ps"]]},
-        "check_steps": 0 if oracle is None else oracle.check_steps,
-        "wall_s": time.time() - t0, "resumes": resumes,
-    }
+        run.close()
+    return run.record()
+
+
+class HostRun:
+    """The state of one host-stepped run: the environment and its oracle, the estimator
+    and its state, the curve so far, the best policy, the counters.  ``loop`` runs the
+    updates under the stop rules' host forms: evaluate every ``eval_every`` samples (or
+    ``eval_updates`` updates; before every update where the environment has an exact
+    cost), stop on divergence, at the threshold of an exact cost or a target return, or
+    when the next update would pass the budget."""
+
+    def __init__(self, cfg, method: str, seed: int, oracle=None, env=None):
+        self.cfg, self.method, self.seed = cfg, method, int(seed)
+        factory = EnvFactory(cfg.env, cfg.env_kwargs)
+        self.own_env = env is None
+        self.env = env = env or factory()
+        d, m = env.observation_space.shape[0], env.action_space.shape[0]
+        self.policy = LinearPolicy(bias=cfg.bias)
+        est = build_episodic(method, cfg.methods[method], cfg.protocol, self.policy,
+                             compiled=False)
+        self.est, self.per = est, est.samples_per_update(cfg.horizon)
+        self.jax_problem = isinstance(env, JaxEpisodicEnv)
+        self.own_oracle = oracle is None and not self.jax_problem
+        if self.own_oracle:
+            if hasattr(env.unwrapped, "system_arrays"):  # workers rebuild it without JAX
+                factory = EnvFactory(cfg.env, {**cfg.env_kwargs,
+                                               "system": env.unwrapped.system_arrays()})
+            width = cfg.num_envs or est.samples_per_update(1)  # one update's episodes
+            oracle = GymOracle(_vector_maker(cfg, factory), width, d, m, cfg.env,
+                               reward_shift=cfg.reward_shift)
+        self.oracle = oracle
+        K0 = np.zeros((m, d + int(cfg.bias)))
+        k0 = getattr(env.unwrapped, "K0", None)
+        if k0 is not None and np.shape(k0) == (m, d):
+            K0[:, :d] = k0
+        self.exact = _exact_cost(env, cfg)
+        self.key = key = jax.random.key(self.seed)
+        self.k_env, self.k_alg = jax.random.fold_in(key, KEY_ENV), jax.random.fold_in(key, KEY_ALG)
+        self.eval_seeds = GymOracle.seeds(jax.random.fold_in(key, KEY_EVAL), cfg.eval_episodes)
+        self.state = est.init(jnp.asarray(K0))
+        if self.jax_problem:  # compiled updates and evaluations through its JaxOracle
+            self.step, self._evaluate_jax = _compiled_runner(
+                env.problem, est, self.policy, cfg, jax.random.fold_in(key, KEY_INSTANCE))
+        else:
+            self.step = lambda state, ka, ke: est.update(state, oracle, ka, ke, cfg.horizon)
+        self.samples, self.values = [], []
+        self.lower = self.exact is not None  # an exact cost: lower is better; a return: higher
+        self.best = {"value": math.nan, "samples": 0, "K": None, "ps": None}
+        self.used, self.e, self.status = 0, 0, "finished"
+        self.reached_at = self.reached_episodes = self.blown_value = None
+        self.elapsed, self.resumes, self.next_eval = 0.0, 0, 0
+        self.episodes = est.samples_per_update(1)  # training episodes per update
+        self.snap = None
+
+    def evaluate(self, state) -> float:
+        est = self.est
+        if self.jax_problem:
+            return float(self._evaluate_jax(est.gain(state),
+                                            jax.random.fold_in(self.key, KEY_EVAL)))
+        K = np.asarray(est.gain(state))
+        if self.exact is not None:
+            return float(self.exact[0](K))
+        ps = self._pstate(state)
+        return float(np.mean(_episode_returns(self.env, K, ps, self.policy, self.eval_seeds,
+                                              self.cfg.horizon)))
+
+    def _pstate(self, state):
+        ps = self.est.pstate(state) if hasattr(self.est, "pstate") else None
+        return None if ps is None else tuple(np.asarray(v) for v in ps)
+
+    def keep_best(self, v: float) -> None:
+        best = self.best
+        if math.isfinite(v) and (best["K"] is None or (v < best["value"] if self.lower
+                                                       else v > best["value"])):
+            best.update(value=v, samples=self.used, K=np.asarray(self.est.gain(self.state)),
+                        ps=self._pstate(self.state))
+
+    def blown(self, v: float) -> bool:
+        """Non-finite, or (a return) exploded below the initial policy's."""
+        values = self.values
+        return not math.isfinite(v) or (self.exact is None and bool(values)
+                                        and values[0] is not None
+                                        and exploded(v, values[0], self.cfg.explode))
+
+    def resume(self, ckpt) -> None:
+        part = ckpt.load(self.state)
+        if part is None:
+            return
+        self.state, meta, self.samples, self.values, best_arrays = part
+        self.used, self.e, self.next_eval = meta["used"], meta["e"], meta["next_eval"]
+        self.elapsed, self.resumes = meta["elapsed"], meta["resumes"] + 1
+        self.best.update(value=meta["best_value"], samples=meta["best_samples"],
+                         K=best_arrays[0], ps=best_arrays[1])
+        if self.oracle is not None:
+            self.oracle.check_steps, self.oracle._checked = meta["check_steps"], meta["checked"]
+
+    def _evaluate_now(self) -> bool:
+        """Evaluate the current policy; True when a stop rule ends the run."""
+        cfg, used = self.cfg, self.used
+        v = self.evaluate(self.state)
+        self.samples.append(used)
+        bad = self.blown(v)
+        self.values.append(None if bad else v)
+        self.keep_best(v)
+        self.next_eval = (used // cfg.eval_every + 1) * cfg.eval_every
+        if bad:
+            self.status, self.blown_value = "diverged", v
+        elif self.exact is not None and abs(v - self.exact[1]) / self.exact[1] < cfg.threshold:
+            self.status, self.reached_at = "reached", used
+        elif cfg.target_return is not None and v >= cfg.target_return:
+            self.status, self.reached_at = "reached", used
+            self.reached_episodes = self.e * self.episodes
+        else:
+            return False
+        return True
+
+    def loop(self, ckpt) -> None:
+        cfg = self.cfg
+        self.t0 = time.time() - self.elapsed
+        last_save = time.monotonic()
+        while True:
+            if ckpt is not None:  # the loop's state between updates: consistent
+                self.snap = ckpt.snapshot(self.state, self.used, self.e, self.next_eval,
+                                          self.samples, self.values, self.best, self.oracle,
+                                          time.time() - self.t0, self.resumes)
+                if time.monotonic() - last_save >= cfg.checkpoint_every:
+                    ckpt.save(self.snap)
+                    last_save = time.monotonic()
+            due = self.e % cfg.eval_updates == 0 if cfg.eval_updates else \
+                self.used >= self.next_eval
+            if (self.exact is not None or due) and self._evaluate_now():
+                return
+            if self.used + self.per > cfg.budget:
+                self.status = "censored" if self.exact is not None or \
+                    cfg.target_return is not None else "finished"
+                return
+            self.state, n = self.step(self.state, *_update_keys(self.k_alg, self.k_env, self.e))
+            self.used += int(n)
+            self.e += 1
+            leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(self.state)]
+            if not all(np.isfinite(x).all() for x in leaves
+                       if np.issubdtype(x.dtype, np.floating)):
+                self.samples.append(self.used)
+                self.values.append(None)
+                self.status = "diverged"
+                return
+
+    def final(self) -> None:
+        """The final policy's evaluation, where the last one was earlier."""
+        if self.status == "finished" and self.samples[-1] != self.used:
+            self.samples.append(self.used)
+            v = self.evaluate(self.state)
+            bad = self.blown(v)
+            self.values.append(None if bad else v)
+            self.keep_best(v)
+            if bad:
+                self.status, self.blown_value = "diverged", v
+
+    def close(self) -> None:
+        if self.own_oracle and self.oracle is not None:
+            self.oracle.close()
+        if self.own_env:
+            self.env.close()
+
+    def record(self) -> dict[str, Any]:
+        cfg, best, status = self.cfg, self.best, self.status
+        K, ps = np.asarray(self.est.gain(self.state)), self._pstate(self.state)
+        mcfg = cfg.method_config(self.method)
+        return run_record(
+            cfg.experiment, cfg.experiment_id, cfg.protocol_name, self.method, self.seed,
+            mcfg, config_hash(mcfg), status=status,
+            metric="cost" if self.exact is not None else "return", samples=self.samples,
+            values=self.values, samples_used=self.used, wall_s=time.time() - self.t0,
+            coords={"env": cfg.env, "horizon": cfg.horizon}, updates=self.e,
+            diverged_at=self.used if status == "diverged" else None,
+            diverged_value=self.blown_value, samples_to_threshold=self.reached_at,
+            samples_per_update=self.per, episodes=self.e * self.episodes,
+            episodes_to_threshold=self.reached_episodes,
+            optimal_cost=self.exact[1] if self.exact is not None else None,
+            policy={"gain": K.tolist(), "bias": cfg.bias,
+                    "filter": None if ps is None else [v.tolist() for v in ps]},
+            best_policy=None if best["K"] is None else {
+                "gain": best["K"].tolist(), "value": best["value"],
+                "samples": best["samples"],
+                "filter": None if best["ps"] is None else [v.tolist() for v in best["ps"]]},
+            check_steps=0 if self.oracle is None else self.oracle.check_steps,
+            resumes=self.resumes)
 
 
 class RunCheckpoint:

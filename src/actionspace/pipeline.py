@@ -176,24 +176,43 @@ def run_plans(spec: Spec, items: Sequence[tuple[Sequence[Any], str | Path]], *,
     one finished.  ``progress(title, n_runs, budget)`` (inline jobs only) returns the
     ``on_chunk(done, total)`` a compiled worker calls after each chunk."""
     check_executor(executor, workers, ray_address)
-    say = log or (lambda s: None)
+    sweep = _Sweep(spec, executor, log or (lambda s: None), progress)
     outs = [check_out_dir(out) for _, out in items]
     plans = [plan(spec, cfgs) for cfgs, _ in items]
-    jobs: list[Job] = []
-    of: dict[str, tuple[Group, Path]] = {}
-    cost: dict[str, float] = {}
+    jobs = [job for runs, out in zip(plans, outs)
+            for job in sweep.jobs(runs, out, salt=len(outs) > 1)]
+    jobs.sort(key=lambda j: -sweep.cost[j.key])  # stable: one group's jobs keep their order
+    if executor == "inline" or len(jobs) <= 1:
+        sweep.inline(jobs)
+    else:
+        sweep.pool(jobs, workers, ray_address, title)
+    for out in dict.fromkeys(outs):
+        Store(out).write_tables()
+    return plans
 
-    def make_job(g: Group, todo: list[Run], out: Path) -> Job:
-        of[g.key], cost[g.key] = (g, out), spec.cost(todo)
-        where = None if executor == "ray" or not spec.checkpoints else str(out)
+
+class _Sweep:
+    """One sweep's jobs: made from the plan, claimed in the store, computed, written."""
+
+    def __init__(self, spec: Spec, executor: str, say: Callable[[str], None],
+                 progress: Callable | None):
+        self.spec, self.executor, self.say, self.progress = spec, executor, say, progress
+        self.of: dict[str, tuple[Group, Path]] = {}
+        self.cost: dict[str, float] = {}
+
+    def make_job(self, g: Group, todo: list[Run], out: Path) -> Job:
+        spec = self.spec
+        self.of[g.key], self.cost[g.key] = (g, out), spec.cost(todo)
+        where = None if self.executor == "ray" or not spec.checkpoints else str(out)
         payload = {**spec.payload(todo, where), "job": g.key,
                    "runs": [list(r.key) for r in todo]}
         return Job(g.key, spec.worker, payload, runs=len(todo), samples=spec.samples(todo))
 
-    for runs, out in zip(plans, outs):
-        store = Store(out)
+    def jobs(self, runs: list[Run], out: Path, salt: bool) -> list[Job]:
+        """The jobs of one folder's runs: each group's unfinished runs, checked."""
+        spec, say, store, out_jobs = self.spec, self.say, Store(out), []
         for g in groups(spec, runs):
-            g.key = f"{g.key}-{config_hash(str(out.resolve()))}" if len(outs) > 1 else g.key
+            g.key = f"{g.key}-{config_hash(str(out.resolve()))}" if salt else g.key
             todo = unfinished(store, g.runs)
             for r in g.runs:
                 if r not in todo:
@@ -210,25 +229,25 @@ def run_plans(spec: Spec, items: Sequence[tuple[Sequence[Any], str | Path]], *,
             line = spec.started(out, todo)
             if line:
                 say(line)
-            jobs.append(make_job(g, todo, out))
-    jobs.sort(key=lambda j: -cost[j.key])  # stable: one group's jobs keep their order
+            out_jobs.append(self.make_job(g, todo, out))
+        return out_jobs
 
-    def claim(job: Job, wait: bool):
+    def claim(self, job: Job, wait: bool):
         """(lock, the job still to do or None), or None when another process holds the
         lock and ``wait`` is False."""
-        g, out = of[job.key]
+        g, out = self.of[job.key]
         store = Store(out)
-        fd = store.acquire(job.key, say) if wait else store.lock(job.key, wait=False)
+        fd = store.acquire(job.key, self.say) if wait else store.lock(job.key, wait=False)
         if fd is None:
             return None
         todo = unfinished(store, [r for r in g.runs if r.key in _keys(job)])
         if not todo:
-            say(f"{spec.describe(g.runs)}: finished by another process, skipped")
+            self.say(f"{self.spec.describe(g.runs)}: finished by another process, skipped")
             return fd, None
-        return fd, job if len(todo) == job.runs else make_job(g, todo, out)
+        return fd, job if len(todo) == job.runs else self.make_job(g, todo, out)
 
-    def write(job: Job, records: list[dict]) -> None:
-        g, out = of[job.key]
+    def write(self, job: Job, records: list[dict]) -> None:
+        g, out = self.of[job.key]
         store = Store(out)
         by_key = {r.key: r for r in g.runs}
         for rec in records:
@@ -239,47 +258,47 @@ def run_plans(spec: Spec, items: Sequence[tuple[Sequence[Any], str | Path]], *,
                                  "(did the package's code change while it ran?); the runs "
                                  "stored so far are kept: run the same command again")
             store.write_run(rec)
-            spec.written(out, by_key[key], rec)
+            self.spec.written(out, by_key[key], rec)
         Checkpoint(out, job.key).drop()
-        line = spec.done(g.runs, records)
+        line = self.spec.done(g.runs, records)
         if line:
-            say(line)
+            self.say(line)
 
-    if executor == "inline" or len(jobs) <= 1:
+    def inline(self, jobs: list[Job]) -> None:
+        """In this process, one job after another: each with its progress bar and log."""
         for job in jobs:
-            fd, job = claim(job, wait=True)
+            fd, job = self.claim(job, wait=True)
             try:
                 if job is None:
                     continue
-                g = of[job.key][0]
-                if progress is not None:
-                    job.payload["on_chunk"] = progress(spec.title(g.runs), job.runs,
-                                                       getattr(g.runs[0].cfg, "budget", 0))
-                job.payload["log"] = say
-                execute([job], write, "inline", progress=False)
+                g = self.of[job.key][0]
+                if self.progress is not None:
+                    job.payload["on_chunk"] = self.progress(
+                        self.spec.title(g.runs), job.runs, getattr(g.runs[0].cfg, "budget", 0))
+                job.payload["log"] = self.say
+                execute([job], self.write, "inline", progress=False)
             finally:
                 os.close(fd)
-    else:
+
+    def pool(self, jobs: list[Job], workers, ray_address, title: str) -> None:
+        """In a pool: first the jobs no other process holds, then wait for the rest."""
         deferred = jobs
-        while deferred:  # first the jobs no other process holds, then wait for the rest
+        while deferred:
             first = deferred is jobs
             held, later = [], []
             for job in deferred:
-                got = claim(job, wait=not first)
+                got = self.claim(job, wait=not first)
                 (held.append(got) if got is not None else later.append(job))
             try:
                 todo = [j for _, j in held if j is not None]
                 if todo:
-                    say(f"{len(todo)} job(s) -> {executor}")
-                    execute(todo, write, executor, workers, ray_address,
-                            progress=progress is not None, title=title)
+                    self.say(f"{len(todo)} job(s) -> {self.executor}")
+                    execute(todo, self.write, self.executor, workers, ray_address,
+                            progress=self.progress is not None, title=title)
             finally:
                 for fd, _ in held:
                     os.close(fd)
             deferred = later
-    for out in dict.fromkeys(outs):
-        Store(out).write_tables()
-    return plans
 
 
 def _by_point(runs: list[Run]) -> list[list[Run]]:

@@ -119,24 +119,7 @@ def plot_curves(df: pd.DataFrame, path: str | Path, title: str = "", xscale: str
             rb = ~np.isfinite(row)
             if rb.any():
                 marks.append((x[int(np.argmax(rb))], color))
-    ax.set_yscale(yscale)
-    if ylim is None and starts and not higher:
-        # a loss plot: keep the axis on the learning curves, not on a diverging one
-        top = 1.25 * max(v for v in starts if np.isfinite(v)) if any(
-            np.isfinite(v) for v in starts) else None
-        finite_lows = [v for v in lows if np.isfinite(v)]
-        bottom = 0.0 if yscale == "linear" else (0.5 * min(finite_lows) if finite_lows
-                                                 else None)
-        if top is not None and (bottom is None or bottom < top):
-            ylim = (bottom, top)
-    if ylim:
-        ax.set_ylim(*ylim)
-    if yscale == "log":  # plain numbers (0.3, 20), not 3 x 10^-1; 2s and 5s on short ranges
-        lo_y, hi_y = ax.get_ylim()
-        short = lo_y > 0 and hi_y / lo_y < 300
-        ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
-        ax.yaxis.set_minor_formatter(matplotlib.ticker.FuncFormatter(
-            lambda v, _: f"{v:g}" if short and f"{v:.0e}"[0] in "25" else ""))
+    _y_axis(ax, yscale, ylim, starts, lows, higher)
     top = ax.get_ylim()[1]
     for xm, color in marks:
         ax.plot([xm], [top], marker="x", color=color, ms=9, mew=2, clip_on=False)
@@ -152,6 +135,28 @@ def plot_curves(df: pd.DataFrame, path: str | Path, title: str = "", xscale: str
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def _y_axis(ax, yscale: str, ylim, starts: list, lows: list, higher: bool) -> None:
+    """The y axis of a curves panel: a loss plot keeps to the learning curves (not a
+    diverging one); a log axis shows plain numbers (0.3, 20), 2s and 5s on short ranges."""
+    ax.set_yscale(yscale)
+    if ylim is None and starts and not higher:
+        top = 1.25 * max(v for v in starts if np.isfinite(v)) if any(
+            np.isfinite(v) for v in starts) else None
+        finite_lows = [v for v in lows if np.isfinite(v)]
+        bottom = 0.0 if yscale == "linear" else (0.5 * min(finite_lows) if finite_lows
+                                                 else None)
+        if top is not None and (bottom is None or bottom < top):
+            ylim = (bottom, top)
+    if ylim:
+        ax.set_ylim(*ylim)
+    if yscale == "log":
+        lo_y, hi_y = ax.get_ylim()
+        short = lo_y > 0 and hi_y / lo_y < 300
+        ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(matplotlib.ticker.FuncFormatter(
+            lambda v, _: f"{v:g}" if short and f"{v:.0e}"[0] in "25" else ""))
 
 
 def _what_differs(method_rows: pd.DataFrame, g: pd.DataFrame, settings: list[str]) -> str:

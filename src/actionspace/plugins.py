@@ -51,6 +51,25 @@ def load_file(path: str | Path, setting: str, spec: str) -> ModuleType:
     return sys.modules[name]
 
 
+def load_object(spec: str, setting: str):
+    """What ``module:Name`` or ``path/to/file.py:Name`` names (the module imported, the
+    file loaded once), or a one-line error naming ``setting``."""
+    mod, _, name = spec.rpartition(":")
+    if not mod or not name.isidentifier():
+        raise ConfigError(setting, spec, "name a class: module:Class or file.py:Class")
+    if mod.endswith(".py"):
+        module = load_file(mod, setting, spec)
+    else:
+        try:
+            module = importlib.import_module(mod)
+        except ImportError as e:
+            raise ConfigError(setting, spec, f"cannot import {mod}: {e}") from None
+    obj = getattr(module, name, None)
+    if obj is None:
+        raise ConfigError(setting, spec, f"{mod} has no {name}")
+    return obj
+
+
 def _where(err: Exception, file: Path) -> str:
     """``Type: message (file.py, line N)``: the error and the last line of ``file`` it
     passed through (a syntax error's own line)."""

@@ -127,84 +127,110 @@ def load_run_preset(name: str, spec, protocol_cls: type,
     not ignored.  ``protocols``: the preset has [protocol.faithful] / [protocol.corrected]
     tables (the built-in problems); else at most a [protocol.default] one (a problem of
     yours), and no [methods] table is needed."""
-    per_dim = spec.per_dim_presets
-    per_horizon = spec.per_horizon_presets
     p = load_preset(name)
-    where = "preset" if not name.endswith(".toml") else f"preset {name}"
+    _PresetCheck(p, name, spec, protocol_cls, protocols).run()
+    return p
 
-    def bad(table: str, value: Any, allowed: str):
-        raise ConfigError(f"{where} [{table}]", value, allowed)
 
-    def table_of(value: Any, table: str) -> dict:
+class _PresetCheck:
+    """The checks of :func:`load_run_preset`, table by table."""
+
+    def __init__(self, p: dict, name: str, spec, protocol_cls: type, protocols: bool):
+        self.p, self.spec, self.protocol_cls, self.protocols = p, spec, protocol_cls, protocols
+        self.where = "preset" if not name.endswith(".toml") else f"preset {name}"
+        self.dims = [k for k in p if k.startswith("d") and k[1:].isdigit()]
+
+    def bad(self, table: str, value: Any, allowed: str):
+        raise ConfigError(f"{self.where} [{table}]", value, allowed)
+
+    def table_of(self, value: Any, table: str) -> dict:
         if not isinstance(value, dict):
-            bad(table, value, "must be a table")
+            self.bad(table, value, "must be a table")
         return value
 
-    def methods_table(tables: Any, prefix: str) -> None:
-        classes = _method_classes(spec)
-        for m, values in table_of(tables, prefix).items():
+    def methods_table(self, tables: Any, prefix: str) -> None:
+        classes = _method_classes(self.spec)
+        for m, values in self.table_of(tables, prefix).items():
             if m not in classes:
-                bad(f"{prefix}.{m}", m, "unknown method table; allowed: "
-                    + ", ".join(sorted(classes)))
-            replace_fields(classes[m](), table_of(values, f"{prefix}.{m}"),
-                           f"{where} [{prefix}.{m}]")
+                self.bad(f"{prefix}.{m}", m, "unknown method table; allowed: "
+                         + ", ".join(sorted(classes)))
+            replace_fields(classes[m](), self.table_of(values, f"{prefix}.{m}"),
+                           f"{self.where} [{prefix}.{m}]")
 
-    def keys(table: str, values: Any, allowed: set[str]) -> None:
-        for k in table_of(values, table):
+    def keys(self, table: str, values: Any, allowed: set[str]) -> None:
+        for k in self.table_of(values, table):
             if k not in allowed:
-                bad(table, k, "unknown key; allowed: " + ", ".join(sorted(allowed)))
+                self.bad(table, k, "unknown key; allowed: " + ", ".join(sorted(allowed)))
 
-    dims = [k for k in p if k.startswith("d") and k[1:].isdigit()]
-    allowed = {"experiment", "protocol", "protocol_overrides", "tuning", "figure"}
-    allowed |= set(dims) if per_dim else {"methods"}
-    if per_horizon:  # `tune gym` writes the values chosen at each horizon
-        allowed.add("horizons")
-    for k in p:
-        if k not in allowed:
-            bad(k, k, "unknown table; allowed: " + ", ".join(
-                sorted(allowed - set(dims)) + (["dN (e.g. d100)"] if per_dim
-                                               else [])))
-    names = ("faithful", "corrected") if protocols else ("default",)
-    if "protocol" not in p and protocols:
-        bad("protocol", None, "the preset has no [protocol.faithful] / [protocol.corrected] "
-                              "tables")
-    for pname, values in table_of(p.get("protocol", {}), "protocol").items():
-        if pname not in names:
-            bad(f"protocol.{pname}", pname, "unknown protocol; allowed: " + ", ".join(names))
-        replace_fields(protocol_cls(), table_of(values, f"protocol.{pname}"),
-                       f"{where} [protocol.{pname}]")
-    keys("experiment", p.get("experiment", {}), set(spec.preset_keys))
-    keys("tuning", p.get("tuning", {}), _TUNING_KEYS)
-    if per_dim:
-        if not dims:
-            bad("d100", None, "the preset has no [dN.METHOD] tables (e.g. [d100.sgd])")
-        for d in dims:
-            methods_table(p[d], d)
-        for d, values in table_of(p.get("figure", {}), "figure").items():
-            if d not in dims:
-                bad(f"figure.{d}", d, "a figure for a d with no [dN] tables; have: "
-                    + ", ".join(dims))
-            keys(f"figure.{d}", values, _FIGURE_KEYS)
-    else:
-        if "methods" not in p and protocols:
-            bad("methods", None, "the preset has no [methods.METHOD] tables")
-        methods_table(p.get("methods", {}), "methods")
-        keys("figure", p.get("figure", {}), _FIGURE_KEYS)
-        for h, tables in table_of(p.get("horizons", {}), "horizons").items():
-            if not str(h).isdigit() or int(h) < 1:
-                bad(f"horizons.{h}", h, "a table per horizon: [horizons.H.METHOD], H >= 1")
-            methods_table(tables, f"horizons.{h}")
-    for pname, tables in table_of(p.get("protocol_overrides", {}),
-                                  "protocol_overrides").items():
-        if pname not in ("faithful", "corrected"):
-            bad(f"protocol_overrides.{pname}", pname,
-                "unknown protocol; allowed: faithful, corrected")
+    def run(self) -> None:
+        p, spec, per_dim = self.p, self.spec, self.spec.per_dim_presets
+        allowed = {"experiment", "protocol", "protocol_overrides", "tuning", "figure"}
+        allowed |= set(self.dims) if per_dim else {"methods"}
+        if spec.per_horizon_presets:  # `tune gym` writes the values chosen at each horizon
+            allowed.add("horizons")
+        for k in p:
+            if k not in allowed:
+                self.bad(k, k, "unknown table; allowed: " + ", ".join(
+                    sorted(allowed - set(self.dims)) + (["dN (e.g. d100)"] if per_dim
+                                                        else [])))
+        self.protocol_tables()
+        self.keys("experiment", p.get("experiment", {}), set(spec.preset_keys))
+        self.keys("tuning", p.get("tuning", {}), _TUNING_KEYS)
         if per_dim:
-            for d, t in table_of(tables, f"protocol_overrides.{pname}").items():
-                if d not in dims:
-                    bad(f"protocol_overrides.{pname}.{d}", d, "no [dN] tables for this d; "
-                        "have: " + ", ".join(dims))
-                methods_table(t, f"protocol_overrides.{pname}.{d}")
+            self.per_dim_tables()
         else:
-            methods_table(tables, f"protocol_overrides.{pname}")
-    return p
+            self.flat_tables()
+        self.overrides()
+
+    def protocol_tables(self) -> None:
+        p = self.p
+        names = ("faithful", "corrected") if self.protocols else ("default",)
+        if "protocol" not in p and self.protocols:
+            self.bad("protocol", None, "the preset has no [protocol.faithful] / "
+                                       "[protocol.corrected] tables")
+        for pname, values in self.table_of(p.get("protocol", {}), "protocol").items():
+            if pname not in names:
+                self.bad(f"protocol.{pname}", pname, "unknown protocol; allowed: "
+                         + ", ".join(names))
+            replace_fields(self.protocol_cls(), self.table_of(values, f"protocol.{pname}"),
+                           f"{self.where} [protocol.{pname}]")
+
+    def per_dim_tables(self) -> None:
+        p, dims = self.p, self.dims
+        if not dims:
+            self.bad("d100", None, "the preset has no [dN.METHOD] tables (e.g. [d100.sgd])")
+        for d in dims:
+            self.methods_table(p[d], d)
+        for d, values in self.table_of(p.get("figure", {}), "figure").items():
+            if d not in dims:
+                self.bad(f"figure.{d}", d, "a figure for a d with no [dN] tables; have: "
+                         + ", ".join(dims))
+            self.keys(f"figure.{d}", values, _FIGURE_KEYS)
+
+    def flat_tables(self) -> None:
+        p = self.p
+        if "methods" not in p and self.protocols:
+            self.bad("methods", None, "the preset has no [methods.METHOD] tables")
+        self.methods_table(p.get("methods", {}), "methods")
+        self.keys("figure", p.get("figure", {}), _FIGURE_KEYS)
+        for h, tables in self.table_of(p.get("horizons", {}), "horizons").items():
+            if not str(h).isdigit() or int(h) < 1:
+                self.bad(f"horizons.{h}", h, "a table per horizon: [horizons.H.METHOD], "
+                                             "H >= 1")
+            self.methods_table(tables, f"horizons.{h}")
+
+    def overrides(self) -> None:
+        p, dims = self.p, self.dims
+        for pname, tables in self.table_of(p.get("protocol_overrides", {}),
+                                           "protocol_overrides").items():
+            if pname not in ("faithful", "corrected"):
+                self.bad(f"protocol_overrides.{pname}", pname,
+                         "unknown protocol; allowed: faithful, corrected")
+            if not self.spec.per_dim_presets:
+                self.methods_table(tables, f"protocol_overrides.{pname}")
+                continue
+            for d, t in self.table_of(tables, f"protocol_overrides.{pname}").items():
+                if d not in dims:
+                    self.bad(f"protocol_overrides.{pname}.{d}", d, "no [dN] tables for this "
+                             "d; have: " + ", ".join(dims))
+                self.methods_table(t, f"protocol_overrides.{pname}.{d}")

@@ -10,7 +10,7 @@ import sys
 import numpy as np
 
 from ..config import ConfigError
-from ..plugins import load_file, source_digest
+from ..plugins import load_object, source_digest
 
 
 class EnvFactory:
@@ -95,23 +95,10 @@ def env_class(spec: str):
     """The class ``package.module:Class`` names, or None for a gymnasium id."""
     import gymnasium as gym
 
-    if ":" not in spec:
-        return None
+    if ":" not in spec or not spec.rsplit(":", 1)[1].isidentifier():
+        return None  # an id, or gymnasium's own "module:env-id" form
+    cls = load_object(spec, "env")
     mod, name = spec.rsplit(":", 1)
-    if not name.isidentifier():
-        return None  # gymnasium's own "module:env-id" form
-    if mod.endswith(".py"):
-
-        module = load_file(mod, "env", spec)
-    else:
-        try:
-            module = importlib.import_module(mod)
-        except ImportError as e:
-            raise ConfigError("env", spec, f"cannot import {mod}: {e}") from None
-
-    cls = getattr(module, name, None)
-    if cls is None:
-        raise ConfigError("env", spec, f"{mod} has no {name}")
     # a JAX episodic problem's module imported actionspace.problems.episodic itself: this
     # module stays free of JAX (``actionspace eval`` acts with NumPy)
     episodic = sys.modules.get("actionspace.problems.episodic")

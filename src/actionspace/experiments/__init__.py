@@ -13,7 +13,6 @@ from ..config import ConfigError
 from ..plots import check_figure_options
 from ..store import Store
 from .bandit import figures as bandit_figures
-from .bandit import problem_experiment
 from .base import Experiment
 from .dims import DIMS_EXPERIMENT
 from .gym import GYM, plot_gym
@@ -21,6 +20,7 @@ from .linreg import LINREG
 from .lqr import LQR, plot_lqr
 from .mnist import MNIST
 from .norms import NORMS
+from .own import problem_experiment
 from .regret import REGRET
 
 EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in [

@@ -21,7 +21,7 @@ from .methods import build_episodic
 from .pipeline import Checkpoint, run_record
 from .policy import linear_action
 from .problems.gym import EnvList, GymOracle
-from .stoprules import exploded
+from .stoprules import diverged
 
 
 def _vector_maker(cfg, factory: EnvFactory) -> Callable[[int], Any]:
@@ -147,11 +147,11 @@ class HostRun:
                         ps=self._pstate(self.state))
 
     def blown(self, v: float) -> bool:
-        """Non-finite, or (a return) exploded below the initial policy's."""
+        """The divergence rule (``stoprules``): non-finite, or (a return) exploded below
+        the initial policy's."""
         values = self.values
-        return not math.isfinite(v) or (self.exact is None and bool(values)
-                                        and values[0] is not None
-                                        and exploded(v, values[0], self.cfg.explode))
+        ref = values[0] if self.exact is None and values and values[0] is not None else None
+        return bool(diverged(v, ref, None if ref is None else self.cfg.explode, True, 1.0))
 
     def resume(self, ckpt) -> None:
         part = ckpt.load(self.state)

@@ -321,8 +321,8 @@ def run_record(experiment: str, experiment_id: str, protocol: str, method: str, 
     return {"experiment": experiment, "experiment_id": experiment_id, "protocol": protocol,
             "method": method, "seed": int(seed), "config_hash": chash, "config": config,
             "status": status, "metric": metric, "samples": samples, "values": values,
-            "samples_used": samples_used, "wall_s": float(wall_s), **fields,
-            "versions": versions()}
+            "samples_used": samples_used, "wall_s": float(wall_s), "diverged_at": None,
+            **fields, "versions": versions()}
 
 
 def records_of(store: Store, runs: Sequence[Run]) -> list[dict]:

@@ -50,6 +50,7 @@ from .config import KEY_ALG, KEY_ENV, KEY_EVAL, KEY_INIT, KEY_INSTANCE  # noqa: 
 from .estimators.online import step
 from .methods import online_learners
 from .problems.regret import StreamParams, stream_chunk, unit_sphere
+from .stoprules import beyond, diverged
 
 
 def seed_key(seed: int) -> jax.Array:
@@ -244,8 +245,8 @@ class Runner:
             finite = jnp.isfinite(metric) & jnp.all(jnp.stack(
                 [jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree_util.tree_leaves(params)]))
             bad = ~finite
-            if not higher:
-                bad = bad | (metric > self.divergence_factor * jnp.maximum(jnp.abs(ref), 1e-12))
+            if not higher:  # stoprules: a loss beyond factor x its value at 0 samples
+                bad = bad | beyond(metric, ref, self.divergence_factor, False, 1e-12, jnp)
             newly = bad & ~c.diverged
             diverged = c.diverged | bad
             out = Carry(held, est_state, opt_state, iteration, samples, diverged,
@@ -379,7 +380,7 @@ def threshold_loop(problem, rule: Threshold, learner=None, build: Callable | Non
         oracle = problem.oracle(inst)
         per = learner_.samples_per_update(H)
         j0 = problem.exact_cost(inst, learner_.gain(state), H)
-        limit = jnp.inf if factor is None else factor * jnp.maximum(j0, target)
+        ref = jnp.maximum(j0, target)  # stoprules: J(K) beyond factor x max(J(K0), J*)
         costs = jnp.full((max_checks,), jnp.nan, j0.dtype)
         false = jnp.zeros((), bool)
         zero = jnp.zeros((), jnp.int64)
@@ -394,7 +395,7 @@ def threshold_loop(problem, rule: Threshold, learner=None, build: Callable | Non
             finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in
                                         jax.tree_util.tree_leaves(state)
                                         if jnp.issubdtype(x.dtype, jnp.floating)]))
-            bad = ~jnp.isfinite(J) | (J > limit) | ~finite
+            bad = diverged(J, ref, factor, False, 0.0, jnp) | ~finite
             done = reached | bad | ((e + 1) * per > budget)
             new, n = learner_.update(state, oracle, jax.random.fold_in(k_alg, e),
                                      jax.random.fold_in(k_env, e), H)

@@ -22,6 +22,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import jax
 import numpy as np
@@ -30,10 +31,12 @@ import pandas as pd
 from ..cliargs import int_list
 from ..cliargs import log as cli_log
 from ..cliargs import seeds as seeds_arg
-from ..config import ConfigError, evaluation_seeds
+from ..config import ConfigError, config_hash, evaluation_seeds
+from ..pipeline import Spec, records_of, run_plan, run_record
 from ..plots import _save, finish, plt
 from ..problems.regret import StreamParams, make_stream
-from ..store import atomic_write_text, check_out_dir
+from ..settings import code_identity
+from ..store import Store, atomic_write_text, check_out_dir
 from ..theory.fit import bootstrap_slope, first_crossing, slope
 from ..theory.online import LEARNERS, THEORY, best_in_ball, bound, schedule
 from ..train import regret_loop
@@ -114,6 +117,7 @@ def plot_regret(curves: pd.DataFrame, summary: pd.DataFrame, out: Path,
 
 
 KEY_STREAM, KEY_LEARNER = 0, 1
+EXPERIMENT = "regret"
 DIMS = (10, 30, 100, 300, 1000)
 ROUNDS = (1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000)
 CHUNK = 1000
@@ -127,6 +131,19 @@ class RegretConfig:
     learners: tuple[str, ...] = LEARNERS
     stream: StreamParams = StreamParams()
     target: float = 0.06  # the average regret (played points) for "rounds to target"
+
+    # what the pipeline reads of a config: the learners as its methods, one protocol
+    protocol_name: ClassVar[str] = "theory"
+
+    @property
+    def methods(self) -> dict[str, None]:
+        return dict.fromkeys(self.learners)
+
+    def method_config(self, learner: str, dim: int) -> dict:
+        """What determines one learner's regret curve at ``dim`` (hashed into its run id):
+        the code, the stream, the horizons."""
+        return {**code_identity(), "experiment": EXPERIMENT, "learner": learner, "dim": dim,
+                "stream": asdict(self.stream), "rounds": list(self.rounds)}
 
     def validate(self) -> None:
         if not self.dims or any(not isinstance(d, int) or d < 2 for d in self.dims):
@@ -158,49 +175,17 @@ def _compiled(d: int, learners: tuple, rounds: tuple, pt: tuple):
 
 def run_regret(cfg: RegretConfig, out: str | Path,
                log: Callable[[str], None] | None = None) -> pd.DataFrame:
-    """Run every d; write curves.csv, summary.csv, the figures; return the summary."""
+    """Run every d (skipping the runs finished in ``out``'s store); write curves.csv,
+    summary.csv, the figures; return the summary.  A run is one learner at one seed and
+    one d (its regret at every T); a job is every learner and seed of one d, one vmapped
+    pass over the stream."""
     cfg.validate()
     say = log or (lambda s: None)
     out = check_out_dir(out)
     p = cfg.stream
-    pt = (p.radius, p.feature_norm, p.noise, p.planted)
-    rows = []
     say("stream constants: " + ", ".join(f"{k} = {v:g}" for k, v in p.constants().items()))
-    done = _read_done(out / "curves.csv", cfg)
-    for d in cfg.dims:
-        if d in done:
-            say(f"regret d={d}: already in {out}/curves.csv, skipped")
-            rows.append(done[d])
-            continue
-        keys = [jax.random.key(int(s)) for s in cfg.seeds]
-        streams = jax.vmap(lambda k, d=d: make_stream(jax.random.fold_in(k, KEY_STREAM), d, p))(
-            jax.numpy.stack(keys))
-        lkeys = jax.numpy.stack([jax.random.fold_in(k, KEY_LEARNER) for k in keys])
-        t0 = time.time()
-        lp, lc, (S, b, c) = jax.block_until_ready(
-            _compiled(d, cfg.learners, cfg.rounds, pt)(streams, lkeys))
-        S, b, c = np.asarray(S), np.asarray(b), np.asarray(c)
-        t1 = time.time()
-        best = np.array([[best_in_ball(S[i, k], b[i, k], c[i, k], p.radius)[0]
-                          for k in range(len(cfg.rounds))] for i in range(len(cfg.seeds))])
-        say(f"regret d={d}: {len(cfg.seeds)} seeds x {max(cfg.rounds):,} rounds in "
-            f"{t1 - t0:.1f}s, comparators in {time.time() - t1:.1f}s")
-        recs = []
-        for m in cfg.learners:
-            for i, s in enumerate(cfg.seeds):
-                for k, T in enumerate(cfg.rounds):
-                    for metric, arr in (("regret", lc), ("regret_played", lp)):
-                        recs.append({"experiment": "regret", "protocol": "theory",
-                                     "method": m, "seed": int(s), "samples": T,
-                                     "metric": metric,
-                                     "value": float(np.asarray(arr[m])[i, k]) - best[i, k],
-                                     "dim": d, "bound": bound(m, p, d, T),
-                                     "comparator_loss": best[i, k]})
-        df = pd.DataFrame(recs)
-        rows.append(df)
-        curves = pd.concat(rows, ignore_index=True)
-        atomic_write_text(out / "curves.csv", curves.to_csv(index=False))  # after every d
-    curves = pd.concat(rows, ignore_index=True)
+    runs = run_plan(PIPELINE, [cfg], out, log=say, title="regret")
+    curves = _curves(records_of(Store(out), runs), cfg)
     atomic_write_text(out / "curves.csv", curves.to_csv(index=False))
     atomic_write_text(out / "constants.json", json.dumps(
         {"stream": asdict(p), **p.constants(), "target": cfg.target,
@@ -208,38 +193,115 @@ def run_regret(cfg: RegretConfig, out: str | Path,
          "schedules": _schedules(cfg)}, indent=1))
     summary = exponents(curves, cfg.target)
     atomic_write_text(out / "summary.csv", summary.to_csv(index=False))
-
     for path in plot_regret(curves, summary, out, cfg.target):
         say(f"wrote {path}")
     return summary
+
+
+class _Regret(Spec):
+    """The regret experiment in the pipeline: a run is (learner, seed, d); a job is every
+    unfinished learner and seed of one d, one vmapped pass (``train.regret_loop``)."""
+
+    worker = "actionspace.experiments.regret:_dim_job"
+    checkpoints = False  # a pass is one compiled program: nothing to resume inside it
+
+    def points(self, cfg):
+        return [(("dim", d),) for d in cfg.dims]
+
+    def experiment_id(self, cfg, point):
+        return f"regret-d{dict(point)['dim']}"
+
+    def method_config(self, cfg, method, point):
+        return cfg.method_config(method, dict(point)["dim"])
+
+    def group_key(self, run):
+        return (run.point, config_hash(run.cfg.method_config("", 0)))
+
+    def payload(self, runs, out):
+        cfg = runs[0].cfg
+        todo = {(r.method, r.seed) for r in runs}
+        return {"cfg": cfg, "dim": dict(runs[0].point)["dim"],
+                "learners": [m for m in cfg.learners if any(t[0] == m for t in todo)],
+                "seeds": [s for s in cfg.seeds if any(t[1] == s for t in todo)]}
+
+    def cost(self, runs):
+        return float(len(runs) * dict(runs[0].point)["dim"] * max(runs[0].cfg.rounds))
+
+    def describe(self, runs):
+        return f"regret d={dict(runs[0].point)['dim']}"
+
+    def done(self, runs, records):
+        return (f"{self.describe(runs)}: {len(records)} runs "
+                f"({records[0]['batch_seeds']} seeds) in {records[0]['pass_s']:.1f}s, "
+                f"comparators in {records[0]['comparators_s']:.1f}s")
+
+
+PIPELINE = _Regret()
+
+
+def _dim_job(payload: dict) -> list[dict]:
+    """Worker: every asked learner and seed at one d, one pass; their run records."""
+    cfg, d, learners, seeds = (payload[k] for k in ("cfg", "dim", "learners", "seeds"))
+    p = cfg.stream
+    pt = (p.radius, p.feature_norm, p.noise, p.planted)
+    keys = [jax.random.key(int(s)) for s in seeds]
+    streams = jax.vmap(lambda k: make_stream(jax.random.fold_in(k, KEY_STREAM), d, p))(
+        jax.numpy.stack(keys))
+    lkeys = jax.numpy.stack([jax.random.fold_in(k, KEY_LEARNER) for k in keys])
+    t0 = time.time()
+    lp, lc, (S, b, c) = jax.block_until_ready(
+        _compiled(d, tuple(learners), cfg.rounds, pt)(streams, lkeys))
+    S, b, c = np.asarray(S), np.asarray(b), np.asarray(c)
+    t1 = time.time()
+    best = np.array([[best_in_ball(S[i, k], b[i, k], c[i, k], p.radius)[0]
+                      for k in range(len(cfg.rounds))] for i in range(len(seeds))])
+    t2 = time.time()
+    want = {(k[2], k[3]) for k in payload["runs"]}
+    records = []
+    for m in learners:
+        mcfg = cfg.method_config(m, d)
+        for i, s in enumerate(seeds):
+            if (m, int(s)) not in want:
+                continue
+            played = [float(np.asarray(lp[m])[i, k]) - best[i, k]
+                      for k in range(len(cfg.rounds))]
+            centres = [float(np.asarray(lc[m])[i, k]) - best[i, k]
+                       for k in range(len(cfg.rounds))]
+            records.append(run_record(
+                EXPERIMENT, f"regret-d{d}", "theory", m, int(s), mcfg, config_hash(mcfg),
+                status="finished", metric="regret_played", samples=list(cfg.rounds),
+                values=played, samples_used=list(cfg.rounds),
+                wall_s=(t2 - t0) / (len(learners) * len(seeds)), coords={"dim": d},
+                regret=centres, bound=[bound(m, p, d, T) for T in cfg.rounds],
+                comparator_loss=[float(v) for v in best[i]], batch_seeds=len(seeds),
+                pass_s=t1 - t0, comparators_s=t2 - t1))
+    return records
+
+
+def _curves(records: list[dict], cfg: RegretConfig) -> pd.DataFrame:
+    """curves.csv: one row per (d, learner, seed, T, metric), the regret of the centres
+    (``regret``) and of the points played (``regret_played``), the bound, the comparator."""
+    by = {(r["coords"]["dim"], r["method"], r["seed"]): r for r in records}
+    rows = []
+    for d in cfg.dims:
+        for m in cfg.learners:
+            for s in cfg.seeds:
+                r = by[(d, m, int(s))]
+                for k, T in enumerate(cfg.rounds):
+                    for metric, vals in (("regret", r["regret"]), ("regret_played",
+                                                                   r["values"])):
+                        rows.append({"experiment": "regret", "protocol": "theory",
+                                     "method": m, "seed": int(s), "samples": T,
+                                     "metric": metric, "value": vals[k], "dim": d,
+                                     "bound": r["bound"][k],
+                                     "comparator_loss": r["comparator_loss"][k]})
+    return pd.DataFrame(rows)
 
 
 def _schedules(cfg: RegretConfig) -> dict:
 
     return {m: {str(d): {str(T): dict(zip(("mu", "delta"), schedule(m, cfg.stream, d, T)))
                          for T in cfg.rounds} for d in cfg.dims} for m in cfg.learners}
-
-
-def _read_done(path: Path, cfg: RegretConfig) -> dict[int, pd.DataFrame]:
-    """Dimensions already finished in ``path`` with exactly this config's seeds, rounds,
-    learners and bounds (the bound column pins the stream constants)."""
-    if not path.exists():
-        return {}
-    df = pd.read_csv(path)
-    out = {}
-    for d, g in df.groupby("dim"):
-        if d not in cfg.dims:
-            continue
-        ok = (set(g.seed) == set(cfg.seeds) and set(g.samples) == set(cfg.rounds)
-              and set(g.method) == set(cfg.learners))
-        if ok:
-            b = {(m, T): bound(m, cfg.stream, int(d), int(T)) for m in cfg.learners
-                 for T in cfg.rounds}
-            ok = all(math.isclose(r.bound, b[(r.method, r.samples)], rel_tol=1e-9)
-                     for r in g.itertuples())
-        if ok:
-            out[int(d)] = g
-    return out
 
 
 def exponents(curves: pd.DataFrame, target: float) -> pd.DataFrame:

@@ -13,7 +13,8 @@ Per environment, in one process, one after another (one core each):
   linear policy, ``step`` until H: what any client pays for gymnasium itself.
 * ``ours``: learning updates through ``problems/gym.GymOracle`` (``EnvList``, sync):
   ARS V1-t with N = 1 (the follow-up's and Mania et al.'s Swimmer setting) at H = 1000
-  and H = 1, ExAct's coordinate variant at H = 15; the steps the updates counted.
+  and H = 1, ExAct's coordinate variant at H = 15; the steps the updates counted; and
+  ``run gym``'s whole loop (``host.run_one``) at H = 1, its steps over its wall time.
 * ``--sb3``: sb3-contrib's ARS (LinearPolicy, n_delta = 1) learning at H = 1000.
 
 Every rate is environment steps per second; ``vs_physics`` is the physics row over
@@ -109,17 +110,42 @@ def ours(env_id: str, method: str, H: int, updates: int) -> float:
                          compiled=False)
     orc = GymOracle(lambda k: EnvList([factory] * k), est.samples_per_update(1), d, m, env_id)
     st = est.init(jnp.zeros((m, d)))
-    # each update's keys as a run makes them: one compiled call (experiments.gym._update_keys); an
-    # op-by-op jax.random.key per update costs more than a MuJoCo episode at H = 1
+    # each update's keys as a run makes them (host.HostRun.update): inside the estimator's
+    # own compiled calls where it has a host form of its update (ARS), else one compiled
+    # call (host._update_keys); an op-by-op jax.random.key per update costs more than a
+    # MuJoCo episode at H = 1
     k_alg, k_env = jax.random.key(0), jax.random.key(1)
-    st, _ = est.update(st, orc, *_update_keys(k_alg, k_env, updates), H)  # compile, check
+    fast = getattr(est, "host_update", None)
+
+    def update(st, e):
+        if fast is not None:
+            return fast(st, orc, k_alg, k_env, e, H)
+        return est.update(st, orc, *_update_keys(k_alg, k_env, e), H)
+
+    st, _ = update(st, updates)  # compile, check
     steps, t0 = 0, time.perf_counter()
     for e in range(updates):
-        st, k = est.update(st, orc, *_update_keys(k_alg, k_env, e), H)
+        st, k = update(st, e)
         steps += k
     rate = steps / (time.perf_counter() - t0)
     orc.close()
     return rate
+
+
+def whole_run(env_id: str, H: int, budget: int) -> float:
+    """``run gym``'s own loop (``host.run_one``): ARS V1-t N = b = 1 at H, evaluated only
+    at the start and the end, its learning steps over its wall time."""
+    from actionspace.experiments.gym import gym_config
+    from actionspace.host import run_one
+
+    cfg = gym_config(env_id, horizon=H, methods=["ars_v1t"], seeds=[0], budget=budget,
+                     sets=["ars_v1t.num_directions=1", "ars_v1t.num_top_directions=1",
+                           f"run.eval_every={budget}", "run.eval_episodes=1",
+                           "run.checkpoint_every=0"])
+    run_one(cfg, "ars_v1t", 0)  # compile
+    t0 = time.perf_counter()
+    rec = run_one(cfg, "ars_v1t", 0)
+    return rec["samples_used"] / (time.perf_counter() - t0)
 
 
 def sb3(env_id: str, steps: int) -> float:
@@ -167,6 +193,8 @@ def main(argv=None) -> int:
                  ("plain loop", "gymnasium step, H = 1", P(plain_loop, env, 1, 5000)),
                  ("actionspace", "ARS V1-t N = 1, H = 1000", P(ours, env, "ars_v1t", 1000, 5)),
                  ("actionspace", "ARS V1-t N = 1, H = 1", P(ours, env, "ars_v1t", 1, 3000)),
+                 ("actionspace", "run gym's loop, ARS V1-t N = 1, H = 1",
+                  P(whole_run, env, 1, 6000)),
                  ("actionspace", "ExAct coordinate N = 1, H = 15",
                   P(ours, env, "exact_coord", 15, 300))]
         if args.sb3:

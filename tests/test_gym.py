@@ -492,19 +492,19 @@ def test_an_interrupted_run_continues_from_its_checkpoint_to_the_same_numbers(
     clean = run_one(cfg, method, 4, store_root=tmp_path)  # checkpoint_every = 0: none
     assert not (tmp_path / "partial").exists()
     cfg = dataclasses.replace(cfg, checkpoint_every=1e-9)  # one after every update
-    keys, half = gymrun._update_keys, clean["updates"] // 2
+    update, half = gymrun.HostRun.update, clean["updates"] // 2
     assert half >= 2
 
-    def stop_halfway(ka, ke, e):
+    def stop_halfway(run, e):
         if e == half:
             raise KeyboardInterrupt
-        return keys(ka, ke, e)
+        return update(run, e)
 
-    monkeypatch.setattr(gymrun, "_update_keys", stop_halfway)
+    monkeypatch.setattr(gymrun.HostRun, "update", stop_halfway)
     with pytest.raises(KeyboardInterrupt):
         run_one(cfg, method, 4, store_root=tmp_path)
     assert len(list((tmp_path / "partial").glob("*.npz"))) == 1
-    monkeypatch.setattr(gymrun, "_update_keys", keys)
+    monkeypatch.setattr(gymrun.HostRun, "update", update)
     resumed = run_one(cfg, method, 4, store_root=tmp_path)
     assert resumed["resumes"] == 1 and clean["resumes"] == 0
     for k in set(clean) - {"wall_s", "resumes"}:

@@ -110,10 +110,14 @@ class HostRun:
         self.eval_seeds = GymOracle.seeds(jax.random.fold_in(key, KEY_EVAL), cfg.eval_episodes)
         self.state = est.init(jnp.asarray(K0))
         if self.jax_problem:  # compiled updates and evaluations through its JaxOracle
-            self.step, self._evaluate_jax = _compiled_runner(
+            self._step, self._evaluate_jax = _compiled_runner(
                 env.problem, est, self.policy, cfg, jax.random.fold_in(key, KEY_INSTANCE))
         else:
-            self.step = lambda state, ka, ke: est.update(state, oracle, ka, ke, cfg.horizon)
+            self._step = lambda state, ka, ke: est.update(state, oracle, ka, ke, cfg.horizon)
+        # an estimator with a host form of its update makes update e's keys inside its own
+        # compiled calls (the same numbers, fewer dispatches per update)
+        self._fast = getattr(est, "host_update", None) if not self.jax_problem and hasattr(
+            oracle, "returns_seeded") else None
         self.samples, self.values = [], []
         self.lower = self.exact is not None  # an exact cost: lower is better; a return: higher
         self.best = {"value": math.nan, "samples": 0, "K": None, "ps": None}
@@ -205,7 +209,7 @@ class HostRun:
                 self.status = "censored" if self.exact is not None or \
                     cfg.target_return is not None else "finished"
                 return
-            self.state, n = self.step(self.state, *_update_keys(self.k_alg, self.k_env, self.e))
+            self.state, n = self.update(self.e)
             self.used += int(n)
             self.e += 1
             leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(self.state)]
@@ -215,6 +219,14 @@ class HostRun:
                 self.values.append(None)
                 self.status = "diverged"
                 return
+
+    def update(self, e: int):
+        """Update ``e``: (the new state, the samples it drew), with update e's keys
+        fold_in(k_alg, e) and fold_in(k_env, e)."""
+        if self._fast is not None:
+            return self._fast(self.state, self.oracle, self.k_alg, self.k_env, e,
+                              self.cfg.horizon)
+        return self._step(self.state, *_update_keys(self.k_alg, self.k_env, e))
 
     def final(self) -> None:
         """The final policy's evaluation, where the last one was earlier."""

@@ -14,13 +14,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-import matplotlib.ticker
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+import numpy as np
+import pandas as pd
 
 from .config import ConfigError
 
@@ -34,6 +29,17 @@ LABELS = {"ars_v2t": "ARS V2-t", "ars_v2": "ARS V2", "ars_v1t": "ARS V1-t", "ars
           "newton": "Newton", "ars_v1t_onepoint": "ARS V1-t one-point", "exact": "ExAct",
           "exact_onepoint": "ExAct one-point"}
 METRIC_LABELS = {"test_loss": "test squared loss", "accuracy": "test accuracy"}
+
+
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (no display), imported on first use: the
+    command line and the pool workers start without it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def band_stats(wide: np.ndarray) -> dict[str, np.ndarray]:
@@ -68,7 +74,7 @@ def plot_curves(df: pd.DataFrame, path: str | Path, title: str = "", xscale: str
     """One panel: every (method, config) in ``df`` (one experiment and protocol).
 
     ``yscale`` None: log for losses, linear for accuracies."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=110)
+    fig, ax = pyplot().subplots(figsize=(6.4, 4.6), dpi=110)
     groups = list(df.groupby(["method", "config_hash"], sort=False))
     settings = [c for c in df.columns if c.startswith(("hp.", "protocol.", "run."))]
     metric = df["metric"].iloc[0] if len(df) else ""
@@ -133,7 +139,7 @@ def plot_curves(df: pd.DataFrame, path: str | Path, title: str = "", xscale: str
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
-    plt.close(fig)
+    pyplot().close(fig)
     return path
 
 
@@ -154,8 +160,9 @@ def _y_axis(ax, yscale: str, ylim, starts: list, lows: list, higher: bool) -> No
     if yscale == "log":
         lo_y, hi_y = ax.get_ylim()
         short = lo_y > 0 and hi_y / lo_y < 300
-        ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
-        ax.yaxis.set_minor_formatter(matplotlib.ticker.FuncFormatter(
+        ticker = pyplot().matplotlib.ticker
+        ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(ticker.FuncFormatter(
             lambda v, _: f"{v:g}" if short and f"{v:.0e}"[0] in "25" else ""))
 
 
@@ -204,7 +211,7 @@ def plot_lqr_samples(agg: pd.DataFrame, path: str | Path, title: str = "",
 
     Where some runs did not reach the threshold they enter at the budget, so the mean
     is a lower bound: such points are hollow and the legend counts the censored runs."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=110)
+    fig, ax = pyplot().subplots(figsize=(6.4, 4.6), dpi=110)
     for method, g in agg.groupby("method", sort=False):
         g = g.sort_values("horizon")
         color = COLORS.get(method)
@@ -231,7 +238,7 @@ def plot_lqr_costs(curves: pd.DataFrame, path: str | Path, title: str = "",
                    threshold: float = 0.05) -> Path:
     """(J(K) - J*) / J* before every update against samples for one H; one thin line per
     seed (each ends where it reached the threshold, ran out of budget or diverged)."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=110)
+    fig, ax = pyplot().subplots(figsize=(6.4, 4.6), dpi=110)
     for method, g in curves.groupby("method", sort=False):
         color = COLORS.get(method)
         first = True
@@ -267,7 +274,7 @@ def _save(fig, path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
-    plt.close(fig)
+    pyplot().close(fig)
     return path
 
 

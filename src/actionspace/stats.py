@@ -13,7 +13,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from scipy import stats as _st
 
 N_BOOT = 5_000
 LEVEL = 0.95
@@ -22,10 +21,12 @@ LEVEL = 0.95
 def iqm(x, axis=None):
     """Interquartile mean: the mean of the middle 50% of the values (25% trimmed at each
     end, scipy's ``trim_mean``; rliable's IQM); along ``axis`` if given."""
+    from scipy.stats import trim_mean  # scipy on first use: the CLI starts without it
+
     x = np.asarray(x, dtype=float)
     if axis is not None:
-        return _st.trim_mean(x, 0.25, axis=axis)
-    return float(_st.trim_mean(x, 0.25)) if x.size else float("nan")
+        return trim_mean(x, 0.25, axis=axis)
+    return float(trim_mean(x, 0.25)) if x.size else float("nan")
 
 
 def _along_rows(stat: Callable, v: np.ndarray) -> np.ndarray:

@@ -251,6 +251,33 @@ class ARS:
         x = self.policy.filter_inputs(x)
         return filt.push(x) if mask is None else filt.push_masked(x, mask)
 
+    def host_update(self, state: ARSState, oracle, k_alg, k_env, e: int, H):
+        """:meth:`update` ``e`` of a run stepped on the host (``host.py``), with the keys
+        fold_in(k_alg, e) and fold_in(k_env, e): the keys, the proposal and the episodes'
+        seeds in one compiled call, the step and the update count in another.  The same
+        operations as :meth:`update` (the same numbers), a third of the dispatches: at
+        short horizons those cost more than the environment steps."""
+        n = self.samples_per_update(1)  # episodes
+        ask = self._host_fn("ask", lambda params, ka, ke, i: self.propose(
+            params, jax.random.fold_in(ka, i)) + (oracle.seed_fn(jax.random.fold_in(
+                ke, i), n),), oracle.seed_fn)
+        deltas, cands, seeds = ask(state.params, k_alg, k_env, e)
+        act, ps = self.policy.bind(self.pstate(state), state.t)
+        fb = oracle.returns_seeded(act, cands, ps, seeds, H, visited=self.use_filter)
+        filt = self.push(state.filter, *fb.visited) if self.use_filter else None
+        tell = self._host_fn("tell", lambda params, returns, d, t: (
+            self.step(params, returns, d, None), t + 1))
+        params, t = tell(state.params, fb.returns, deltas, state.t)
+        return ARSState(params, filt, t), fb.samples
+
+    def _host_fn(self, name: str, fn, *tag):
+        """``fn`` compiled, once per estimator, tag and random generator."""
+        key = f"_host_{name}_{rng.current()}_{'_'.join(map(str, map(id, tag)))}"
+        f = self.__dict__.get(key)
+        if f is None:
+            f = self.__dict__[key] = jax.jit(fn)
+        return f
+
     def update(self, state: ARSState, oracle, key_alg, key_env, H, key_ties=None):
         """One update from fresh returns: (state, samples as the oracle counted them).
         ``key_ties`` orders the ties at random (``ties = "random"``)."""

@@ -24,7 +24,7 @@ from ..cliargs import int_list, integer, progress_display
 from ..cliargs import log as cli_log
 from ..cliargs import seeds as seeds_arg
 from ..config import ConfigError
-from ..plots import COLORS, LABELS, _save, finish, plt
+from ..plots import COLORS, LABELS, _save, finish, pyplot
 from ..store import Store, atomic_write_text, check_out_dir
 from ..theory.fit import slope
 from .bandit import run_config
@@ -37,7 +37,7 @@ def plot_dims(per_seed: pd.DataFrame, summary: pd.DataFrame, out: Path, fraction
     """Median samples to ``fraction`` of the initial loss against d (log-log), per
     method, with the seeds as dots; unreached seeds as hollow triangles at the budget."""
 
-    fig, ax = plt.subplots(figsize=(5.6, 4.2), dpi=110)
+    fig, ax = pyplot().subplots(figsize=(5.6, 4.2), dpi=110)
     for m, g in per_seed.groupby("method"):
         color = COLORS.get(m)
         ok = g.status == "reached"

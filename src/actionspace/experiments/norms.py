@@ -41,7 +41,7 @@ from ..cliargs import log as cli_log
 from ..cliargs import seeds as seeds_arg
 from ..config import ConfigError
 from ..estimators.episodic import STATE_POLICY, ExAct, ExActParams
-from ..plots import _save, plt
+from ..plots import _save, pyplot
 from ..problems.episodic import Episodic
 from ..store import atomic_write_text, check_out_dir
 from ..theory.fit import slope
@@ -54,7 +54,7 @@ def plot_norms(df: pd.DataFrame, out: Path) -> list[Path]:
 
     rhos = sorted(df.rho.unique())
     m = int(df.action_dim.iloc[0])
-    fig, axes = plt.subplots(1, len(rhos), figsize=(5.0 * len(rhos), 4.2), dpi=110,
+    fig, axes = pyplot().subplots(1, len(rhos), figsize=(5.0 * len(rhos), 4.2), dpi=110,
                              squeeze=False)
     for ax, rho in zip(axes[0], rhos):
         tab = ratio_table(df, rho)

@@ -33,7 +33,7 @@ from ..cliargs import log as cli_log
 from ..cliargs import seeds as seeds_arg
 from ..config import ConfigError, config_hash, evaluation_seeds
 from ..pipeline import Spec, records_of, run_plan, run_record
-from ..plots import _save, finish, plt
+from ..plots import _save, finish, pyplot
 from ..problems.regret import StreamParams, make_stream
 from ..settings import code_identity
 from ..store import Store, atomic_write_text, check_out_dir
@@ -51,10 +51,10 @@ def plot_regret(curves: pd.DataFrame, summary: pd.DataFrame, out: Path,
     paths = []
     learners = list(dict.fromkeys(curves.method))
     dims = sorted(curves.dim.unique())
-    cmap = plt.get_cmap("viridis")
+    cmap = pyplot().get_cmap("viridis")
     colors = {d: cmap(i / max(len(dims) - 1, 1)) for i, d in enumerate(dims)}
     # regret vs T, one panel per learner
-    fig, axes = plt.subplots(1, len(learners), figsize=(4.2 * len(learners), 3.8), dpi=110,
+    fig, axes = pyplot().subplots(1, len(learners), figsize=(4.2 * len(learners), 3.8), dpi=110,
                              squeeze=False)
     for ax, m in zip(axes[0], learners):
         for d in dims:
@@ -76,7 +76,7 @@ def plot_regret(curves: pd.DataFrame, summary: pd.DataFrame, out: Path,
     paths.append(_save(fig, out / "regret-vs-T.png"))
     # regret at the largest T vs d
     T_max = curves.samples.max()
-    fig, ax = plt.subplots(figsize=(5.2, 4.0), dpi=110)
+    fig, ax = pyplot().subplots(figsize=(5.2, 4.0), dpi=110)
     for m in learners:
         g = curves[(curves.method == m) & (curves.samples == T_max)
                    & (curves.metric == "regret_played")]
@@ -90,7 +90,7 @@ def plot_regret(curves: pd.DataFrame, summary: pd.DataFrame, out: Path,
     finish(fig, ax, "dimension d", f"regret at T = {T_max:,} (played)")
     paths.append(_save(fig, out / "regret-vs-d.png"))
     # rounds to reach the target average regret vs d
-    fig, ax = plt.subplots(figsize=(5.2, 4.0), dpi=110)
+    fig, ax = pyplot().subplots(figsize=(5.2, 4.0), dpi=110)
 
     for m in learners:
         xs, ys = [], []

@@ -26,7 +26,6 @@ only the environment steps on the host.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -159,6 +158,12 @@ class GymOracle:
         the same integers as the op-by-op draw, without its dispatch cost per update)."""
         return np.asarray(_seeds(key, n), np.int64)
 
+    @staticmethod
+    def seed_fn(key, n: int):
+        """The same seeds as :meth:`seeds`, as a traceable function (an estimator's
+        compiled call can draw them with its own numbers, :meth:`ARS.host_update`)."""
+        return jax.random.randint(key, (n,), 0, 2**31 - 1)
+
     def _episodes(self, seeds: np.ndarray, horizon: int, act: Callable,
                   stop: Callable | None = None):
         """Run len(seeds) episodes, ``num_envs`` at a time.
@@ -216,6 +221,12 @@ class GymOracle:
     def returns(self, policy, thetas, pstate, key, horizon, visited: bool = False) -> Returns:
         """One episode of each deterministic policy ``policy(thetas, x, pstate)``."""
         n = jax.tree_util.tree_leaves(thetas)[0].shape[0]
+        return self.returns_seeded(policy, thetas, pstate, self.seeds(key, n), horizon,
+                                   visited)
+
+    def returns_seeded(self, policy, thetas, pstate, seeds, horizon,
+                       visited: bool = False) -> Returns:
+        """:meth:`returns` with the episodes' reset seeds given (``seed_fn`` of the key)."""
         host = getattr(policy, "numpy", None)  # the same map in NumPy, where it has one
         if host is not None:
             thetas_np = np.asarray(thetas)
@@ -228,7 +239,7 @@ class GymOracle:
 
             def act(t, full, chunk):
                 return f(thetas, full, pstate)
-        xs, rs, alive, _ = self._episodes(self.seeds(key, n), horizon, act)
+        xs, rs, alive, _ = self._episodes(np.asarray(seeds, np.int64), horizon, act)
         # NumPy arrays: the estimator's compiled step takes them as they are (a jnp.asarray
         # here costs more than a MuJoCo step)
         vis = (xs.reshape(-1, self.obs_dim), alive.reshape(-1)) if visited else None
@@ -328,9 +339,7 @@ class GymOracle:
                        int(alive.sum()))
 
 
-@functools.partial(jax.jit, static_argnums=1)
-def _seeds(key, n: int):
-    return jax.random.randint(key, (n,), 0, 2**31 - 1)
+_seeds = jax.jit(GymOracle.seed_fn, static_argnums=1)
 
 
 def _base_and_replays(base, perturb, params, delta, x, y):

@@ -121,20 +121,22 @@ def test_bad_input_names_setting_value_and_allowed(tmp_path, capsys, extra, mess
     assert not (tmp_path / "x").exists()  # rejected before any work started
 
 
-def test_cli_help_and_argparse_errors_exit_2():
-    exe = [sys.executable, "-m", "actionspace.cli"]
-    help_ = subprocess.run(exe + ["run", "--help"], capture_output=True, text=True)
-    assert help_.returncode == 0
+def test_cli_help_and_argparse_errors_exit_2(capsys):
+    assert main(["run", "--help"]) == 0
+    out = capsys.readouterr().out
     for word in ["linreg", "mnist", "lqr", "gym", "regret", "estimator-norms", "linreg-dims"]:
-        assert word in help_.stdout
+        assert word in out
     # each experiment lists its own flags, and only those
-    help_ = subprocess.run(exe + ["run", "linreg", "--help"], capture_output=True, text=True)
-    assert help_.returncode == 0
+    assert main(["run", "linreg", "--help"]) == 0
+    out = capsys.readouterr().out
     for word in ["--dim", "--methods", "--seeds", "--budget", "--protocol", "--set", "--out"]:
-        assert word in help_.stdout
-    assert "--env" not in help_.stdout and "--mnist-dir" not in help_.stdout
-    lqr = subprocess.run(exe + ["run", "lqr", "--help"], capture_output=True, text=True).stdout
+        assert word in out
+    assert "--env" not in out and "--mnist-dir" not in out
+    assert main(["run", "lqr", "--help"]) == 0
+    lqr = capsys.readouterr().out
     assert "--horizons" in lqr and "--grid-points" not in lqr
+    # the installed command: argparse's refusal is exit status 2
+    exe = [sys.executable, "-m", "actionspace.cli"]
     bad = subprocess.run(exe + ["run", "linreg", "--protocol", "nope"], capture_output=True,
                          text=True)
     assert bad.returncode == 2 and "invalid choice: 'nope'" in bad.stderr

@@ -620,3 +620,40 @@ def test_pool_workers_end_when_their_driver_is_killed():
     for w in alive:
         os.kill(w, signal.SIGKILL)
     assert not alive, "pool workers outlived their killed driver"
+
+
+def test_a_checkpoint_is_bound_to_its_runs_not_its_file_name(tmp_path, capsys):
+    """A checkpoint carries the run keys it belongs to (config hash included): one copied
+    over another run's checkpoint name is set aside, and the run computes from its start
+    (the same numbers as an uninterrupted run), not from the other run's state."""
+    out = tmp_path / "cut"
+    part = _interrupted(out)  # ars_v2t after 1 chunk, step size 0.02 (its preset)
+    other = api.linreg_config(6, ["ars_v2t"], 2, 3000, "faithful", grid_points=30,
+                              sets=["ars_v2t.step_size=0.05"])
+    ref = api.run_config(other, tmp_path / "ref").sort_values(["seed", "samples"])
+    other_out = tmp_path / "other"
+    other_out.mkdir()
+    # the other config's checkpoint name, holding the first config's state
+    cut2 = tmp_path / "cut2"
+    _, name = _interrupted_name(other, cut2)
+    (other_out / "partial").mkdir()
+    (other_out / "partial" / name).write_bytes(part.read_bytes())
+    capsys.readouterr()
+    df = api.run_config(other, other_out).sort_values(["seed", "samples"])
+    err = capsys.readouterr().err
+    assert "belongs to another job" in err and "moved to" in err
+    np.testing.assert_array_equal(df["value"].to_numpy(), ref["value"].to_numpy())
+
+
+def _interrupted_name(cfg, out: Path) -> tuple[Path, str]:
+    """The checkpoint file name ``cfg``'s run would use (from an interrupted run of it)."""
+    def cut(method, n, budget):
+        def on_chunk(done, total):
+            if done == 1:
+                raise KeyboardInterrupt
+        return on_chunk
+
+    with pytest.raises(KeyboardInterrupt):
+        api.run_config(cfg, out, progress=cut)
+    (part,) = (out / "partial").glob("*.npz")
+    return part, part.name

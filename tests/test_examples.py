@@ -15,7 +15,11 @@ EXAMPLE = ROOT / "examples" / "point_mass.py"
 
 
 def _env():
-    return {**os.environ, "JAX_COMPILATION_CACHE_DIR": str(ROOT / ".cache" / "jax")}
+    """The examples run as a user runs them: XLA at its default optimization level (the
+    rest of the suite compiles at level 0, tests/conftest.py), their own cache."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("XLA_FLAGS", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")}
+    return {**env, "JAX_COMPILATION_CACHE_DIR": str(ROOT / ".cache" / "jax-default")}
 
 
 def _check(out: Path, methods: set[str]) -> None:

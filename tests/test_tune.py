@@ -84,6 +84,9 @@ def test_grid_errors_name_the_setting(tmp_path):
         load_grid(str(bad), "linreg", ["ars_v2t"])
     with pytest.raises(ConfigError, match="allowed: paper, code"):
         load_grid("table1", "linreg", ["ars_v2t"])
+    bad.write_text("[ars]\nstep_size = [0.1]\n[nosuch]\nstep_size = [0.1]\n")
+    with pytest.raises(ConfigError, match=r"\[nosuch\] names no method"):
+        load_grid(str(bad), "linreg", ["ars_v2t"])
 
 
 # --------------------------------------------------------------------------------------
@@ -100,6 +103,9 @@ def test_tuning_seeds_are_disjoint_from_evaluation_seeds(tmp_path):
     assert not set(five) & set(lqr_seeds(100))
     with pytest.raises(ConfigError, match="Q30"):
         tuning_seeds("linreg", [283, 5488])
+    # a lone number is a count: 5488 (an evaluation seed) is not 5,488 tuning seeds
+    with pytest.raises(ConfigError, match="write it with a comma"):
+        tuning_seeds("linreg", 5488)
     with pytest.raises(ConfigError, match="Q30"):
         tuning_seeds("lqr", [LQR_SEEDS[3]])
     # a tuned preset refuses its own tuning seeds as evaluation seeds
@@ -145,6 +151,34 @@ def test_selection_rule_ties_and_divergence():
 
 # --------------------------------------------------------------------------------------
 # vectorised grid points are the same runs
+
+
+def test_tuning_md_says_which_way_the_preset_differs():
+    """A preset setting outside the grid that scores better than the chosen point is
+    called better (it was called worse), for a loss and for an accuracy; a chosen value
+    at the edge of its grid is named."""
+    from actionspace.tune import Plan
+    from actionspace.tune.tables import plan_entry, summary_markdown
+
+    for higher, paper_score in ((False, 14.8), (True, 0.9)):
+        chosen_score = 15.05 if not higher else 0.8
+        points = [ARSParams(step_size=0.01), ARSParams(step_size=0.03), ARSParams()]
+        plan = Plan("ars_v2t", None, None, ARSParams(), points, [True, True, False], 0)
+        t = pd.DataFrame({"grid_index": [0, 1, 2], "in_grid": [True, True, False],
+                          "is_paper": [False, False, True], "n_diverged": [0, 0, 0],
+                          "seed_a": [chosen_score, chosen_score * (1.1 if not higher
+                                                                   else 0.5), paper_score],
+                          "samples_used": [10, 10, 10],
+                          **{k: [getattr(p, k) for p in points]
+                             for k in ("step_size", "num_directions", "num_top_directions",
+                                       "perturbation")}})
+        e = plan_entry(plan, select(t, ["seed_a"], higher), 1, higher)
+        assert e["chosen"]["step_size"] == 0.01 and e["paper_better"]
+        md = summary_markdown({"experiment": "linreg", "criterion": "c", "tuning_seeds": [1],
+                               "tie_rule": "t", "tuning_samples": 30, "runs": 3, "grid": "g",
+                               "plans": [e]})
+        assert "better than the chosen one" in md and "worse" not in md
+        assert "step_size = 0.01 (smallest of 2)" in md
 
 
 def test_masked_top_b_equals_the_slice():

@@ -53,6 +53,9 @@ class Experiment:
     tune_configs: Callable[..., list] | None = None
     grid_tables: Callable[[str, Any], tuple] | None = None
     tuning_compares_preset: bool = True
+    # it runs under the two protocols (faithful, corrected): ``--protocol`` is one of its
+    # flags (a problem of yours has a "default" protocol only)
+    protocols: bool = True
     # a bandit's figure of one (dimension, protocol): style(dim, protocol, n_seeds) ->
     # {"name", "title", "xscale", optional "ylim"} (None: the generic one)
     figure_style: Callable[[int, str, int], dict] | None = None

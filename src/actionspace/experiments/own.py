@@ -111,7 +111,7 @@ def problem_experiment(target: str) -> Experiment:
                       ("ars_v2t", "reinforce"), 3, target, preset_keys=GRID_KEYS | {"methods"},
                       flags=flags, command=command, tune_flags=_problem_tune_flags, api=api,
                       seed_pool=evaluation_seeds, tuning_pool=tuning_seeds_paper,
-                      tune_configs=tune_configs,
+                      tune_configs=tune_configs, protocols=False,
                       summary=f"{cls.__name__}: a bandit problem of yours")
 
 

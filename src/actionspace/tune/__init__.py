@@ -343,7 +343,7 @@ def tune_flags(p, spec) -> None:
     p.add_argument("--threshold", type=integer, default=None,
                    help="samples per tuning run (default 100000; gym: the preset's budget); "
                         "lqr: the censoring budget")
-    if spec.problem is None or spec.name in ("linreg", "mnist"):
+    if spec.protocols:
         p.add_argument("--protocol", default="faithful", choices=["faithful", "corrected"])
     p.add_argument("--set", dest="sets", action="append", default=[],
                    metavar="SECTION.KEY=VALUE", help="as for `run`: protocol.FIELD, run.KEY, "

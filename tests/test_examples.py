@@ -14,9 +14,13 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "point_mass.py"
 
 
-def _env():
-    """The examples run as a user runs them: XLA at its default optimization level (the
-    rest of the suite compiles at level 0, tests/conftest.py), their own cache."""
+def _env(as_users_run_it: bool = False):
+    """The subprocesses' environment: the suite's (XLA at optimization level 0, the
+    shared compilation cache, tests/conftest.py), or, ``as_users_run_it``, XLA at its
+    default level with a cache of its own."""
+    if not as_users_run_it:
+        return {**os.environ, "JAX_COMPILATION_CACHE_DIR": os.environ.get(
+            "JAX_COMPILATION_CACHE_DIR", str(ROOT / ".cache" / "jax"))}
     env = {k: v for k, v in os.environ.items()
            if k not in ("XLA_FLAGS", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")}
     return {**env, "JAX_COMPILATION_CACHE_DIR": str(ROOT / ".cache" / "jax-default")}
@@ -37,11 +41,13 @@ def test_example_through_the_api(tmp_path):
 
 
 def test_example_through_the_cli(tmp_path):
+    """Run as a user runs it (XLA at its default optimization level)."""
     cli = Path(sys.executable).with_name("actionspace")
     subprocess.run([str(cli), "run", "gym", "--env", "examples/point_mass.py:PointMass",
                     "--methods", "ars_v1t,reinforce,exact", "--budget", "5000", "--seeds", "1",
                     "--set", "run.eval_every=500", "--out", str(tmp_path), "--quiet"],
-                   check=True, cwd=ROOT, env=_env(), timeout=300, capture_output=True)
+                   check=True, cwd=ROOT, env=_env(as_users_run_it=True), timeout=300,
+                   capture_output=True)
     _check(tmp_path, {"ars_v1t", "reinforce", "exact"})
     # the saved policies, evaluated by `actionspace eval` in a fresh process and by a
     # plain gymnasium loop here (NumPy reads the file), give the same returns

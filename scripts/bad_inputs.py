@@ -473,10 +473,10 @@ def damaged_store_cases(tmp: Path):
                 arrays = dict(z)
             if how == "next_chunk_out_of_range":
                 arrays["next_chunk"] = np.int64(99)
-            elif how == "wrong_shape":
-                arrays["leaf0"] = arrays["leaf0"][:1]
+            elif how == "wrong_shape":  # leaf0 is the checkpoint's identity, leaf1 an array
+                arrays["leaf1"] = arrays["leaf1"][:1]
             else:
-                del arrays["leaf0"]
+                del arrays["leaf1"]
             np.savez(part, **arrays)
         argv = (LIN[:4] + ["--seeds", "2"] + LIN[6:8] + ["--grid-points", "30", "--methods",
                                                           "sgd", "--quiet", "--out", str(d)])

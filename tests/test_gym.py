@@ -25,6 +25,8 @@ from actionspace.estimators.parameter import ARSParams
 from actionspace.experiments.gym import gym_config, run_gym
 from actionspace.host import run_one
 from actionspace.methods import build_episodic
+from actionspace.policy import evaluate_policy
+from actionspace.policy import load_policy as read_policy
 from actionspace.policy import policy_of_run as load_policy
 from actionspace.problems.gym import GymOracle, ReplayError
 from actionspace.problems.lqr import LQR, policy_cost
@@ -198,7 +200,7 @@ def test_run_gym_writes_runs_tables_figure_and_a_loadable_policy(tmp_path):
 
     files = sorted((tmp_path / "policies").glob("*.npz"))
     assert len(files) == 4
-    f = next(p for p in files if p.name.startswith("ars_v2t-seed") and
+    f = next(p for p in files if p.name.startswith(f"ars_v2t-H{cfg.horizon}-seed") and
              p.name.endswith(f"{rec['config_hash']}.npz") and f"seed{rec['seed']}-" in p.name)
     with np.load(f, allow_pickle=False) as z:
         np.testing.assert_array_equal(z["final_gain"], np.asarray(rec["policy"]["gain"]))
@@ -281,6 +283,25 @@ def test_a_jax_episodic_problem_runs_compiled_through_the_same_runner(tmp_path):
         assert r.samples_used % per == 0 and 2000 - per < r.samples_used <= 2000
     with pytest.raises(ConfigError, match="visited states"):
         gym_config(spec, methods=["ars_v2t"])
+    # its saved policies evaluate (on the run's own instance, one episode at a time on the
+    # host, as gymnasium's reset / step), and name their horizon in the file name
+    files = sorted((tmp_path / "policies").glob("*.npz"))
+    assert [f.name.split("-seed")[0] for f in files] == [
+        "ars_v1t-H10", "exact_coord-H10", "reinforce-H10"]
+    for f in files:
+        r = evaluate_policy(read_policy(f), episodes=2, seed=5)
+        assert len(r) == 2 and np.isfinite(r).all()
+        assert r == evaluate_policy(read_policy(f), episodes=2, seed=5)  # a pure function
+    # a policy is checked against the environment before it acts
+    with pytest.raises(ConfigError, match=r"gain of shape \(1, 3\).*Pendulum-v1 has "
+                                          r"observations of shape \(3,\)"):
+        evaluate_policy(read_policy(files[0]), episodes=1, env_id="Pendulum-v1")
+    with np.load(files[0]) as z:
+        arrays = dict(z)
+    arrays["env_id"] = np.str_("Swimmer-v5")  # edited by hand
+    np.savez(tmp_path / "edited.npz", **arrays)
+    with pytest.raises(ConfigError, match="names env_id 'Swimmer-v5' but its run trained"):
+        read_policy(tmp_path / "edited.npz")
 
 
 def test_lqr_env_action_bound_clips_and_opens_it_to_sb3():
@@ -350,7 +371,7 @@ def test_mujoco_inverted_pendulum_runs_with_ars_and_exact(tmp_path):
 
 def test_a_horizon_sweep_writes_the_table_the_crossover_and_the_figure(tmp_path):
     from actionspace.cli import main
-    from actionspace.experiments.horizons import crossover
+    from actionspace.experiments.horizons import crossover, crossover_sentence
 
     env = f"{ROOT / 'examples' / 'point_mass.py'}:PointMass"
     assert main(["run", "gym", "--env", env, "--horizons", "2,5", "--methods",
@@ -376,6 +397,11 @@ def test_a_horizon_sweep_writes_the_table_the_crossover_and_the_figure(tmp_path)
     assert (r["last_H"], r["apart_at_last"]) == (15, None)  # no intervals in this table
     table["ci_lo"], table["ci_hi"] = table["mean"] - 0.4, table["mean"] + 0.4
     assert crossover(table, 8, 2)[0]["apart_at_last"] is True  # 9 +- 0.4 vs 10 +- 0.4
+    table["seeds"] = 1  # one seed a side: its "interval" is a point, no claim is made
+    (r,) = crossover(table, 8, 2)
+    assert r["apart_at_last"] is None and "one seed: no interval" in crossover_sentence(r)
+    table["seeds"] = 2
+    assert crossover(table, 8, 2)[0]["apart_at_last"] is True
     assert main(["run", "gym", "--env", env, "--horizons", "2,2"]) == 2
     assert main(["run", "gym", "--env", env, "--horizons", "2", "--horizon", "3"]) == 2
 

@@ -21,7 +21,7 @@ import pandas as pd
 from . import __version__, data
 from .cliargs import Help, command_line, executor_flags, integer, plugin_flag, progress_display
 from .cliargs import log as cli_log
-from .config import ConfigError
+from .config import ConfigError, RunFault
 from .experiments import EXPERIMENTS, figures
 from .experiments.linreg import linreg_config
 from .experiments.lqr import lqr_config
@@ -71,6 +71,10 @@ def build_parser(extra: dict | None = None) -> argparse.ArgumentParser:
                     "the same comparison on your own settings.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="version", version=f"actionspace {__version__}")
+    p.add_argument("--debug", action="store_true",
+                   help="show the traceback of a fault of your environment, a replay "
+                        "mismatch or a missing package (else one line; also accepted after "
+                        "the command)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     r = sub.add_parser("run", help="run one experiment (all methods, all seeds)",
                        description="Run one experiment; finished runs in --out are skipped, "
@@ -180,6 +184,9 @@ def _info_parsers(sub) -> None:
                     help="write the first episode of the first policy as a video (needs "
                          "an offscreen renderer and moviepy)")
     ev.add_argument("--out", default=None, metavar="CSV", help="also write the table here")
+    ev.add_argument("--env", default=None, metavar="ENV",
+                    help="evaluate on this environment instead of the one each policy was "
+                         "trained on (its sizes must fit the policy's)")
 
     me = sub.add_parser("methods", help="list the methods, their information level and presets",
                         formatter_class=Help)
@@ -268,8 +275,10 @@ def cmd_eval(args) -> int:
     for i, f in enumerate(files):
         pol = load_policy(f, args.which)
         r = evaluate_policy(pol, args.episodes, args.seed, args.horizon,
-                            video=args.video if i == 0 else None)
-        rows.append({"file": f.name, "env": pol.env_id, "method": pol.method,
+                            video=args.video if i == 0 else None, env_id=args.env)
+        rows.append({"file": f.name, "env": args.env or pol.env_id, "trained_on": pol.env_id,
+                     "trained_horizon": pol.horizon,
+                     "horizon": args.horizon or pol.horizon, "method": pol.method,
                      "seed": pol.seed, "which": args.which, "episodes": len(r),
                      "mean_return": float(np.mean(r)), "std": float(np.std(r)),
                      "min": float(np.min(r)), "max": float(np.max(r)),
@@ -344,6 +353,8 @@ def _own_problem(argv: list[str]) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = [a for a in argv if a != "--debug"]
     try:
         extra = _own_problem(argv)
     except ConfigError as err:
@@ -363,6 +374,11 @@ def main(argv: list[str] | None = None) -> int:
         load_plugins(getattr(args, "plugins", ()))
         return handlers[args.command](args)
     except ConfigError as err:
+        print(f"actionspace: error: {err}", file=sys.stderr)
+        return 2
+    except RunFault as err:  # the environment's fault, a replay mismatch, a missing package
+        if debug:
+            raise
         print(f"actionspace: error: {err}", file=sys.stderr)
         return 2
     except SweepError as err:

@@ -45,6 +45,15 @@ class ConfigError(ValueError):
         super().__init__(f"{setting} = {value!r}: {allowed}")
 
 
+class RunFault(RuntimeError):
+    """A run stopped by something outside the method it runs: the user's environment (an
+    exception in reset or step, a space it does not keep, an old-API return, a non-finite
+    observation or reward), a replay that met other states, an optional package that is
+    missing, memory that will not fit.  ``str(err)`` is one line naming what and where;
+    the CLI prints it as ``actionspace: error: ...`` (exit 2; ``--debug`` shows the
+    traceback), and the run leaves no checkpoint behind (it cannot resume past it)."""
+
+
 # floor(1e4 u) takes 10,000 values, three of which are the tuning seeds
 MAX_EVALUATION_SEEDS = 10_000 - len(TUNING_SEEDS)
 MAX_SEED = 2**63 - 1  # a seed is an int64 (JAX's keys, the stores' JSON)

@@ -14,7 +14,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .config import KEY_ALG, KEY_ENV, KEY_EVAL, KEY_INSTANCE, config_hash
+from .config import (
+    KEY_ALG,
+    KEY_ENV,
+    KEY_EVAL,
+    KEY_INSTANCE,
+    ConfigError,
+    RunFault,
+    check_memory,
+    config_hash,
+)
+from .envs.faults import check_reset, check_step
 from .envs.make import EnvFactory, JaxEpisodicEnv
 from .estimators.episodic import LinearPolicy
 from .methods import build_episodic
@@ -32,7 +42,8 @@ def _vector_maker(cfg, factory: EnvFactory) -> Callable[[int], Any]:
         if cfg.vector == "async":
             # spawn, never fork: forking a process that has JAX loaded can hang forever
             return gym.vector.AsyncVectorEnv([factory] * n, context="spawn")
-        return EnvList([factory] * n)  # sync: gymnasium's SyncVectorEnv, minus its overhead
+        # sync: gymnasium's SyncVectorEnv, minus its overhead
+        return EnvList([factory] * n, name=cfg.env)
 
     return make_vec
 
@@ -63,6 +74,10 @@ def run_one(cfg, method: str, seed: int, oracle=None, env=None,
     try:
         run.loop(ckpt)
         run.final()
+    except RunFault:  # the environment's fault (say): resuming would meet it again
+        if ckpt is not None:
+            ckpt.drop()
+        raise
     except BaseException:  # an error or Ctrl-C: keep the last state between updates
         if run.snap is not None:
             ckpt.save(run.snap)
@@ -137,7 +152,7 @@ class HostRun:
             return float(self.exact[0](K))
         ps = self._pstate(state)
         return float(np.mean(_episode_returns(self.env, K, ps, self.policy, self.eval_seeds,
-                                              self.cfg.horizon)))
+                                              self.cfg.horizon, self.cfg.env)))
 
     def _pstate(self, state):
         ps = self.est.pstate(state) if hasattr(self.est, "pstate") else None
@@ -311,6 +326,9 @@ class RunCheckpoint:
         self.ckpt.save(leaves + extra, [(np.asarray(values, np.float64),
                                          np.asarray(samples, np.int64))], meta)
 
+    def drop(self) -> None:
+        self.ckpt.drop()
+
     def load(self, template):
         """(state, counters, samples, values, (best K, best filter)) or None."""
         want = [np.shape(x) for x in jax.tree_util.tree_leaves(template)]
@@ -377,17 +395,37 @@ def _compiled_runner(problem, est, policy, cfg, key_instance):
             lambda K, key: evaluate(K, inst, key))
 
 
-def _episode_returns(env, K, pstate, policy, seeds, horizon) -> list[float]:
+def _episode_returns(env, K, pstate, policy, seeds, horizon, name: str) -> list[float]:
     """Returns of the deterministic policy K on one environment (evaluation; not counted)."""
     out = []
+    shape, dtype = env.observation_space.shape, env.action_space.dtype
     for s in seeds:
-        x, _ = env.reset(seed=int(s))
+        x = check_reset(env, s, name, shape)
         total = 0.0
-        for _ in range(horizon):
-            a = linear_action(K, np.asarray(x, np.float64), pstate, policy.bias)
-            x, r, term, trunc, _ = env.step(a.astype(env.action_space.dtype))
-            total += float(r)
+        for t in range(horizon):
+            a = linear_action(K, x, pstate, policy.bias)
+            x, r, term, trunc = check_step(env, a.astype(dtype), name, t, s, shape)
+            total += r
             if term or trunc:
                 break
         out.append(total)
     return out
+
+
+def check_host_sizes(cfg, d: int, m: int) -> None:
+    """Refuse, before any work, what the host oracle cannot do as asked: a ``--num-envs``
+    wider than any oracle call of these methods (say what is used), and arrays of one
+    call's episodes (states, rewards, noise: about (2 d + m + 4) floats a step) that
+    cannot fit in memory."""
+    H = cfg.horizon
+    widest = 0
+    for name, hp in cfg.methods.items():
+        n = build_episodic(name, hp, cfg.protocol, compiled=False).samples_per_update(1)
+        widest = max(widest, n)
+        check_memory(0, 8.0 * n * H * (2 * d + m + 4), 1, "horizon",
+                     f"{H} ({name}: {n} episodes of H steps in one call, observations of "
+                     f"{d})")
+    if cfg.num_envs is not None and cfg.num_envs > widest:
+        raise ConfigError("num-envs", cfg.num_envs, f"at most {widest} episodes run at once "
+                          f"here (the widest update of {', '.join(cfg.methods)}): give at "
+                          f"most {widest}, or leave it out (one update's episodes at once)")

@@ -1,6 +1,6 @@
 """Trained policies as files a user keeps: one ``.npz`` per run, NumPy alone reads it.
 
-``run gym`` writes ``OUT/policies/METHOD-seedSEED-HASH.npz`` beside each run file, with
+``run gym`` writes ``OUT/policies/METHOD-HH-seedSEED-HASH.npz`` beside each run file, with
 the run's final policy and its best one (the highest evaluation return, or the lowest
 exact cost, among the run's evaluations; the evaluation episodes are the run's own, so
 "best" is chosen on them).  The policy is linear, as trained:
@@ -47,13 +47,18 @@ import numpy as np
 
 from . import __version__
 from .config import ConfigError
+from .envs.faults import check_reset, check_step
 from .envs.make import make_env
 from .store import atomic_write_bytes
 
 
-def policy_path(out: str | Path, rec: dict) -> Path:
-    """Where ``run gym`` keeps a run's policies: OUT/policies/METHOD-seedSEED-HASH.npz."""
-    return Path(out) / "policies" / f"{rec['method']}-seed{rec['seed']}-{rec['config_hash']}.npz"
+def policy_path(out: str | Path, rec: dict, legacy: bool = False) -> Path:
+    """Where ``run gym`` keeps a run's policies: OUT/policies/METHOD-HH-seedSEED-HASH.npz
+    (H: the run's horizon; ``legacy``: the name before it, without the horizon)."""
+    h = (rec.get("config") or {}).get("horizon")
+    tag = "" if legacy or h is None else f"-H{int(h)}"
+    return Path(out) / "policies" / (f"{rec['method']}{tag}-seed{rec['seed']}-"
+                                     f"{rec['config_hash']}.npz")
 
 
 def write_policy(out: str | Path, cfg, rec: dict) -> Path:
@@ -187,6 +192,14 @@ def load_policy(path: str | Path, which: str = "final") -> Policy:
     if int(d.get("format", -1)) != FORMAT:
         raise ConfigError("policy", str(path), f"has format {d.get('format')}, this "
                                                f"version reads {FORMAT}")
+    try:
+        trained = json.loads(str(d["config"])).get("env")
+    except (KeyError, ValueError, AttributeError):
+        trained = None
+    if trained is not None and trained != str(d["env_id"]):
+        raise ConfigError("policy", str(path), f"names env_id {str(d['env_id'])!r} but its run "
+                                               f"trained on {trained!r} (its config): the file "
+                                               "was edited or damaged")
     mean, std = d[f"{which}_obs_mean"], d[f"{which}_obs_std"]
     return Policy(gain=d[f"{which}_gain"], obs_mean=mean if mean.size else None,
                   obs_std=std if std.size else None, bias=bool(d["bias"]),
@@ -208,13 +221,35 @@ def policy_files(path: str | Path) -> list[Path]:
     return files
 
 
+def check_fits(policy: Policy, env, env_id: str) -> None:
+    """Refuse, before acting, a policy whose sizes are not the environment's: its gain
+    is (action_dim, obs_dim [+ 1]) and its filter (obs_dim,)."""
+    obs, act = env.observation_space.shape, env.action_space.shape
+    want = (act[0] if act else 1, (obs[0] if obs else 1) + int(policy.bias))
+    theirs = f"the policy ({policy.which} of {policy.method} seed {policy.seed}, trained " \
+             f"on {policy.env_id})"
+    if len(obs) != 1 or len(act) != 1 or tuple(policy.gain.shape) != want or (
+            policy.obs_mean is not None and policy.obs_mean.shape != obs):
+        raise ConfigError("policy", policy.env_id,
+                          f"{theirs} has a gain of shape {tuple(policy.gain.shape)} (action "
+                          f"{policy.gain.shape[0]}, observation "
+                          f"{policy.gain.shape[1] - int(policy.bias)}"
+                          f"{' + bias' if policy.bias else ''}); {env_id} has observations "
+                          f"of shape {tuple(obs)} and actions of shape {tuple(act)}")
+
+
 def evaluate_policy(policy: Policy, episodes: int = 10, seed: int = 0,
                     horizon: int | None = None, video: str | Path | None = None,
-                    env=None) -> list[float]:
+                    env=None, env_id: str | None = None) -> list[float]:
     """Returns of ``episodes`` episodes, episode i from ``reset(seed=seed + i)``, each at
     most ``horizon`` steps (default: the run's); a plain gymnasium loop.  ``video``: the
     first episode's frames written to that file (``render_mode="rgb_array"``, written
-    by gymnasium's ``save_video``, which needs moviepy)."""
+    by gymnasium's ``save_video``, which needs moviepy).  ``env_id`` (with its own
+    kwargs in ``env_kwargs``) evaluates on another environment than the one the policy
+    was trained on, on purpose; either way the policy's sizes must fit it (else a
+    ``ConfigError`` naming both) and a fault of the environment stops it with an
+    ``EnvFault`` naming the step.  A JAX episodic problem's policy is evaluated on the
+    instance its run trained on, episode i's draws from key(seed + i)."""
 
     if episodes < 1:
         raise ConfigError("episodes", episodes, "an integer of at least 1")
@@ -223,28 +258,33 @@ def evaluate_policy(policy: Policy, episodes: int = 10, seed: int = 0,
         raise ConfigError("horizon", horizon, "an integer of at least 1")
     frames: list = []
     own = env is None
+    name = env_id or policy.env_id
     if own:
-        kw = dict(policy.env_kwargs)
+        kw = dict(policy.env_kwargs) if env_id is None else {}
         if video is not None:
             kw["render_mode"] = "rgb_array"
         try:
-            env = make_env(policy.env_id, kw)
+            env = make_env(name, kw)
         except ConfigError as err:
             if video is None:
                 raise
-            raise ConfigError("--video", str(video), f"{policy.env_id} cannot be made with "
+            raise ConfigError("--video", str(video), f"{name} cannot be made with "
                                                      f"render_mode='rgb_array' ({err})") from None
     try:
+        check_fits(policy, env, name)
+        if hasattr(env.unwrapped, "for_run"):  # a JAX problem: the run's own instance
+            env.unwrapped.for_run(policy.seed)
         out = []
+        shape, dtype = env.observation_space.shape, env.action_space.dtype
         for i in range(episodes):
-            x, _ = env.reset(seed=int(seed) + i)
+            x = check_reset(env, int(seed) + i, name, shape)
             total = 0.0
-            for _ in range(horizon):
+            for t in range(horizon):
                 if video is not None and i == 0:
-                    frames.append(_frame(env, policy.env_id, video))
-                a = policy.act(x).astype(env.action_space.dtype)
-                x, r, term, trunc, _ = env.step(a)
-                total += float(r)
+                    frames.append(_frame(env, name, video))
+                a = policy.act(x).astype(dtype)
+                x, r, term, trunc = check_step(env, a, name, t, int(seed) + i, shape)
+                total += r
                 if term or trunc:
                     break
             out.append(total)

@@ -9,7 +9,7 @@ import sys
 
 import numpy as np
 
-from ..config import ConfigError
+from ..config import KEY_INSTANCE, ConfigError
 from ..plugins import load_object, source_digest
 
 
@@ -86,6 +86,41 @@ class JaxEpisodicEnv:
         self.horizon = getattr(problem, "horizon", None)
         self.observation_space = spaces.Box(-np.inf, np.inf, (problem.obs_dim,), np.float64)
         self.action_space = spaces.Box(-np.inf, np.inf, (problem.action_dim,), np.float64)
+        self._inst = self._x = self._k_xi = None
+        self._t = 0
+
+    # one episode at a time on the host, as gymnasium's reset / step, for ``eval`` (a run
+    # trains and evaluates compiled, through the problem's JaxOracle)
+    def for_run(self, seed: int) -> None:
+        """Episodes on the instance the run of seed ``seed`` trained on (``make_instance``
+        of its instance key)."""
+        import jax
+
+        key = jax.random.fold_in(jax.random.key(int(seed)), KEY_INSTANCE)
+        self._inst = self.problem.make_instance(key)
+
+    def reset(self, seed: int | None = None, options=None):
+        """The start state of the episode from key(seed), drawn as the JAX oracle draws
+        one rollout's: (start key, noise key) = split(key)."""
+        import jax
+
+        if self._inst is None:
+            self.for_run(0)
+        k_x1, self._k_xi = jax.random.split(jax.random.key(0 if seed is None else int(seed)))
+        self._x = self.problem.reset(self._inst, k_x1, 1)
+        self._t = 0
+        return np.asarray(self._x[0], np.float64), {}
+
+    def step(self, action):
+        import jax.numpy as jnp
+
+        a = jnp.asarray(np.asarray(action, np.float64).reshape(1, -1))
+        xi = self.problem.noise(self._inst, self._k_xi, self._t, 1)
+        self._x, r = self.problem.step(self._inst, self._x, a, xi)
+        self._t += 1
+        done = self.horizon is not None and self._t >= self.horizon
+        return np.asarray(self._x[0], np.float64), float(np.asarray(r).reshape(-1)[0]), \
+            False, done, {}
 
     def close(self) -> None:
         pass
@@ -144,3 +179,13 @@ def _check_spaces(spec: str, env) -> None:
         if not isinstance(space, spaces.Box) or len(space.shape) != 1:
             raise ConfigError("env", spec, f"needs a 1-D Box {what} space (a linear policy); "
                               f"it has {space}")
+
+
+def check_horizon(env: str, e, h) -> None:
+    """A horizon beyond the environment's own episode limit would be recorded but never
+    reached: refused, with the way to lift the limit."""
+    limit = getattr(e.spec, "max_episode_steps", None) if e.spec is not None else None
+    if limit is not None and isinstance(h, int | float) and h > limit:
+        raise ConfigError("horizon", h, f"{env} ends every episode after {limit} steps (its "
+                          f"TimeLimit): give at most {limit}, or lift the limit with --env-kwargs "
+                          f"'{{\"max_episode_steps\": {int(h)}}}'")

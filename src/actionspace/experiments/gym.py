@@ -65,8 +65,8 @@ from ..config import (
     tuning_seeds_index,
     validate_run_parts,
 )
-from ..envs.make import JaxEpisodicEnv, _check_spaces, env_code, make_env
-from ..host import checkpoint_id, run_one
+from ..envs.make import JaxEpisodicEnv, _check_spaces, check_horizon, env_code, make_env
+from ..host import check_host_sizes, checkpoint_id, run_one
 from ..methods import build_episodic, methods_in
 from ..pipeline import Checkpoint, Spec, run_plan
 from ..policy import policy_path, write_policy
@@ -79,7 +79,7 @@ from ..settings import (
     resolve_episodic,
 )
 from ..stoprules import EXPLODE, exploded
-from ..store import Store, atomic_write_text, check_out_dir
+from ..store import Store, atomic_write_text, check_out_dir, varying_settings
 from .base import Experiment
 from .horizons import crossover, crossover_sentence, horizon_table, plot_horizons
 
@@ -123,7 +123,6 @@ class GymConfig:
     checkpoint_every: float = 60.0
 
     def validate(self) -> None:
-
         check_budget(self.budget)
         _positive("horizon", self.horizon, integer=True)
         _positive("run.eval_every", self.eval_every, integer=True)
@@ -184,7 +183,6 @@ def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | No
                protocol: str = "faithful", sets: Sequence[str] = (), preset: str = "gym",
                num_envs: int | None = None, vector: str = "sync") -> GymConfig:
     """Resolve the gym preset, the environment and ``--set`` overrides into a config."""
-
     if not isinstance(env, str) or not env:
         raise ConfigError("env", env, "a gymnasium id (e.g. Pendulum-v1) or module:Class")
     if isinstance(env_kwargs, str):
@@ -225,10 +223,10 @@ def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | No
         if h is None:
             raise ConfigError("horizon", None, f"{env} has no episode limit: give --horizon")
         _check_spaces(env, e)
+        check_horizon(env, e, h)
         hps = horizon_values(p, int(h), hps, f"preset {preset}")  # a tuned preset's H values
         check_tuning_seeds(seed_list, p.get("tuning"))
         if isinstance(e, JaxEpisodicEnv):
-
             compiled = methods_in("episodic", compiled=True)
             for m in hps:
                 if m not in compiled:
@@ -245,6 +243,8 @@ def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | No
                                   else exp.get("budget", 100_000)),
                     num_envs=num_envs, vector=vector, **run)
     cfg.validate()
+    if not isinstance(e, JaxEpisodicEnv):
+        check_host_sizes(cfg, e.observation_space.shape[0], e.action_space.shape[0])
     return cfg
 
 
@@ -305,7 +305,10 @@ class _Gym(Spec):
 
     def skipped(self, out, run, store):
         rec = json.loads(store.run_path(*run.key).read_text())
-        if not policy_path(out, rec).exists():  # a run from before policy files
+        path, legacy = policy_path(out, rec), policy_path(out, rec, legacy=True)
+        if not path.exists() and legacy.exists():  # named before names had the horizon
+            legacy.replace(path)
+        elif not path.exists():  # a run from before policy files
             write_policy(out, run.cfg, rec)
 
     def started(self, out, runs):
@@ -399,17 +402,18 @@ def run_gym_horizons(cfgs: Sequence[GymConfig], out: str | Path,
 
 
 def summary_table(store: Store, cfg: GymConfig | None = None) -> pd.DataFrame:
-    rows = []
-    for r in store.read_runs():
-        if r.get("experiment") != EXPERIMENT:
-            continue
+    """One row per stored run (of ``cfg`` only, if given), with a column for each setting
+    that differs between runs of one method at one horizon (``hp.step_size``, ...): runs
+    that differ in a setting are never told apart by their config hash alone."""
+    rows, settings = [], []
+    runs = [r for r in store.read_runs() if r.get("experiment") == EXPERIMENT and (
+        cfg is None or (r["experiment_id"] == cfg.experiment_id
+                        and r["protocol"] == cfg.protocol_name
+                        and r["method"] in cfg.methods and r["seed"] in cfg.seeds
+                        and r["config_hash"] == config_hash(cfg.method_config(r["method"]))))]
+    varying = varying_settings(runs)
+    for r in runs:
         c = r["config"]
-        if cfg is not None and (r["experiment_id"] != cfg.experiment_id
-                                or r["protocol"] != cfg.protocol_name
-                                or r["method"] not in cfg.methods or r["seed"] not in cfg.seeds
-                                or r["config_hash"] != config_hash(
-                                    cfg.method_config(r["method"]))):
-            continue
         vals = [v for v in r["values"] if v is not None]
         status = r["status"]
         if status != "diverged" and r["metric"] == "return" and len(vals) > 1 and any(
@@ -423,9 +427,11 @@ def summary_table(store: Store, cfg: GymConfig | None = None) -> pd.DataFrame:
                      "samples_to_threshold": r["samples_to_threshold"],
                      "episodes": r.get("episodes", math.nan),
                      "episodes_to_threshold": r.get("episodes_to_threshold"),
-                     "wall_s": r["wall_s"], "config_hash": r["config_hash"]})
-    cols = ["env", "horizon", "protocol", "method", "seed", "status", "metric", "final",
-            "samples_used", "updates", "samples_to_threshold", "episodes",
+                     "wall_s": r["wall_s"], "config_hash": r["config_hash"],
+                     **varying.get(id(r), {})})
+        settings += [k for k in varying.get(id(r), {}) if k not in settings]
+    cols = ["env", "horizon", "protocol", "method", *settings, "seed", "status", "metric",
+            "final", "samples_used", "updates", "samples_to_threshold", "episodes",
             "episodes_to_threshold", "wall_s", "config_hash"]
     return pd.DataFrame(rows, columns=cols).sort_values(["env", "protocol", "method", "seed"],
                                                         ignore_index=True)
@@ -447,8 +453,12 @@ def plot_gym(root: str | Path) -> Path | None:
     if df.empty:
         return None
     fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)
-    for i, (method, g) in enumerate(df.groupby("method", sort=False)):
+    settings = [c for c in df.columns if c.startswith(("hp.", "protocol.", "run."))]
+    # one line per (method, config): runs that differ in a setting are labelled by it
+    for i, ((method, _), g) in enumerate(df.groupby(["method", "config_hash"], sort=False)):
         color = f"C{i}"
+        differs = ", ".join(f"{k.split('.', 1)[1]} = {g[k].iloc[0]}" for k in settings
+                            if g[k].notna().any())
         # the samples every seed reached: beyond, a mean would drop seeds silently
         grid = np.linspace(0, g.groupby("seed")["samples"].max().min(), 200)
         curves = []
@@ -462,7 +472,9 @@ def plot_gym(root: str | Path) -> Path | None:
         with warnings.catch_warnings():  # where every seed diverged the mean is a gap
             warnings.simplefilter("ignore", RuntimeWarning)
             mean = np.nanmean(np.stack(curves), 0)
-        ax.plot(grid, mean, color=color, lw=2, label=f"{method} ({len(curves)} seeds)")
+        seeds = "1 seed" if len(curves) == 1 else f"{len(curves)} seeds"
+        ax.plot(grid, mean, color=color, lw=2,
+                label=f"{method}{f' ({differs})' if differs else ''} ({seeds})")
     metric = df["metric"].iloc[0]
     ax.set_xlabel("environment steps")
     ax.set_ylabel("J(K)" if metric == "cost" else "mean evaluation return")

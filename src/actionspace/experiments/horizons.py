@@ -35,7 +35,8 @@ def crossover(table: pd.DataFrame, inputs: int, actions: int) -> list[dict]:
     and H* x m beside d = inputs x m, the gain's parameter count (the paper's thesis:
     parameter space wins once H m is past d).  Means alone can cross by chance: at the
     longest H the two means are given with ``apart_at_last`` (their 95% intervals do not
-    overlap) when the table has ``ci_lo`` / ``ci_hi``."""
+    overlap) when the table has ``ci_lo`` / ``ci_hi`` and both have two seeds or more
+    (``seeds_at_last``: the fewer of the two; with one seed it is None)."""
 
     methods = list(dict.fromkeys(table.method))
     par = [m for m in methods if METHODS[m].space == "parameter"]
@@ -50,11 +51,15 @@ def crossover(table: pd.DataFrame, inputs: int, actions: int) -> list[dict]:
             h_star = ahead[0] if ahead else None
             stays = h_star is not None and all(tp[h] > ta[h] for h in hs if h >= h_star)
             last = hs[-1] if hs else None
-            apart = None
-            if last is not None and {"ci_lo", "ci_hi"} <= set(table.columns) and \
-                    math.isfinite(tp[last]) and math.isfinite(ta[last]):
+            apart, seeds = None, None
+            if last is not None:
                 rp = table[(table.method == p) & (table.horizon == last)].iloc[0]
                 ra = table[(table.method == a) & (table.horizon == last)].iloc[0]
+                seeds = int(min(rp.seeds, ra.seeds)) if "seeds" in table else None
+            # an interval needs two seeds a side: one seed's "interval" is a point
+            if last is not None and {"ci_lo", "ci_hi"} <= set(table.columns) and \
+                    math.isfinite(tp[last]) and math.isfinite(ta[last]) and (
+                        seeds is None or seeds >= 2):
                 apart = bool(rp.ci_lo > ra.ci_hi or ra.ci_lo > rp.ci_hi)
             rows.append({"parameter_method": p, "action_method": a,
                          "horizons": " ".join(map(str, hs)), "H_star": h_star,
@@ -62,7 +67,7 @@ def crossover(table: pd.DataFrame, inputs: int, actions: int) -> list[dict]:
                          else h_star * actions, "d": inputs * actions, "last_H": last,
                          "parameter_mean_last": None if last is None else float(tp[last]),
                          "action_mean_last": None if last is None else float(ta[last]),
-                         "apart_at_last": apart})
+                         "apart_at_last": apart, "seeds_at_last": seeds})
     return rows
 
 
@@ -105,8 +110,12 @@ def crossover_sentence(r: dict) -> str:
     nan = [m for m, v in ((r["parameter_method"], r["parameter_mean_last"]),
                           (r["action_method"], r["action_mean_last"]))
            if v is not None and not math.isfinite(v)]
+    one = r.get("seeds_at_last") is not None and r["seeds_at_last"] < 2 and \
+        r["parameter_mean_last"] is not None
     gap = f"; at H = {r['last_H']}: every run of {' and '.join(nan)} diverged" if nan \
-        else "" if r["apart_at_last"] is None else (
+        else (f"; at H = {r['last_H']}: {r['parameter_mean_last']:.4g} against "
+              f"{r['action_mean_last']:.4g}, one seed: no interval to tell them apart") \
+        if one else "" if r["apart_at_last"] is None else (
         f"; at H = {r['last_H']}: {r['parameter_mean_last']:.4g} against "
         f"{r['action_mean_last']:.4g}, 95% intervals "
         + ("apart" if r["apart_at_last"] else "overlap"))

@@ -35,6 +35,8 @@ import numpy as np
 from jax import lax
 
 from .. import rng
+from ..config import RunFault
+from ..envs.faults import EnvFault, check_episodes, obs_fault, reset_fault, step_fault
 from .episodic import Replays, Returns
 
 # compiled functions by (function, static arguments, generator), for every oracle of the
@@ -44,7 +46,7 @@ from .episodic import Replays, Returns
 _COMPILED: dict[Any, Any] = {}
 
 
-class ReplayError(RuntimeError):
+class ReplayError(RunFault):
     """A replay from the same seed did not meet the same states."""
 
 
@@ -58,28 +60,51 @@ class EnvList:
     autoreset is needed, and the states, rewards and counts are those of the vector env.
     """
 
-    def __init__(self, fns: list[Callable[[], Any]]):
+    def __init__(self, fns: list[Callable[[], Any]], name: str = "the environment"):
         self.envs = [f() for f in fns]
+        self.name = name  # in the faults' lines
         self.single_action_space = self.envs[0].action_space
         self.single_observation_space = self.envs[0].observation_space
+        self.obs_shape = tuple(self.single_observation_space.shape)
         self.num_envs = len(self.envs)
         self._done = np.zeros(self.num_envs, bool)
         self._obs = None
 
     def reset(self, seed):
-        obs = [e.reset(seed=int(s))[0] for e, s in zip(self.envs, seed, strict=True)]
-        self._obs = np.array(obs, np.float64)
+        self._obs = np.zeros((self.num_envs,) + self.obs_shape)
+        for i, (e, s) in enumerate(zip(self.envs, seed, strict=True)):
+            out = None
+            try:
+                out = e.reset(seed=int(s))
+                o, _ = out
+                fault = obs_fault(f"{self.name}: reset(seed={int(s)})", "returned", o,
+                                  self.obs_shape)
+                if fault is not None:
+                    raise fault
+                self._obs[i] = o
+            except EnvFault:
+                raise
+            except Exception as err:  # noqa: BLE001  (the environment's own code)
+                raise reset_fault(self.name, s, out, err, self.obs_shape) from err
         self._done[:] = False
         return self._obs.copy(), {}
 
-    def step(self, actions):
+    def step(self, actions, t: int = 0, seeds=None):
         n = self.num_envs
         r, term, trunc = np.zeros(n), self._done.copy(), np.zeros(n, bool)
         for i, env in enumerate(self.envs):
             if self._done[i]:
                 continue
-            o, r[i], term[i], trunc[i], _ = env.step(actions[i])
-            self._obs[i] = o
+            out = None
+            try:
+                out = env.step(actions[i])
+                o, r[i], term[i], trunc[i], _ = out
+                if getattr(o, "shape", self.obs_shape) != self.obs_shape:
+                    raise ValueError("shape")
+                self._obs[i] = o
+            except Exception as err:  # noqa: BLE001  (the environment's own code)
+                seed = -1 if seeds is None else seeds[i]
+                raise step_fault(self.name, t, seed, out, err, self.obs_shape) from err
             self._done[i] = term[i] or trunc[i]
         return self._obs.copy(), r, term, trunc, {}
 
@@ -94,6 +119,7 @@ class EnvList:
         space = self.single_action_space
         shape, dtype = (n,) + space.shape, space.dtype
         chunk, alive, live = np.arange(n), np.ones(n, bool), list(range(n))
+        oshape = self.obs_shape
         x = first.copy()  # the current states; a member whose episode has ended keeps its last
         for t in range(H):
             if stop is not None and stop(t, chunk, alive, alive_all):
@@ -104,9 +130,16 @@ class EnvList:
             a = np.asarray(act(t, xs[t], chunk), np.float64).reshape(shape).astype(
                 dtype, copy=False)
             for i in tuple(live):
-                o, r, term, trunc, _ = self.envs[i].step(a[i])
-                x[i] = o
-                rs[t, i] = float(r) - shift if shift else r
+                out = None
+                try:  # free unless it raises; a fault is diagnosed then, not every step
+                    out = self.envs[i].step(a[i])
+                    o, r, term, trunc, _ = out
+                    if getattr(o, "shape", oshape) != oshape:
+                        raise ValueError("shape")
+                    x[i] = o
+                    rs[t, i] = float(r) - shift if shift else r
+                except Exception as err:  # noqa: BLE001  (the environment's own code)
+                    raise step_fault(self.name, t, seeds[i], out, err, oshape) from err
                 if term or trunc:
                     alive[i] = False
                     live.remove(i)
@@ -172,7 +205,16 @@ class GymOracle:
         not in ``chunk``) and returns (n, m) actions; ``stop(t, chunk, alive, alive_all)``
         (optional; ``alive``: this chunk's running episodes) ends the chunk at step t.
         Returns states (H, n, d), rewards (H, n), alive (H, n) (1 while the episode
-        runs) and the first states (n, d)."""
+        runs) and the first states (n, d).  A fault of the environment (``envs/faults``)
+        raises :class:`EnvFault`; so does a non-finite state or reward after a finite
+        action."""
+        xs, rs, alive_all, first = self._stepped(seeds, horizon, act, stop)
+        everyone = np.arange(len(seeds))
+        check_episodes(self.env_id, seeds, xs, rs, alive_all, first,
+                       lambda t: np.asarray(act(t, xs[t], everyone), np.float64))
+        return xs, rs, alive_all, first
+
+    def _stepped(self, seeds, horizon, act, stop):
         n, H = len(seeds), int(horizon)
         xs = np.zeros((H, n, self.obs_dim))
         rs = np.zeros((H, n))
@@ -184,11 +226,21 @@ class GymOracle:
             first = vec.episodes([int(s) for s in seeds], act, stop, self.reward_shift,
                                  xs, rs, alive_all)
             return xs, rs, alive_all, first
+        try:
+            return self._chunks(vec, k, seeds, H, act, stop, xs, rs, alive_all, first)
+        except EnvFault:
+            raise
+        except _VecFault as err:  # a vector env's own error (async: raised in its worker)
+            raise EnvFault(f"{self.env_id}: {err} {_raised(err.__cause__)}") from err.__cause__
+
+    def _chunks(self, vec, k, seeds, H, act, stop, xs, rs, alive_all, first):
+        n = len(seeds)
         for lo in range(0, n, k):
             chunk = np.arange(lo, min(lo + k, n))
             rows = slice(lo, lo + len(chunk))  # the chunk's rows (a slice: cheap to write)
             pad = np.concatenate([seeds[chunk], np.repeat(seeds[chunk[-1:]], k - len(chunk))])
-            obs, _ = vec.reset(seed=[int(s) for s in pad])
+            obs = _vec_call(vec.reset, lambda: f"reset(seed={[int(s) for s in seeds[chunk]]})",  # noqa: B023
+                            seed=[int(s) for s in pad])[0]
             obs = np.asarray(obs, np.float64)[:len(chunk)]
             first[rows] = obs
             alive = np.ones(len(chunk), bool)
@@ -208,7 +260,10 @@ class GymOracle:
                 a = np.asarray(act(t, obs if whole else full, chunk), np.float64)
                 if not whole:
                     a = np.concatenate([a[rows], np.zeros((k - len(chunk),) + a.shape[1:])])
-                obs, r, term, trunc, _ = vec.step(a.reshape(shape).astype(dtype, copy=False))
+                obs, r, term, trunc, _ = _vec_call(
+                    vec.step, lambda: f"step {t} of the episodes from reset(seed="  # noqa: B023
+                    f"{[int(s) for s in seeds[chunk]]})",  # noqa: B023  (read at once)
+                    a.reshape(shape).astype(dtype, copy=False))
                 obs = np.asarray(obs, np.float64)[:len(chunk)]
                 r = np.asarray(r, np.float64)[:len(chunk)]
                 rs[t, rows] = np.where(alive, r - shift if shift else r, 0.0)
@@ -340,6 +395,26 @@ class GymOracle:
 
 
 _seeds = jax.jit(GymOracle.seed_fn, static_argnums=1)
+
+
+class _VecFault(Exception):
+    """A vector environment's call raised (``__cause__``); ``str``: which call."""
+
+
+def _vec_call(fn, what: Callable[[], str], *args, **kwargs):
+    """``fn(*args, **kwargs)``; if it raises, a :class:`_VecFault` saying ``what()``."""
+    try:
+        return fn(*args, **kwargs)
+    except Exception as err:  # noqa: BLE001  (the environment's own code, in its workers)
+        raise _VecFault(what()) from err
+
+
+def _raised(err: BaseException | None) -> str:
+    if err is None:
+        return "failed"
+    text = str(err).strip().splitlines()
+    return f"raised {type(err).__name__}" + (f": {text[-1]}" if text else "")
+
 
 
 def _base_and_replays(base, perturb, params, delta, x, y):

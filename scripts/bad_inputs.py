@@ -4,7 +4,7 @@ damaged stores.  Each case runs ``actionspace.cli.main`` in this process and is 
 - ``clean``: exit 2 with one ``actionspace: error: ...`` line (or argparse's usage and
   error lines), nothing else on stderr;
 - ``repaired``: a damaged store, named on stderr, set aside, and the command went on
-  (exit 0);
+  (exit 0); ``plot``, which only reads, names it and leaves it where it is;
 - ``traceback``: an exception escaped, or the process died;
 - ``silent``: exit 0 without a word, or still running after 60 s (started work, or
   hung), for input that should have been refused.
@@ -35,8 +35,8 @@ LQR = ["run", "lqr", "--horizons", "5", "--seeds", "1", "--methods", "ars_v1t", 
 GYM = ["run", "gym", "--env", "actionspace/LQR-v0", "--seeds", "1", "--methods", "ars_v1t",
        "--budget", "2000", "--quiet"]
 SMALL_LQR = '{"dim": 3, "horizon": 4}'
-PRESET = (Path(__file__).resolve().parent.parent / "src" / "actionspace" / "presets"
-          / "linreg.toml").read_text()
+ROOT = Path(__file__).resolve().parent.parent
+PRESET = (ROOT / "src" / "actionspace" / "presets" / "linreg.toml").read_text()
 
 
 def cases(tmp: Path):
@@ -253,6 +253,7 @@ def cases(tmp: Path):
                        ("--episodes 0", ["eval", str(bad_npz), "--episodes", "0"]),
                        ("--which worst", ["eval", str(bad_npz), "--which", "worst"])]:
         add(("eval", name, argv, lambda t: bad_npz.write_bytes(b"not a zip"), "clean"))
+    c += user_environment_cases(tmp, out)
     # reproduce: the MNIST data and seeds
     for name, extra in [("--mnist-dir missing", ["--mnist-dir", str(tmp / "no-mnist")]),
                         ("--mnist-seeds 0", ["--mnist-seeds", "0"]),
@@ -325,8 +326,86 @@ def cases(tmp: Path):
 
 
 DAMAGE = ["truncated", "garbage", "missing_key", "short_curve", "wrong_hash", "empty",
-          "wrong_name", "not_an_object", "bad_status", "values_not_numbers"]
+          "wrong_name", "not_an_object", "bad_status", "values_not_numbers", "nan_value",
+          "inf_value", "other_metric"]
 CHECKPOINT = ["garbage", "next_chunk_out_of_range", "wrong_shape", "missing_array", "empty"]
+
+
+def user_environment_cases(tmp: Path, out: str) -> list:
+    """``run gym``, ``tune gym`` and ``eval`` on an environment of the user's that breaks
+    the episodic interface (tests/envs/faulty.py: every fault, met by the evaluation or
+    by the training episodes, for a method of each information level), and the settings
+    a user's task makes possible that cannot mean what they say."""
+    sys.path.insert(0, str(ROOT / "tests" / "envs"))
+    from faulty import FAULTS
+
+    env = f"{ROOT / 'tests' / 'envs' / 'faulty.py'}:Faulty"
+    c = []
+    group = "your environment"
+    for fault in FAULTS[1:]:
+        for train_only in (False, True):
+            for method in ("ars_v1t", "reinforce", "exact"):
+                kw = json.dumps({"fault": fault, "train_only": train_only})
+                argv = ["run", "gym", "--env", env, "--env-kwargs", kw, "--horizon", "20",
+                        "--seeds", "1", "--methods", method, "--budget", "2000", "--quiet",
+                        "--out", out]
+                when = "training" if train_only else "evaluation"
+                c.append((group, f"run gym: {fault} in {when} ({method})", argv, None, "clean"))
+    grid = tmp / "one-point.toml"
+
+    def one_point(t):
+        grid.write_text("[ars_v1t]\nstep_size = [0.02]\n")
+
+    for fault in FAULTS[1:]:
+        kw = json.dumps({"fault": fault, "train_only": True})
+        argv = ["tune", "gym", "--env", env, "--env-kwargs", kw, "--horizons", "20", "--grid",
+                str(grid), "--tuning-seeds", "1", "--set", "run.budget_per_step=100",
+                "--methods", "ars_v1t", "--quiet", "--out", out]
+        c.append((group, f"tune gym: {fault}", argv, one_point, "clean"))
+    # eval: a policy of the faulty env evaluated where the environment faults
+    trained = tmp / "faulty-policy"
+
+    def policy_with(kwargs):
+        def setup(t):
+            from actionspace.cli import main
+
+            if not (trained / "policies").exists():
+                with contextlib.redirect_stdout(io.StringIO()):
+                    main(["run", "gym", "--env", env, "--horizon", "20", "--seeds", "1",
+                          "--methods", "ars_v1t", "--budget", "2000", "--quiet", "--out",
+                          str(trained)])
+            import numpy as np
+
+            (src,) = (trained / "policies").glob("*.npz")
+            with np.load(src) as z:
+                arrays = dict(z)
+            arrays.update({k: np.str_(v) for k, v in kwargs.items()})
+            np.savez(tmp / "edited.npz", **arrays)
+        return setup
+
+    for fault in FAULTS[1:]:
+        kw = json.dumps({"fault": fault})
+        c.append((group, f"eval: {fault}", ["eval", str(tmp / "edited.npz"), "--episodes", "2"],
+                  policy_with({"env_kwargs": kw}), "clean"))
+    c.append((group, "eval: env_id edited to Swimmer-v5",
+              ["eval", str(tmp / "edited.npz")], policy_with({"env_id": "Swimmer-v5"}), "clean"))
+    c.append((group, "eval --env of other sizes (MountainCarContinuous-v0)",
+              ["eval", str(tmp / "edited.npz"), "--env", "MountainCarContinuous-v0"],
+              policy_with({}), "clean"))
+    c.append((group, "eval --env NoSuchEnv-v3", ["eval", str(tmp / "edited.npz"), "--env",
+                                                 "NoSuchEnv-v3"], policy_with({}), "clean"))
+    pend = ["run", "gym", "--env", "Pendulum-v1", "--seeds", "1", "--methods", "ars_v1t",
+            "--quiet", "--out", out]
+    for name, extra in [("--horizon past the TimeLimit (1000 on Pendulum)", ["--horizon", "1000"]),
+                        ("--num-envs 100000", ["--num-envs", "100000"]),
+                        ("--horizons 1e9 with the followup preset",
+                         ["--preset", "followup", "--horizons", "1000000000"]),
+                        ("episode arrays past memory",
+                         ["--horizon", "10000000000", "--env-kwargs",
+                          '{"max_episode_steps": 10000000000}', "--budget",
+                          "1000000000000000"])]:
+        c.append((group, f"run gym: {name}", pend + extra, None, "clean"))
+    return c
 
 
 def damage_run(path: Path, how: str) -> None:
@@ -355,6 +434,10 @@ def damage_run(path: Path, how: str) -> None:
         rec["status"] = "great"
     elif how == "values_not_numbers":
         rec["values"] = ["a"] * len(rec["values"])
+    elif how in ("nan_value", "inf_value"):  # json.dumps writes NaN / Infinity
+        rec["values"][1] = float("nan") if how == "nan_value" else float("inf")
+    elif how == "other_metric":
+        rec["metric"] = "accuracy"  # a linreg run records test_loss
     path.write_text(json.dumps(rec))
 
 
@@ -415,8 +498,9 @@ def classify(code, err: str, expect: str) -> str:
     if "Traceback" in err:
         return "traceback"
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
-    if expect == "repaired":
-        ok = code == 0 and any("moved to" in ln for ln in lines)
+    if expect in ("repaired", "left"):  # set aside and recomputed, or (plot) named, left
+        ok = code == 0 and any(("moved to" if expect == "repaired" else "left out") in ln
+                               for ln in lines)
         return "repaired" if ok else ("silent" if code == 0 else "other")
     if code == 0:
         return "silent"
@@ -441,12 +525,17 @@ def damaged_store_cases(tmp: Path):
         for cmd in ("run", "plot"):
             d = tmp / f"dmg-{how}-{cmd}"
             shutil.copytree(ref, d)
-            damage_run(sorted((d / "runs").rglob("*.json"))[0], how)
+            damaged = sorted((d / "runs").rglob("*.json"))[0]
+            damage_run(damaged, how)
             argv = (LIN[:4] + ["--seeds", "2"] + LIN[6:] + ["--out", str(d)]) if cmd == "run" \
                 else ["plot", str(d)]
             code, err = run_case(argv, None, tmp)
-            rows.append(("damaged run file", f"{how} ({cmd})", argv,
-                         classify(code, err, "repaired"), err.strip().splitlines()[-1:]))
+            # run sets the file aside and recomputes it; plot only reads: names it, leaves it
+            outcome = classify(code, err, "repaired" if cmd == "run" else "left")
+            if cmd == "plot" and not damaged.exists():
+                outcome = "other"  # plot moved a file
+            rows.append(("damaged run file", f"{how} ({cmd})", argv, outcome,
+                         err.strip().splitlines()[-1:]))
     for how in CHECKPOINT:
         d = tmp / f"ckpt-{how}"
         cfg2 = linreg_config(6, ["sgd"], 2, 2000, "faithful", grid_points=30)

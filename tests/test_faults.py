@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from actionspace.cli import main
@@ -44,6 +45,13 @@ def test_every_fault_of_the_environment_is_one_line_and_leaves_no_checkpoint(
     import re
 
     assert _run(tmp_path / "fine", "none", False) == 0
+    capsys.readouterr()
+    # the same --out with a setting changed: two runs, told apart by that setting
+    assert _run(tmp_path / "fine", "none", False, "--set", "ars_v1t.step_size=0.3") == 0
+    for table in ("summary.csv", "curves.csv"):
+        df = pd.read_csv(tmp_path / "fine" / table)
+        assert sorted(df["hp.step_size"].unique()) == [0.03, 0.3], table
+    assert len(list((tmp_path / "fine" / "policies").glob("ars_v1t-H20-seed0-*.npz"))) == 2
     capsys.readouterr()
     # met first by the evaluation episodes (the runner's own loop) or by the training
     # episodes (the oracle's), for every kind of fault
@@ -90,3 +98,18 @@ def _faulty(fault):
     mod = module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod.Faulty(fault=fault)
+
+
+def test_settings_that_cannot_mean_what_they_say_are_refused(tmp_path, capsys):
+    for argv, says in (
+            (["--env", "Pendulum-v1", "--horizon", "1000"],
+             "Pendulum-v1 ends every episode after 200 steps"),
+            (["--env", "Pendulum-v1", "--num-envs", "100000"],
+             "num-envs = 100000: at most 40 episodes run at once"),
+            (["--env", ENV, "--horizon", "10000000000", "--budget", "1000000000000000"],
+             "GiB of memory")):
+        assert main(["run", "gym", *argv, "--methods", "ars_v1t", "--seeds", "1",
+                     "--quiet", "--out", str(tmp_path)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and says in err[0], err
+    assert not list(tmp_path.rglob("*.json"))

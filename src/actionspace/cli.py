@@ -32,6 +32,7 @@ from .plugins import load_plugins
 from .policy import evaluate_policy, load_policy, policy_files
 from .problems.mnist import MNIST as MNISTProblem
 from .report import PAPER_MNIST, QUICK_MNIST, reproduce
+from .store import reading_only
 from .sweep import SweepError
 from .tune import tune_command, tune_flags
 
@@ -212,7 +213,12 @@ def cmd_plot(args) -> int:
     if not (Path(args.dir) / "runs").exists():
         raise ConfigError("dir", args.dir, "no runs/ folder there: not an output directory of "
                                            "`actionspace run`")
-    for path in figures(args.dir, xscale=args.xscale, yscale=args.yscale, out=args.out):
+    with reading_only():  # plot reads: it never moves a file
+        written = figures(args.dir, xscale=args.xscale, yscale=args.yscale, out=args.out)
+    if not written:
+        raise ConfigError("dir", args.dir, "holds no finished run to plot (runs/ has none that "
+                                           "reads as one)")
+    for path in written:
         print(path)
     return 0
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import sys
 import tempfile
@@ -72,6 +73,15 @@ RUN_KEYS = {"experiment": str, "experiment_id": str, "protocol": str, "method": 
             "seed": int, "config_hash": str, "config": dict, "status": str, "metric": str,
             "samples": list, "values": list, "samples_used": (list, int)}
 RUN_STATUSES = ("finished", "diverged", "reached", "censored")
+# experiment -> the metrics its runs record, as each experiment declares them
+# (``expect_metrics``): a run file of a known experiment with another metric was not
+# written by it
+METRICS: dict[str, tuple[str, ...]] = {}
+
+
+def expect_metrics(experiment: str, *metrics: str) -> None:
+    """Declare the metrics the runs of ``experiment`` record."""
+    METRICS[experiment] = tuple(dict.fromkeys(METRICS.get(experiment, ()) + metrics))
 
 
 def run_problem(record: Any, path: Path | None = None) -> str | None:
@@ -94,6 +104,12 @@ def run_problem(record: Any, path: Path | None = None) -> str | None:
         return f"{len(used)} sample counts for {n} evaluation points"
     if not all(v is None or isinstance(v, (int, float)) for v in record["values"]):
         return "a value that is not a number"
+    if not all(v is None or math.isfinite(v) for v in record["values"]):
+        return "a non-finite value (runs record a diverged point as null, never NaN or inf)"
+    allowed = METRICS.get(record["experiment"])
+    if allowed is not None and record["metric"] not in allowed:
+        return f"metric {record['metric']!r} is not one of {record['experiment']}'s " \
+               f"({', '.join(allowed)})"
     if config_hash(record["config"]) != record["config_hash"]:
         return "its config does not hash to its config_hash"
     if path is not None and path.name != f"seed{record['seed']}-{record['config_hash']}.json":
@@ -108,13 +124,32 @@ def warn(message: str) -> None:
     print(f"actionspace: warning: {message}", file=sys.stderr, flush=True)
 
 
+_READ_ONLY: list[bool] = [False]
+
+
+@contextlib.contextmanager
+def reading_only():
+    """Inside: stores are only read (``actionspace plot``): a damaged file is named on
+    stderr and left out, never moved."""
+    _READ_ONLY.append(True)
+    try:
+        yield
+    finally:
+        _READ_ONLY.pop()
+
+
 class Store:
     def __init__(self, root: str | os.PathLike):
         self.root = Path(root)
 
     def set_aside(self, path: Path, why: str) -> Path:
         """Move a damaged file to ``damaged/`` (its path relative to the root kept) and say so
-        on stderr; it will be recomputed."""
+        on stderr; it will be recomputed.  Under :func:`reading_only`, it is left where it
+        is (and not read)."""
+        if _READ_ONLY[-1]:
+            warn(f"{path}: {why}; left out (a command that runs would set it aside and "
+                 "recompute it)")
+            return path
         try:
             rel = path.relative_to(self.root)
         except ValueError:

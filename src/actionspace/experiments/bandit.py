@@ -34,7 +34,7 @@ from ..pipeline import Checkpoint, Spec, run_plans, run_record
 from ..plots import figure_paths, plot_curves
 from ..plugins import load_object, source_digest
 from ..settings import check_tuning_seeds, code_identity
-from ..store import Store
+from ..store import Store, expect_metrics
 from ..train import KEY_INSTANCE, Runner, sample_grid, samples_per_update, seed_key, stack_instances
 
 
@@ -195,7 +195,9 @@ def _check_protocol(protocol: str) -> None:  # the built-in problems' two protoc
 def problem_class(cfg) -> type:
     """The Problem class a bandit config runs on: its ``problem`` ("module:Class" or
     "file.py:Class")."""
-    return load_object(cfg.problem, "problem")
+    cls = load_object(cfg.problem, "problem")
+    expect_metrics(cfg.experiment, cls.metric)  # what its run files must say
+    return cls
 
 
 def make_problem(cfg: RunConfig):

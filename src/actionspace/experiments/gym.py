@@ -79,13 +79,14 @@ from ..settings import (
     resolve_episodic,
 )
 from ..stoprules import EXPLODE, exploded
-from ..store import Store, atomic_write_text, check_out_dir, varying_settings
+from ..store import Store, atomic_write_text, check_out_dir, expect_metrics, varying_settings
 from .base import Experiment
 from .horizons import crossover, crossover_sentence, horizon_table, plot_horizons
 
 RUN_KEYS = ("bias", "eval_every", "eval_episodes", "threshold", "budget_per_step",
             "target_return", "reward_shift", "eval_updates", "explode", "checkpoint_every")
 EXPERIMENT = "gym"  # its name in the registry (experiments/) and in stored runs
+expect_metrics(EXPERIMENT, "return", "cost")  # cost: an environment with exact costs
 
 
 @dataclass(frozen=True)

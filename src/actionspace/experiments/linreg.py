@@ -19,8 +19,9 @@ from ..config import (
     require_protocol,
     tuning_seeds_paper,
 )
-from ..problems.linreg import LinRegProtocol
+from ..problems.linreg import LinReg, LinRegProtocol
 from ..settings import load_run_preset
+from ..store import expect_metrics
 from .bandit import (
     GRID_KEYS,
     TUNING_BUDGET,
@@ -35,6 +36,8 @@ from .bandit import (
 from .base import Experiment
 
 PROBLEM = "actionspace.problems.linreg:LinReg"
+
+expect_metrics(LinReg.name, LinReg.metric)  # what its run files must say
 
 
 def _default_xscale(dim: int) -> str:

@@ -54,7 +54,7 @@ from ..plots import figure_paths, plot_lqr_costs, plot_lqr_samples
 from ..problems.lqr import LQRProblem, make_system, spectral_radius
 from ..problems.protocols import LQRProtocol
 from ..settings import check_tuning_seeds, code_identity, resolve_episodic
-from ..store import Store, atomic_write_text, check_out_dir
+from ..store import Store, atomic_write_text, check_out_dir, expect_metrics
 from ..sweep import check_executor
 from ..train import Threshold, seed_stream, threshold_loop
 from .base import Experiment
@@ -98,6 +98,7 @@ def plot_lqr(root: str | Path, out: str | Path | None = None) -> list[Path]:
 
 STATUSES = ("reached", "censored", "diverged")
 EXPERIMENT = "lqr"  # its name in the registry (experiments/) and in stored runs
+expect_metrics(EXPERIMENT, "cost")
 # the episodic methods the compiled loop runs (a view of the one registry, methods.METHODS)
 LQR_METHODS = methods_in("episodic", compiled=True)
 

@@ -16,6 +16,7 @@ from ..data import load
 from ..problems.mnist import MNIST as MNISTProblem
 from ..problems.mnist import MNISTProtocol
 from ..settings import load_run_preset
+from ..store import expect_metrics
 from .bandit import (
     GRID_KEYS,
     TUNING_BUDGET,
@@ -30,6 +31,8 @@ from .bandit import (
 from .base import Experiment
 
 PROBLEM = "actionspace.problems.mnist:MNIST"
+
+expect_metrics(MNISTProblem.name, MNISTProblem.metric)  # what its run files must say
 
 
 def mnist_config(methods: Sequence[str] | None = None, seeds: int | Sequence[int] = 10,

@@ -36,7 +36,7 @@ from ..pipeline import Spec, records_of, run_plan, run_record
 from ..plots import _save, finish, pyplot
 from ..problems.regret import StreamParams, make_stream
 from ..settings import code_identity
-from ..store import Store, atomic_write_text, check_out_dir
+from ..store import Store, atomic_write_text, check_out_dir, expect_metrics
 from ..theory.fit import bootstrap_slope, first_crossing, slope
 from ..theory.online import LEARNERS, THEORY, best_in_ball, bound, schedule
 from ..train import regret_loop
@@ -118,6 +118,7 @@ def plot_regret(curves: pd.DataFrame, summary: pd.DataFrame, out: Path,
 
 KEY_STREAM, KEY_LEARNER = 0, 1
 EXPERIMENT = "regret"
+expect_metrics(EXPERIMENT, "regret_played")
 DIMS = (10, 30, 100, 300, 1000)
 ROUNDS = (1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000)
 CHUNK = 1000

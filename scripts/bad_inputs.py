@@ -254,6 +254,7 @@ def cases(tmp: Path):
                        ("--which worst", ["eval", str(bad_npz), "--which", "worst"])]:
         add(("eval", name, argv, lambda t: bad_npz.write_bytes(b"not a zip"), "clean"))
     c += user_environment_cases(tmp, out)
+    c += beyond_the_list_cases(tmp, out)
     # reproduce: the MNIST data and seeds
     for name, extra in [("--mnist-dir missing", ["--mnist-dir", str(tmp / "no-mnist")]),
                         ("--mnist-seeds 0", ["--mnist-seeds", "0"]),
@@ -351,6 +352,17 @@ def user_environment_cases(tmp: Path, out: str) -> list:
                         "--out", out]
                 when = "training" if train_only else "evaluation"
                 c.append((group, f"run gym: {fault} in {when} ({method})", argv, None, "clean"))
+    for fault in FAULTS[1:]:  # the same faults met in a worker process, in an async
+        kw = json.dumps({"fault": fault, "train_only": True})  # vector env, by ARS V2-t
+        base = ["run", "gym", "--env", env, "--env-kwargs", kw, "--horizon", "20", "--seeds",
+                "1", "--budget", "2000", "--quiet", "--out", out]
+        c.append((group, f"run gym: {fault} (ars_v2t, its filter)",
+                  base + ["--methods", "ars_v2t"], None, "clean"))
+        c.append((group, f"run gym: {fault} (exact_coord)",
+                  base + ["--methods", "exact_coord"], None, "clean"))
+        c.append((group, f"run gym: {fault} (2 seeds, --executor processes)",
+                  base[:8] + ["2"] + base[9:] + ["--methods", "ars_v1t", "--executor",
+                                                 "processes", "--workers", "2"], None, "clean"))
     grid = tmp / "one-point.toml"
 
     def one_point(t):
@@ -406,6 +418,64 @@ def user_environment_cases(tmp: Path, out: str) -> list:
                           "1000000000000000"])]:
         c.append((group, f"run gym: {name}", pend + extra, None, "clean"))
     return c
+
+
+def beyond_the_list_cases(tmp: Path, out: str) -> list:
+    """Inputs of the paper's path that once ended in a traceback or were taken silently:
+    preset values, --set values, paths, digits, memory, abbreviations, each through the
+    commands they reach."""
+    d0, seeds_p, grid_p = tmp / "d0.toml", tmp / "seeds-ten.toml", tmp / "grid-cubic.toml"
+
+    def presets(t):
+        d0.write_text(PRESET + "\n[d0.sgd]\nlr = 0.1\n")
+        seeds_p.write_text(PRESET.replace("seeds = 10", 'seeds = "ten"', 1))
+        grid_p.write_text(PRESET.replace('grid = "log"', 'grid = "cubic"', 1))
+
+    c = []
+    group = "beyond the list"
+    lin, mn = LIN + ["--out", out], ["run", "mnist", "--seeds", "1", "--budget", "2000",
+                                     "--methods", "sgd", "--quiet", "--out", out]
+    tl = ["tune", "linreg", "--dim", "6", "--quiet", "--out", out]
+    for cmd, base in (("run linreg", lin), ("run mnist", mn), ("run lqr", LQR + ["--out", out]),
+                      ("tune linreg", tl), ("run gym", GYM + ["--out", out])):
+        sec = "sgd" if "sgd" in base or cmd == "tune linreg" else "ars_v1t"
+        for name, extra in [("--set given twice", ["--set", f"{sec}.lr=0.1", "--set",
+                                                    f"{sec}.lr=0.2"]),
+                            ("--set a 5,000-digit value", ["--set", f"{sec}.lr=" + "1" * 5000]),
+                            ("--out ''", ["--out", ""]),
+                            ("--out 300 characters", ["--out", str(tmp / ("o" * 300))])]:
+            c.append((group, f"{cmd}: {name}", base + extra, None, "clean"))
+    for name, extra in [("preset [d0.sgd]", ["--preset", str(d0)]),
+                        ("preset seeds = 'ten'", ["--preset", str(seeds_p)]),
+                        ("preset grid = 'cubic'", ["--preset", str(grid_p)]),
+                        ("--set protocol.instance_seed=1e20",
+                         ["--set", "protocol.instance_seed=99999999999999999999"]),
+                        ("--set protocol.instance_seed=-1", ["--set", "protocol.instance_seed=-1"]),
+                        ("--grid-points 100000000", ["--grid-points", "100000000"]),
+                        ("--seeds in Arabic-Indic digits", ["--seeds", "\u0661"]),
+                        ("--dim in fullwidth digits", ["--dim", "\uff16"])]:
+        c.append((group, f"run linreg: {name}", lin + extra, presets, "clean"))
+    for name, argv in [("run lqr --horizon 5 (no abbreviation of --horizons)",
+                        LQR + ["--horizon", "5", "--out", out]),
+                       ("run lqr --action-dim 100000 (memory)",
+                        ["run", "lqr", "--dim", "5", "--action-dim", "100000", "--seeds", "1",
+                         "--methods", "ars_v1t", "--quiet", "--out", out]),
+                       ("estimator-norms --horizons 1e8 (memory)",
+                        ["run", "estimator-norms", "--horizons", "100000000", "--dims", "5",
+                         "--quiet", "--out", out]),
+                       ("tune linreg --tuning-seeds 5488 (an evaluation seed)",
+                        tl + ["--tuning-seeds", "5488"]),
+                       ("tune linreg --tuning-seeds in Arabic-Indic digits",
+                        tl + ["--tuning-seeds", "\u0661"]),
+                       ("plot on an empty runs/", ["plot", str(tmp / "empty-store")])]:
+        c.append((group, name, argv, _empty_store(tmp), "clean"))
+    return c
+
+
+def _empty_store(tmp: Path):
+    def setup(t):
+        (tmp / "empty-store" / "runs").mkdir(parents=True, exist_ok=True)
+    return setup
 
 
 def damage_run(path: Path, how: str) -> None:
@@ -506,7 +576,7 @@ def classify(code, err: str, expect: str) -> str:
         return "silent"
     one_line = len(lines) == 1 and lines[0].startswith("actionspace: error:")
     argparse_style = lines and lines[0].startswith("usage:") and re.match(
-        r"actionspace( \w+)?: error: ", lines[-1])
+        r"actionspace( [\w.:/-]+)*: error: ", lines[-1])
     if code == 2 and (one_line or argparse_style):
         return "clean"
     return "other"

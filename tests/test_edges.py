@@ -73,23 +73,33 @@ def _damage(path: Path, how: str) -> None:
         path.write_text(json.dumps(rec))
     elif how == "empty":
         path.write_bytes(b"")
+    elif how in ("nan_value", "other_metric"):  # a value no run writes, another's metric
+        rec = json.loads(path.read_text())
+        if how == "nan_value":
+            rec["values"][2] = float("nan")
+        else:
+            rec["metric"] = "accuracy"
+        path.write_text(json.dumps(rec))
 
 
 @pytest.mark.parametrize("how", ["truncated", "garbage", "missing_key", "short_curve",
-                                 "wrong_hash", "empty"])
+                                 "wrong_hash", "empty", "nan_value", "other_metric"])
 def test_damaged_run_file_is_set_aside_and_recomputed(reference, tmp_path, capsys, how):
     out = _copy(reference, tmp_path / "o")
     victim = sorted((out / "runs").rglob("*.json"))[1]
     rel = victim.relative_to(out)
     _damage(victim, how)
-    # plot reads the store: it names the file and goes on without it
+    # plot only reads the store: it names the file, goes on without it and moves nothing
     assert main(["plot", str(out)]) == 0
     err = capsys.readouterr().err
-    assert str(victim) in err and "moved to" in err and "Traceback" not in err
-    assert (out / "damaged" / rel).exists() and not victim.exists()
-    # run recomputes exactly that run (alone: the same numbers to round-off)
+    assert str(victim) in err and "left out" in err and "Traceback" not in err
+    assert victim.exists() and not (out / "damaged").exists()
+    # run sets it aside and recomputes exactly that run (alone: the same numbers to
+    # round-off)
     assert main(RUN + ["--out", str(out)]) == 0
-    assert victim.exists()
+    err = capsys.readouterr().err
+    assert str(victim) in err and "moved to" in err and "Traceback" not in err
+    assert (out / "damaged" / rel).exists() and victim.exists()
     np.testing.assert_allclose(_values(out), _values(reference), rtol=1e-6)  # round-off
 
 
@@ -657,3 +667,57 @@ def _interrupted_name(cfg, out: Path) -> tuple[Path, str]:
         api.run_config(cfg, out, progress=cut)
     (part,) = (out / "partial").glob("*.npz")
     return part, part.name
+
+
+def test_plot_of_a_folder_without_finished_runs_is_an_error(tmp_path, capsys):
+    (tmp_path / "runs").mkdir()
+    assert main(["plot", str(tmp_path)]) == 2
+    assert "holds no finished run to plot" in capsys.readouterr().err
+
+
+def test_inputs_once_a_traceback_or_taken_silently_are_refused_in_one_line(tmp_path, capsys):
+    preset = (Path(api.__file__).parent / "presets" / "linreg.toml").read_text()
+    files = {"d0.toml": preset + "\n[d0.sgd]\nlr = 0.1\n",
+             "seeds.toml": preset.replace("seeds = 10", 'seeds = "ten"', 1),
+             "grid.toml": preset.replace('grid = "log"', 'grid = "cubic"', 1)}
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    lin = ["run", "linreg", "--dim", "6", "--seeds", "1", "--budget", "2000", "--grid-points",
+           "5", "--methods", "sgd", "--quiet"]
+    out = ["--out", str(tmp_path / "o")]
+    cases = [
+        (lin + out + ["--preset", str(tmp_path / "d0.toml")], "needs N >= 1"),
+        (lin + out + ["--preset", str(tmp_path / "seeds.toml")], "seeds must be a count"),
+        (lin + out + ["--preset", str(tmp_path / "grid.toml")], "grid must be log or linear"),
+        (lin + out + ["--set", "sgd.lr=" + "1" * 5000], "not a value this can read"),
+        (lin + out + ["--set", "protocol.instance_seed=99999999999999999999"], "int64 key"),
+        (lin + out + ["--set", "protocol.instance_seed=-1"], "int64 key"),
+        (lin + out + ["--set", "sgd.lr=0.1", "--set", "sgd.lr=0.2"], "given twice"),
+        (lin + ["--out", str(tmp_path / ("o" * 300))], "File name too long"),
+        (lin + ["--out", ""], "an empty path"),
+        (lin[:9] + ["100000000"] + lin[10:] + out, "at most 2000 (the budget"),
+        (["run", "linreg", "--dim", "6", "--seeds", "\u0661", "--quiet"] + out, "ASCII digits"),
+        (["run", "lqr", "--horizon", "5", "--quiet"] + out, "unrecognized arguments"),
+        (["run", "lqr", "--dim", "5", "--action-dim", "100000", "--seeds", "1", "--methods",
+          "ars_v1t", "--quiet"] + out, "GiB of memory"),
+        (["run", "estimator-norms", "--horizons", "100000000", "--dims", "5", "--quiet"] + out,
+         "GiB of memory")]
+    for argv, says in cases:
+        code = main(argv)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code == 2 and says in err[-1] and "Traceback" not in "".join(err), (argv, err)
+    assert not (tmp_path / "o").exists() or not list((tmp_path / "o").rglob("*.json"))
+    # the Python API takes what Python users pass, and refuses the rest in one line
+    for bad, says in ((dict(seeds=1.5), "a count of seeds"), (dict(out=None), "a folder")):
+        with pytest.raises(ConfigError, match=says):
+            api.run("linreg", **{**dict(dim=6, seeds=1, budget=2000, methods=["sgd"],
+                                        out=tmp_path / "a"), **bad})
+    df = api.run("linreg", dim=np.int64(6), seeds=1, budget=2000, grid_points=5,
+                 methods=(m for m in ["sgd"]), out=tmp_path / "a")
+    assert set(df.method) == {"sgd"}
+    # a folder's tables hold every finished run in it; a command that asked for fewer says so
+    said = []
+    api.run("linreg", dim=6, seeds=[7151], budget=2000, grid_points=5, methods=["sgd"],
+            out=tmp_path / "a", log=said.append)
+    assert any("also hold 1 run(s) of this folder this command did not ask for" in s
+               for s in said)

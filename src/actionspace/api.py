@@ -11,6 +11,8 @@ yours is named as ``"file.py:Class"``.
 
 from __future__ import annotations
 
+import numbers
+import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -42,6 +44,8 @@ def run(experiment: str = "linreg", *, out: str | Path = "results/run", dim: int
     A gymnasium environment runs through ``actionspace.experiments.gym`` (``gym_config``,
     ``run_gym``).
     """
+    out, methods, seeds, dim, budget, grid_points = _plain_arguments(
+        out, methods, seeds, dim, budget, grid_points)
     spec = experiment_spec(experiment)
     if spec.api is None:
         raise ConfigError("experiment", experiment, "has no run() form here; see its module "
@@ -51,3 +55,36 @@ def run(experiment: str = "linreg", *, out: str | Path = "results/run", dim: int
                     mnist_dir=mnist_dir, horizons=horizons, progress=progress, log=log,
                     executor=executor, workers=workers, ray_address=ray_address,
                     preset=preset)
+
+
+def _count(name: str, v):
+    """An integer setting as Python's int (a NumPy integer is one), None kept; anything
+    else is left for the config to refuse, but a float or a string is refused here."""
+    if v is None or isinstance(v, bool):
+        return v
+    if isinstance(v, numbers.Integral):
+        return int(v)
+    raise ConfigError(name, v, "must be an integer")
+
+
+def _plain_arguments(out, methods, seeds, dim, budget, grid_points):
+    """The API's arguments in the types the configs take: a path for ``out``, a list of
+    names for ``methods`` (any iterable), an int or a list of ints for ``seeds``."""
+    if not isinstance(out, str | os.PathLike) or not str(out).strip():
+        raise ConfigError("out", out, "a folder: a non-empty str or Path")
+    if methods is not None and not isinstance(methods, str):
+        try:
+            methods = list(methods)
+        except TypeError:
+            raise ConfigError("methods", methods, "a comma string or a list of method "
+                                                  "names") from None
+        if not all(isinstance(m, str) for m in methods):
+            raise ConfigError("methods", methods, "method names are strings")
+    if isinstance(seeds, numbers.Integral) or seeds is None:
+        seeds = _count("seeds", seeds)
+    elif isinstance(seeds, str | bytes) or not hasattr(seeds, "__iter__"):
+        raise ConfigError("seeds", seeds, "a count of seeds (an integer) or a list of seeds")
+    else:
+        seeds = [_count("seeds", s) for s in seeds]
+    return (out, methods, seeds, _count("dim", dim), _count("budget", budget),
+            _count("grid_points", grid_points))

@@ -61,11 +61,20 @@ EPILOG = """examples:
 """
 
 
+class _Parser(argparse.ArgumentParser):
+    """No abbreviated flags, in any subcommand: ``run lqr --horizon 5`` is not taken for
+    ``--horizons 5`` (an abbreviation would change meaning when a flag is added)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
+
 def build_parser(extra: dict | None = None) -> argparse.ArgumentParser:
     """The parser: ``run`` and ``tune`` get one subcommand per experiment of the registry
     (plus ``extra``: name -> Experiment, a problem of yours named on the command line)."""
     experiments = {**EXPERIMENTS, **(extra or {})}
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="actionspace",
         description="When does exploring in action space (REINFORCE) beat exploring in "
                     "parameter space (ARS)?  Reproduce 'Exploration in Action Space' and run "
@@ -371,6 +380,11 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as stop:  # argparse's usage error (2) or --help / --version (0)
         return stop.code if isinstance(stop.code, int) else 2
+    for flag in ("out", "dir", "path"):  # an empty path is no folder (not the default one)
+        if isinstance(getattr(args, flag, None), str) and not getattr(args, flag).strip():
+            print(f"actionspace: error: --{flag} = '': an empty path; name a folder",
+                  file=sys.stderr)
+            return 2
     compilation_cache()
     handlers = {"run": cmd_run, "tune": cmd_tune, "plot": cmd_plot, "reproduce": cmd_reproduce,
                 "data": cmd_data, "methods": cmd_methods, "eval": cmd_eval}

@@ -31,7 +31,10 @@ class Help(argparse.ArgumentDefaultsHelpFormatter):
 
 
 def integer(text: str) -> int:
-    """An integer, written as one or as a float with no fraction (``1e5``)."""
+    """An integer, written as one or as a float with no fraction (``1e5``), in ASCII
+    digits (Python would read other scripts' digits too)."""
+    if not text.isascii():
+        raise argparse.ArgumentTypeError(f"expected an integer in ASCII digits, got {text!r}")
     try:
         v = float(text)
     except ValueError:
@@ -44,6 +47,8 @@ def integer(text: str) -> int:
 def seeds(text: str):
     """``10`` = the first 10 evaluation seeds; ``5488,7151`` = exactly these seeds."""
     if "," in text:
+        if not text.isascii():
+            raise argparse.ArgumentTypeError(f"expected seeds in ASCII digits, got {text!r}")
         try:
             return [int(s) for s in text.split(",") if s.strip()]
         except ValueError:
@@ -56,6 +61,8 @@ def int_list(flag: str, text: str | None):
     """A comma list of integers (``1e3,3e3`` allowed), or None."""
     if text is None:
         return None
+    if not text.isascii():
+        raise ConfigError(flag, text, "expected a comma list of integers in ASCII digits")
     try:
         vals = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:

@@ -334,11 +334,14 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except ValueError as err:  # e.g. an integer of more digits than Python converts
+        raise ConfigError("--set", text[:40] + ("..." if len(text) > 40 else ""),
+                          f"not a value this can read ({str(err).split(';')[0]})") from None
 
 
 def parse_sets(items: list[str]) -> list[tuple[str, str, Any]]:
     """``["ars_v2t.step_size=0.02", ...]`` -> ``[("ars_v2t", "step_size", 0.02), ...]``."""
-    out = []
+    out, seen = [], {}
     for item in items:
         if "=" not in item:
             raise ConfigError("--set", item,
@@ -347,6 +350,11 @@ def parse_sets(items: list[str]) -> list[tuple[str, str, Any]]:
         if "." not in key:
             raise ConfigError("--set", item, "expected SECTION.KEY=VALUE, e.g. protocol.loss=half")
         section, name = key.strip().split(".", 1)
+        full = f"{section}.{name.strip()}"
+        if full in seen:
+            raise ConfigError("--set", full, f"given twice ({seen[full]!r}, then {raw.strip()!r}): "
+                                             "give each setting once")
+        seen[full] = raw.strip()
         out.append((section, name.strip(), parse_value(raw.strip())))
     return out
 

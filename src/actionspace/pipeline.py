@@ -186,9 +186,25 @@ def run_plans(spec: Spec, items: Sequence[tuple[Sequence[Any], str | Path]], *,
         sweep.inline(jobs)
     else:
         sweep.pool(jobs, workers, ray_address, title)
-    for out in dict.fromkeys(outs):
+    asked: dict[Path, set] = {}
+    for runs, out in zip(plans, outs):
+        asked.setdefault(out, set()).update(r.key for r in runs)
+    for out, keys in asked.items():
         Store(out).write_tables()
+        _say_others(Store(out), keys, log or (lambda s: None))
     return plans
+
+
+def _say_others(store: Store, asked: set, say: Callable[[str], None]) -> None:
+    """The tables hold every finished run of the folder: say so when some are runs this
+    command did not ask for (another --seeds, another setting, a copied file)."""
+    others = [r for r in store.read_runs() if (r["experiment_id"], r["protocol"], r["method"],
+                                               r["seed"], r["config_hash"]) not in asked]
+    if others:
+        r = others[0]
+        say(f"{store.root}: curves.csv and runs.csv also hold {len(others)} run(s) of this "
+            f"folder this command did not ask for (e.g. {r['method']} seed {r['seed']}, "
+            f"config {r['config_hash']}); give a new --out to keep them apart")
 
 
 class _Sweep:

@@ -175,6 +175,7 @@ class _PresetCheck:
                                                         else [])))
         self.protocol_tables()
         self.keys("experiment", p.get("experiment", {}), set(spec.preset_keys))
+        self.experiment_values(p.get("experiment", {}))
         self.keys("tuning", p.get("tuning", {}), _TUNING_KEYS)
         if per_dim:
             self.per_dim_tables()
@@ -195,11 +196,31 @@ class _PresetCheck:
             replace_fields(self.protocol_cls(), self.table_of(values, f"protocol.{pname}"),
                            f"{self.where} [protocol.{pname}]")
 
+    def experiment_values(self, exp: dict) -> None:
+        """The [experiment] values' types and ranges, checked whether or not a flag of the
+        command overrides them (a preset is read whole)."""
+        def count(v) -> bool:
+            return isinstance(v, int) and not isinstance(v, bool) and v >= 1
+
+        for k, v in exp.items():
+            if k in ("budget", "grid_points", "horizon", "dim", "action_dim") and not count(v):
+                self.bad("experiment", {k: v}, f"{k} must be a positive integer")
+            if k == "grid" and v not in ("log", "linear"):
+                self.bad("experiment", {k: v}, "grid must be log or linear")
+            if k == "seeds" and not (count(v) or (
+                    isinstance(v, list) and v and all(count(s) or s == 0 for s in v))):
+                self.bad("experiment", {k: v}, "seeds must be a count (a positive integer) "
+                                               "or a list of seeds (integers >= 0)")
+            if k == "horizons" and not (isinstance(v, list) and v and all(map(count, v))):
+                self.bad("experiment", {k: v}, "horizons must be a list of positive integers")
+
     def per_dim_tables(self) -> None:
         p, dims = self.p, self.dims
         if not dims:
             self.bad("d100", None, "the preset has no [dN.METHOD] tables (e.g. [d100.sgd])")
         for d in dims:
+            if int(d[1:]) < 1:
+                self.bad(d, d, "a table for the dimension N of [dN.METHOD] needs N >= 1")
             self.methods_table(p[d], d)
         for d, values in self.table_of(p.get("figure", {}), "figure").items():
             if d not in dims:

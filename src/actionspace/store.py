@@ -383,8 +383,16 @@ def varying_settings(runs: list[dict]) -> dict[int, dict[str, Any]]:
 def check_out_dir(path: str | os.PathLike, setting: str = "out") -> Path:
     """``path`` is, or can be made, a folder this process can write: checked before any work
     (a file, a path under a file or a read-only folder is refused in one line)."""
+    if str(path).strip() == "":
+        raise ConfigError(setting, str(path), "is empty: name a folder")
+    try:
+        return _check_out_dir(Path(path), path, setting)
+    except OSError as err:  # a name too long for the file system, and the like
+        raise ConfigError(setting, str(path)[:60] + ("..." if len(str(path)) > 60 else ""),
+                          f"cannot be made or written ({err.strerror or err})") from None
 
-    p = Path(path)
+
+def _check_out_dir(p: Path, path, setting: str) -> Path:
     if p.exists() and not p.is_dir():
         raise ConfigError(setting, str(path), "is a file, not a folder: name a folder")
     probe = p

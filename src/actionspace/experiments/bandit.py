@@ -338,6 +338,9 @@ def check_updates(cfg: RunConfig, method: str) -> None:
         raise ConfigError("budget", cfg.budget,
                           f"{method} draws {n} samples per update, so it would make no update: "
                           f"raise the budget to at least {n} or make {method}'s batch smaller")
+    if cfg.grid_points > cfg.budget:
+        raise ConfigError("grid_points", cfg.grid_points, f"at most {cfg.budget} (the budget: "
+                          "an evaluation point is a sample count)")
 
 
 def run_method(cfg: RunConfig, method: str, seeds: Sequence[int],

@@ -139,9 +139,12 @@ class LQRConfig:
                            + [getattr(hp, "num_directions", 1) * 2
                               for hp in self.methods.values()])
         # per seed: the system's d x d matrices (A, its eigenvectors, Riccati's P and the
-        # covariance of J(K)), and one update's rollouts (states and actions, H steps)
-        check_memory(8 * (6 * d * d + 2 * d * m + trajectories * h * (d + 2 * m)), 0,
-                     len(self.seeds), "dim", self.dim)
+        # covariance of J(K)), its m x m ones (R, B'PB and its inverse), Riccati's gains
+        # and values at every step, and one update's rollouts (states and actions)
+        size = "action_dim" if m * m > d * d else "dim"
+        check_memory(8 * (6 * d * d + 2 * d * m + 4 * m * m + h * (d * d + m * d)
+                          + trajectories * h * (d + 2 * m)), 0, len(self.seeds), size,
+                     getattr(self, size))
         for name, hp in self.methods.items():
             learner = build_episodic(name, hp, self.protocol)
             for h in self.horizons:

@@ -39,7 +39,7 @@ from .. import rng
 from ..cliargs import int_list, integer
 from ..cliargs import log as cli_log
 from ..cliargs import seeds as seeds_arg
-from ..config import ConfigError
+from ..config import ConfigError, check_memory
 from ..estimators.episodic import STATE_POLICY, ExAct, ExActParams
 from ..plots import _save, pyplot
 from ..problems.episodic import Episodic
@@ -108,6 +108,11 @@ class NormsConfig:
             raise ConfigError("delta", self.delta, "must be positive")
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):
             raise ConfigError("seeds", list(self.seeds), "distinct, at least one")
+        # one cell at a time: the draws' action-space directions (draws, H, m) and their
+        # replays' states, traced for the longest H; a few copies live at once
+        d, h, m = max(self.dims), max(self.horizons), self.action_dim
+        check_memory(8.0 * 4 * self.draws * (h * (m + d) + m * d), 0, 1, "horizons",
+                     f"{h} (with {self.draws} draws, d = {d}, m = {m})")
 
 
 def make_system(key, d: int, m: int, rho: float):

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import rng
-from ..config import ConfigError, _choice, _nonnegative, _positive
+from ..config import MAX_SEED, ConfigError, _choice, _nonnegative, _positive
 from .base import Problem
 from .episodic import Episodic
 
@@ -71,9 +71,11 @@ class LinRegProtocol:
         _choice("protocol.covariance_order", self.covariance_order, ("eig", "sorted"))
         if self.instance_seed is not None and (
             not isinstance(self.instance_seed, int) or isinstance(self.instance_seed, bool)
+            or not 0 <= self.instance_seed <= MAX_SEED
         ):
             raise ConfigError("protocol.instance_seed", self.instance_seed,
-                              "must be an integer seed or omitted")
+                              f"must be an integer seed in [0, {MAX_SEED}] (an int64 key), "
+                              "or omitted")
         _choice("protocol.reinforce_score", self.reinforce_score, ("code", "exact"))
         _choice("protocol.reinforce_baseline", self.reinforce_baseline, ("none", "batch_mean"))
         _choice("protocol.natural_step", self.natural_step, ("kl", "sgd"))

@@ -363,6 +363,11 @@ def user_environment_cases(tmp: Path, out: str) -> list:
         c.append((group, f"run gym: {fault} (2 seeds, --executor processes)",
                   base[:8] + ["2"] + base[9:] + ["--methods", "ars_v1t", "--executor",
                                                  "processes", "--workers", "2"], None, "clean"))
+    for method in ("exact", "exact_coord"):  # replays that meet other states
+        c.append((group, f"run gym: an unseeded environment ({method})",
+                  ["run", "gym", "--env", env, "--env-kwargs", '{"unseeded": true}', "--horizon",
+                   "20", "--seeds", "1", "--methods", method, "--budget", "2000", "--quiet",
+                   "--out", out], None, "clean"))
     grid = tmp / "one-point.toml"
 
     def one_point(t):

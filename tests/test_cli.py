@@ -179,3 +179,17 @@ def test_methods_lists_levels_and_presets(capsys):
     assert [line.split()[0] for line in table].count("reinforce") == 1
     assert "sgd                 lr=0.01, batch_size=64" in out  # Q17 under corrected
     assert "num_directions=200" in out
+
+
+def test_a_jax_platform_this_machine_lacks_is_one_line(tmp_path):
+    """JAX_PLATFORMS naming a platform that is not here: one line, exit 2 (importing the
+    CLI starts no JAX backend, so the check comes before any work)."""
+    import os
+
+    env = {**os.environ, "JAX_PLATFORMS": "gpu"}
+    done = subprocess.run([sys.executable, "-m", "actionspace.cli", "run", "linreg", "--dim",
+                           "6", "--seeds", "1", "--quiet", "--out", str(tmp_path)],
+                          capture_output=True, text=True, env=env, timeout=120)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1, done.stderr
+    assert lines[0].startswith("actionspace: error: JAX_PLATFORMS = 'gpu'")

@@ -113,3 +113,14 @@ def test_settings_that_cannot_mean_what_they_say_are_refused(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and says in err[0], err
     assert not list(tmp_path.rglob("*.json"))
+
+
+def test_an_exact_replay_mismatch_is_one_line(tmp_path, capsys):
+    kw = json.dumps({"unseeded": True})
+    for method in ("exact", "exact_coord"):
+        assert main(["run", "gym", "--env", ENV, "--env-kwargs", kw, "--horizon", "20",
+                     "--seeds", "1", "--methods", method, "--budget", "2000", "--quiet",
+                     "--out", str(tmp_path / method)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "ExAct replays need an environment whose reset" in err[0]
+        assert not (tmp_path / method / "partial").exists()

@@ -386,6 +386,16 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             return 2
     compilation_cache()
+    if os.environ.get("JAX_PLATFORMS") and args.command not in ("methods", "data", "eval"):
+        try:  # a platform this machine lacks fails at JAX's first use: say so now
+            import jax
+
+            jax.devices()
+        except RuntimeError as err:
+            print(f"actionspace: error: JAX_PLATFORMS = {os.environ['JAX_PLATFORMS']!r}: JAX "
+                  f"cannot start it here ({str(err).splitlines()[0][:160]}); unset it or "
+                  "name a platform this machine has (cpu)", file=sys.stderr)
+            return 2
     handlers = {"run": cmd_run, "tune": cmd_tune, "plot": cmd_plot, "reproduce": cmd_reproduce,
                 "data": cmd_data, "methods": cmd_methods, "eval": cmd_eval}
     if args.command in ("run", "tune"):

@@ -17,6 +17,7 @@ the parameters as one flat vector (what ARS perturbs); ``unravel`` gives the pyt
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -122,11 +123,15 @@ def dropout_mask(key, n: int, dtype) -> jax.Array:
     return keep.astype(dtype) / (1.0 - DROPOUT)
 
 
-_TEMPLATE = jax.eval_shape(lenet_init, jax.random.key(0))
+@functools.cache
+def _template():
+    """LeNet's parameter shapes (traced, not computed: importing this module starts no
+    JAX backend)."""
+    return jax.eval_shape(lambda: lenet_init(jax.random.key(0)))
 
 
 def unravel(flat: jax.Array) -> dict:
-    zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, flat.dtype), _TEMPLATE)
+    zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, flat.dtype), _template())
     return ravel_pytree(zeros)[1](flat)
 
 

@@ -135,6 +135,12 @@ def test_cli_help_and_argparse_errors_exit_2(capsys):
     assert main(["run", "lqr", "--help"]) == 0
     lqr = capsys.readouterr().out
     assert "--horizons" in lqr and "--grid-points" not in lqr
+    # --seeds says which seeds each experiment uses: the paper's for the bandits, 0, 1, 2
+    # ... for a gymnasium environment
+    assert "5488" in " ".join(out.split())
+    assert main(["run", "gym", "--help"]) == 0
+    gym = " ".join(capsys.readouterr().out.split())
+    assert "seeds 0, 1, 2" in gym and "5488" not in gym
     # the installed command: argparse's refusal is exit status 2
     exe = [sys.executable, "-m", "actionspace.cli"]
     bad = subprocess.run(exe + ["run", "linreg", "--protocol", "nope"], capture_output=True,

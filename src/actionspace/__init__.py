@@ -21,11 +21,12 @@ else:
 
 __version__ = "0.1.0"
 
-__all__ = ["METHODS", "ConfigError", "linreg_config", "load_policy", "mnist_config", "run",
-           "run_config", "__version__"]
+__all__ = ["METHODS", "ConfigError", "compare", "linreg_config", "load_policy", "mnist_config",
+           "run", "run_config", "__version__"]
 
 _ATTRS = {"linreg_config": "api", "mnist_config": "api", "run": "api", "run_config": "api",
-          "ConfigError": "config", "METHODS": "methods", "load_policy": "policy"}
+          "ConfigError": "config", "METHODS": "methods", "load_policy": "policy",
+          "compare": "experiments.compare"}
 
 # the subpackages load on first use, so ``actionspace.tune.tune(...)``,
 # ``actionspace.report.reproduce(...)`` and ``actionspace.lqr.lqr_config(...)`` work after a

@@ -19,10 +19,18 @@ import numpy as np
 import pandas as pd
 
 from . import __version__, data
-from .cliargs import Help, command_line, executor_flags, integer, plugin_flag, progress_display
+from .cliargs import (
+    Help,
+    command_line,
+    executor_flags,
+    integer,
+    plugin_flag,
+    progress_display,
+)
 from .cliargs import log as cli_log
 from .config import ConfigError, RunFault
 from .experiments import EXPERIMENTS, figures
+from .experiments.compare import compare_command, compare_flags
 from .experiments.linreg import linreg_config
 from .experiments.lqr import lqr_config
 from .experiments.mnist import mnist_config
@@ -178,6 +186,13 @@ def _info_parsers(sub) -> None:
     da.add_argument("--url", default=None, help="base URL of the files (default: the mirror "
                                                  "torchvision uses)")
 
+    compare_flags(sub.add_parser(
+        "compare", help="tune every method fairly, evaluate, and say which exploration wins "
+                        "on your environment", formatter_class=Help,
+        description="Tune each method on tuning seeds (never the evaluation seeds), run the "
+                    "evaluation seeds with the chosen settings, and write verdict.md / "
+                    "verdict.html / verdict.csv: the methods ranked per horizon with 95% "
+                    "intervals, parameter space against action space, H*."))
     ev = sub.add_parser("eval", help="evaluate the trained policies of a `run gym` folder",
                         formatter_class=Help,
                         description="Runs each saved policy (OUT/policies/*.npz, or one "
@@ -402,7 +417,8 @@ def main(argv: list[str] | None = None) -> int:
                   "name a platform this machine has (cpu)", file=sys.stderr)
             return 2
     handlers = {"run": cmd_run, "tune": cmd_tune, "plot": cmd_plot, "reproduce": cmd_reproduce,
-                "data": cmd_data, "methods": cmd_methods, "eval": cmd_eval}
+                "data": cmd_data, "methods": cmd_methods, "eval": cmd_eval,
+                "compare": compare_command}
     if args.command in ("run", "tune"):
         args.spec = {**EXPERIMENTS, **extra}[args.experiment]
     try:

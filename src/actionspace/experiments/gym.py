@@ -42,13 +42,11 @@ import dataclasses
 import json
 import math
 import re
-import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
-import numpy as np
 import pandas as pd
 
 from ..cliargs import common_flags, int_list, integer, set_flag
@@ -81,7 +79,14 @@ from ..settings import (
 from ..stoprules import EXPLODE, exploded
 from ..store import Store, atomic_write_text, check_out_dir, expect_metrics, varying_settings
 from .base import Experiment
-from .horizons import crossover, crossover_sentence, horizon_table, plot_horizons
+from .horizons import (
+    crossover,
+    crossover_sentence,
+    horizon_table,
+    never_improved,
+    plot_gym,
+    plot_horizons,
+)
 
 RUN_KEYS = ("bias", "eval_every", "eval_episodes", "threshold", "budget_per_step",
             "target_return", "reward_shift", "eval_updates", "explode", "checkpoint_every")
@@ -438,62 +443,6 @@ def summary_table(store: Store, cfg: GymConfig | None = None) -> pd.DataFrame:
                                                         ignore_index=True)
 
 
-def plot_gym(root: str | Path) -> Path | None:
-    """``gym.png``: each seed's curve (thin) and the mean of the seeds' curves, linearly
-    interpolated onto common sample counts (thick), per method."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    root = Path(root)
-    df = Store(root).curves()
-    df = df[df["experiment"] == EXPERIMENT] if not df.empty else df
-    if not df.empty and "horizon" in df and df["horizon"].nunique() > 1:
-        df = df[df["horizon"] == df["horizon"].max()]  # a sweep: horizons.png has them all
-    if df.empty:
-        return None
-    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)
-    settings = [c for c in df.columns if c.startswith(("hp.", "protocol.", "run."))]
-    # one line per (method, config): runs that differ in a setting are labelled by it
-    for i, ((method, _), g) in enumerate(df.groupby(["method", "config_hash"], sort=False)):
-        color = f"C{i}"
-        differs = ", ".join(f"{k.split('.', 1)[1]} = {g[k].iloc[0]}" for k in settings
-                            if g[k].notna().any())
-        # the samples every seed reached: beyond, a mean would drop seeds silently
-        grid = np.linspace(0, g.groupby("seed")["samples"].max().min(), 200)
-        curves = []
-        for _, s in g.groupby("seed"):
-            s = s.dropna(subset=["value"]).sort_values("samples")
-            ax.plot(s["samples"], s["value"], color=color, lw=0.6, alpha=0.35)
-            inside = grid <= s["samples"].max()
-            c = np.full(grid.shape, np.nan)
-            c[inside] = np.interp(grid[inside], s["samples"], s["value"])
-            curves.append(c)
-        with warnings.catch_warnings():  # where every seed diverged the mean is a gap
-            warnings.simplefilter("ignore", RuntimeWarning)
-            mean = np.nanmean(np.stack(curves), 0)
-        seeds = "1 seed" if len(curves) == 1 else f"{len(curves)} seeds"
-        ax.plot(grid, mean, color=color, lw=2,
-                label=f"{method}{f' ({differs})' if differs else ''} ({seeds})")
-    metric = df["metric"].iloc[0]
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("J(K)" if metric == "cost" else "mean evaluation return")
-    env = str(df["env"].iloc[0])
-    env = Path(env.split(":")[0]).name + ":" + env.split(":")[-1] if ".py:" in env else env
-    ax.set_title(f"{env}, H = {int(df['horizon'].iloc[0])} "
-                 f"({df['protocol'].iloc[0]})")
-    if metric == "cost":
-        ax.set_yscale("log")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    path = root / "gym.png"
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
-
-
 # ---------------------------------------------------------------------------------------
 # The command line
 
@@ -543,6 +492,8 @@ def _command(args) -> int:
         return 0
     cfg = gym_config(args.env, args.env_kwargs, args.horizon, **kw)
     summary = run_gym(cfg, out, log=log, **ex)
+    for line in never_improved(Store(out).curves(), cfg, preset):
+        cli_log(False)(line)
     cols = ["method", "seed", "status", "metric", "final", "samples_used",
             "samples_to_threshold"]
     print(summary[cols].to_string(index=False))

@@ -1,9 +1,11 @@
-"""The follow-up's horizon sweep, read: per method and H the final return over seeds, and
-where exploring in parameter space overtakes exploring in action space (H*)."""
+"""gym's tables and figures: the follow-up's horizon sweep, read (per method and H the
+final return over seeds, and where exploring in parameter space overtakes exploring in
+action space, H*), the runs' figure, and the hint for a method that never improved."""
 
 from __future__ import annotations
 
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +13,7 @@ import pandas as pd
 
 from ..methods import METHODS
 from ..stats import bootstrap_ci
+from ..store import Store
 
 
 def horizon_table(summary: pd.DataFrame) -> pd.DataFrame:
@@ -121,3 +124,82 @@ def crossover_sentence(r: dict) -> str:
         + ("apart" if r["apart_at_last"] else "overlap"))
     return (f"{r['parameter_method']} against {r['action_method']}: {where}; "
             f"d = {r['d']} parameters{gap}")
+
+
+def plot_gym(root: str | Path, experiment: str = "gym") -> Path | None:
+    """``gym.png``: each seed's curve (thin) and the mean of the seeds' curves, linearly
+    interpolated onto common sample counts (thick), per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    root = Path(root)
+    df = Store(root).curves()
+    df = df[df["experiment"] == experiment] if not df.empty else df
+    if not df.empty and "horizon" in df and df["horizon"].nunique() > 1:
+        df = df[df["horizon"] == df["horizon"].max()]  # a sweep: horizons.png has them all
+    if df.empty:
+        return None
+    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=110)
+    settings = [c for c in df.columns if c.startswith(("hp.", "protocol.", "run."))]
+    # one line per (method, config): runs that differ in a setting are labelled by it
+    for i, ((method, _), g) in enumerate(df.groupby(["method", "config_hash"], sort=False)):
+        color = f"C{i}"
+        differs = ", ".join(f"{k.split('.', 1)[1]} = {g[k].iloc[0]}" for k in settings
+                            if g[k].notna().any())
+        # the samples every seed reached: beyond, a mean would drop seeds silently
+        grid = np.linspace(0, g.groupby("seed")["samples"].max().min(), 200)
+        curves = []
+        for _, s in g.groupby("seed"):
+            s = s.dropna(subset=["value"]).sort_values("samples")
+            ax.plot(s["samples"], s["value"], color=color, lw=0.6, alpha=0.35)
+            inside = grid <= s["samples"].max()
+            c = np.full(grid.shape, np.nan)
+            c[inside] = np.interp(grid[inside], s["samples"], s["value"])
+            curves.append(c)
+        with warnings.catch_warnings():  # where every seed diverged the mean is a gap
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean = np.nanmean(np.stack(curves), 0)
+        seeds = "1 seed" if len(curves) == 1 else f"{len(curves)} seeds"
+        ax.plot(grid, mean, color=color, lw=2,
+                label=f"{method}{f' ({differs})' if differs else ''} ({seeds})")
+    metric = df["metric"].iloc[0]
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("J(K)" if metric == "cost" else "mean evaluation return")
+    env = str(df["env"].iloc[0])
+    env = Path(env.split(":")[0]).name + ":" + env.split(":")[-1] if ".py:" in env else env
+    ax.set_title(f"{env}, H = {int(df['horizon'].iloc[0])} "
+                 f"({df['protocol'].iloc[0]})")
+    if metric == "cost":
+        ax.set_yscale("log")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    path = root / "gym.png"
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def never_improved(curves: pd.DataFrame, cfg, preset: str) -> list[str]:
+    """One line per method of ``cfg`` whose mean evaluation return never rose above its
+    start while another method's did (untuned settings, most likely): it points at
+    ``compare`` and ``tune``.  Nothing when a preset of the user's set them."""
+    if preset != "gym" or curves.empty or "config_hash" not in curves:
+        return []
+    c = curves[(curves.experiment == "gym") & (curves.metric == "return")]
+    rose = {}
+    for (m, _), g in c.groupby(["method", "config_hash"]):
+        if m not in cfg.methods:
+            continue
+        mean = g.groupby("samples")["value"].mean().sort_index()
+        if len(mean) > 1 and np.isfinite(mean.iloc[0]):
+            rose[m] = (bool((mean.iloc[1:] > mean.iloc[0]).any()), mean.iloc[0], mean.max())
+    better = [m for m, (up, *_) in rose.items() if up]
+    if not better:
+        return []
+    return [f"{m} never improved on its starting return ({start:.4g}) while {better[0]} did: "
+            f"its settings are the gym preset's defaults, not tuned for {cfg.env}; "
+            f"`actionspace compare --env {cfg.env}` tunes every method fairly first"
+            for m, (up, start, _) in rose.items() if not up]

@@ -1,0 +1,351 @@
+"""``actionspace compare``: the whole protocol on one task, and its verdict.
+
+For each method and each horizon asked: tune on the tuning seeds (never the evaluation
+seeds) over a grid (``default``: the step size, the perturbation and the direction
+counts on log-spaced values around the preset's; ``code`` or ``FILE.toml`` as for
+``tune``), pick the best point by the tuning score, then run the evaluation seeds with
+the chosen settings, and read the final returns:
+
+* per horizon, the methods ranked by mean final return with 95% bootstrap intervals;
+* the difference between the best parameter-space and the best action-space method,
+  with its 95% interval, and one sentence: apart, or not separated at this many seeds
+  (and about how many would separate a difference of this size, from the spread seen);
+* the crossover H* over the horizons (``crossover.csv`` of the evaluation);
+* whether tuning chose a point at the edge of its grid (then the grid may be too narrow).
+
+``OUT/tune/`` is the tuner's folder (``tuning.md``, ``tuned.toml``: the chosen settings,
+a preset ``run gym --preset`` accepts), ``OUT/eval/`` the evaluation's (``run gym``'s
+files), and ``OUT/verdict.md``, ``verdict.csv``, ``verdict.html`` (figures embedded).
+Both stages resume from their stores: an interrupted comparison rerun with the same
+command gives the same verdict.
+
+Tuning cost: each tuning run gets the evaluation's per-run budget, unless that would
+pass ``tuning_budget`` (default: the evaluation's environment steps); then each tuning
+run is shortened to fit, and refused if that is shorter than one update.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..cliargs import command_line, executor_flags, int_list, integer, set_flag
+from ..cliargs import log as cli_log
+from ..cliargs import seeds as seeds_arg
+from ..config import ConfigError
+from ..envs.make import make_env
+from ..methods import METHODS, build_episodic
+from ..stats import bootstrap_ci, diff_ci
+from ..store import Store, atomic_write_text, check_out_dir
+from ..tune import plans, tune
+from ..tune.grids import tuning_seeds as tuning_seed_list
+from .gym import GYM, gym_config, run_gym, run_gym_horizons, summary_table
+from .horizons import crossover, crossover_sentence
+
+DEFAULT_METHODS = ("ars_v1t", "ars_v2t", "reinforce", "exact")
+
+
+def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
+            horizons: Sequence[int] | None = None, methods: Sequence[str] | str | None = None,
+            seeds: int | Sequence[int] = 5, tuning_seeds: int | Sequence[int] | None = None,
+            budget: int | None = None, tuning_budget: int | None = None,
+            grid: str = "default", protocol: str = "faithful", sets: Sequence[str] = (),
+            executor: str = "inline", workers: int | None = None,
+            ray_address: str | None = None, log: Callable[[str], None] | None = None,
+            command: str = "") -> tuple[pd.DataFrame, list[Path]]:
+    """Tune every method on the tuning seeds, evaluate the chosen settings on the
+    evaluation seeds, write the verdict; returns (the verdict table, the files written)."""
+    say = log or (lambda s: None)
+    out = check_out_dir(out)
+    methods = list(DEFAULT_METHODS) if methods is None else methods
+    hs = list(horizons) if horizons else [None]
+    # every setting checked before any work: the environment, its spaces, the methods
+    # that can run on it, the budget, the seeds
+    cfgs = [gym_config(env, env_kwargs, h, methods=methods, seeds=seeds, budget=budget,
+                       protocol=protocol, sets=sets) for h in hs]
+    hs = [c.horizon for c in cfgs]
+    tseeds = tuning_seed_list(GYM, tuning_seeds)
+    threshold, cost = _tuning_runs(cfgs, tseeds, grid, sets, tuning_budget)
+    say(f"compare {env}: {len(cfgs[0].methods)} methods x {len(hs)} horizon(s); tuning on "
+        f"seeds {', '.join(map(str, tseeds))} at {threshold:,} steps a run (at most "
+        f"{cost:,} steps), then {len(cfgs[0].seeds)} evaluation seeds at "
+        f"{cfgs[0].budget:,} steps a run")
+    tune(GYM, out / "tune", methods=list(cfgs[0].methods), grid=grid, tuning_seeds=tseeds,
+         threshold=threshold, protocol=protocol, sets=sets, executor=executor,
+         workers=workers, ray_address=ray_address, progress=False, log=say,
+         command=command, env=env, env_kwargs=env_kwargs,
+         horizons=hs if horizons else None)
+    tuned = out / "tune" / "tuned.toml"
+    if not tuned.exists():
+        raise ConfigError("grid", grid, "every point of some method's grid diverged on the "
+                          f"tuning seeds (see {out / 'tune' / 'tuning.md'}): no setting to "
+                          "evaluate; give a --grid FILE.toml with smaller steps")
+    evals = [gym_config(env, env_kwargs, h, methods=list(c.methods), seeds=seeds,
+                        budget=c.budget, protocol=protocol, sets=sets, preset=str(tuned))
+             for h, c in zip(hs, cfgs)]
+    ev = out / "eval"
+    if len(evals) > 1:
+        run_gym_horizons(evals, ev, log=say, executor=executor, workers=workers,
+                         ray_address=ray_address)
+    else:
+        run_gym(evals[0], ev, log=say, executor=executor, workers=workers,
+                ray_address=ray_address)
+    summary = pd.concat([summary_table(Store(ev), c) for c in evals], ignore_index=True)
+    tuning = json.loads((out / "tune" / "tuning.json").read_text())
+    table = verdict_table(summary)
+    cross = _crossover(table, evals) if len(evals) > 1 else []
+    paths = write_verdict(out, env, table, summary, cross, tuning, evals, command)
+    for line in (out / "verdict.md").read_text().splitlines():
+        if line.startswith("- At H"):
+            say(line[2:])
+    return table, paths
+
+
+def _tuning_runs(cfgs, tseeds, grid: str, sets, tuning_budget: int | None) -> tuple[int, int]:
+    """(steps per tuning run, the tuning cost's cap): each tuning run gets the
+    evaluation's budget, shortened so that every grid point x tuning seed x horizon fits
+    in ``tuning_budget`` (default: the evaluation's steps)."""
+    evaluation = sum(len(c.methods) * len(c.seeds) * c.budget for c in cfgs)
+    cap = evaluation if tuning_budget is None else tuning_budget
+    if isinstance(cap, bool) or not isinstance(cap, int) or cap < 1:
+        raise ConfigError("tuning-budget", tuning_budget, "environment steps: a positive "
+                                                          "integer")
+    tcfgs = [gym_config(c.env, c.env_kwargs, c.horizon, methods=list(c.methods),
+                        seeds=list(tseeds), budget=c.budget, protocol=c.protocol_name,
+                        sets=sets) for c in cfgs]
+    plan_list = plans(GYM, tcfgs, grid, sets)
+    points = sum(int(sum(p.in_grid)) for p in plan_list)
+    runs = points * len(tseeds)
+    steps = min(cfgs[0].budget, cap // max(runs, 1))
+    need = max(build_episodic(p.method, p.cfg.methods[p.method], p.cfg.protocol,
+                              compiled=False).samples_per_update(p.cfg.horizon)
+               for p in plan_list)
+    if steps < need:
+        raise ConfigError("tuning-budget", cap, f"{runs} tuning runs ({points} grid points x "
+                          f"{len(tseeds)} tuning seeds) would get {steps:,} steps each, less "
+                          f"than one update ({need:,} steps): give at least "
+                          f"--tuning-budget {need * runs}, fewer tuning seeds or a smaller "
+                          "grid")
+    return int(steps), int(cap)
+
+
+def verdict_table(summary: pd.DataFrame) -> pd.DataFrame:
+    """Per (H, method): seeds, mean final return, its 95% bootstrap interval, its rank
+    at that H (1: the highest mean), its space (parameter / action) and the runs that
+    diverged (left out of the mean)."""
+    rows = []
+    for (h, m), g in summary.groupby(["horizon", "method"]):
+        ok = g.final[np.isfinite(g.final) & (g.status != "diverged")].to_numpy(float)
+        mean, lo, hi = bootstrap_ci(ok)
+        rows.append({"horizon": int(h), "method": m, "space": METHODS[m].space,
+                     "seeds": len(g), "mean": mean, "ci_lo": lo, "ci_hi": hi,
+                     "std": float(np.std(ok, ddof=1)) if ok.size > 1 else math.nan,
+                     "diverged": int(len(g) - ok.size)})
+    t = pd.DataFrame(rows)
+    t["rank"] = t.groupby("horizon")["mean"].rank(ascending=False, method="min")
+    return t.sort_values(["horizon", "rank", "method"], ignore_index=True)
+
+
+def _finals(summary: pd.DataFrame, h: int, m: str) -> np.ndarray:
+    g = summary[(summary.horizon == h) & (summary.method == m)]
+    return g.final[np.isfinite(g.final) & (g.status != "diverged")].to_numpy(float)
+
+
+def gap_rows(table: pd.DataFrame, summary: pd.DataFrame) -> list[dict]:
+    """Per H: the best parameter-space method against the best action-space one (by
+    mean), their difference (parameter - action) with its 95% interval, and the
+    sentence that reads it."""
+    rows = []
+    for h, t in table.groupby("horizon"):
+        par, act = t[t.space == "parameter"], t[t.space == "action"]
+        if par.empty or act.empty or not (np.isfinite(par["mean"]).any()
+                                          and np.isfinite(act["mean"]).any()):
+            continue
+        p = par.loc[par["mean"].idxmax()]
+        a = act.loc[act["mean"].idxmax()]
+        xa, xp = _finals(summary, h, a.method), _finals(summary, h, p.method)
+        d, lo, hi = diff_ci(xa, xp)  # mean(parameter) - mean(action)
+        rows.append({"horizon": int(h), "parameter_method": p.method,
+                     "action_method": a.method, "difference": d, "ci_lo": lo, "ci_hi": hi,
+                     "seeds": int(min(xa.size, xp.size)),
+                     "sentence": _sentence(int(h), d, lo, hi, xa, xp)})
+    return rows
+
+
+def _sentence(h: int, d: float, lo: float, hi: float, xa, xp) -> str:
+    ahead = "parameter space" if d > 0 else "action space"
+    n = min(len(xa), len(xp))
+    head = f"at H = {h}, {ahead} ahead by {abs(d):.4g} [{lo:.4g}, {hi:.4g}]"
+    if n < 2:
+        return f"{head}: one seed, no interval to tell them apart"
+    if lo > 0 or hi < 0:
+        return f"{head}: the intervals are apart"
+    var = np.var(xa, ddof=1) + np.var(xp, ddof=1)
+    if d == 0 or not math.isfinite(var):
+        return f"{head}: not separated at {n} seeds"
+    need = math.ceil(1.96 ** 2 * var / d ** 2)  # seeds a side for a 95% interval to clear 0
+    return (f"{head}: not separated at {n} seeds; about {max(need, n + 1)} seeds a side "
+            "would separate a difference of this size, from the spread seen")
+
+
+def _crossover(table: pd.DataFrame, evals) -> list[dict]:
+    e = evals[0]
+    env = make_env(e.env, e.env_kwargs)
+    try:
+        d, m = env.observation_space.shape[0], env.action_space.shape[0]
+    finally:
+        env.close()
+    return crossover(table, d + int(e.bias), m)
+
+
+def _edges(tuning: dict) -> list[str]:
+    out = []
+    for p in tuning.get("plans", []):
+        for edge in p.get("edges") or []:
+            at = "" if p.get("horizon") is None else f" at H = {p['horizon']}"
+            out.append(f"{p['method']}{at}: {edge}")
+    return out
+
+
+def write_verdict(out: Path, env: str, table: pd.DataFrame, summary: pd.DataFrame,
+                  cross: list[dict], tuning: dict, evals, command: str) -> list[Path]:
+    """verdict.csv (the ranked table), verdict.md and verdict.html (the same, figures
+    embedded)."""
+    gaps = gap_rows(table, summary)
+    eval_steps = int(summary["samples_used"].sum())
+    lines = [f"# {env}: exploring in parameter or in action space", "",
+             f"Command: `{command}`" if command else "", "",
+             f"Tuned on seeds {', '.join(map(str, tuning['tuning_seeds']))} "
+             f"({tuning['runs']} runs, {tuning['tuning_samples']:,} environment steps, "
+             f"grid `{tuning['grid']}`); evaluated on seeds "
+             f"{', '.join(map(str, evals[0].seeds))} ({len(summary)} runs, {eval_steps:,} "
+             "environment steps). The chosen settings: `tune/tuned.toml` "
+             f"(`actionspace run gym --env {env} --preset {out / 'tune' / 'tuned.toml'}` "
+             "reruns the evaluation).", "", "## The verdict", ""]
+    lines += [f"- {g['sentence'][0].upper()}{g['sentence'][1:]} ({g['parameter_method']} "
+              f"against {g['action_method']})." for g in gaps] or [
+        "- No parameter-space and action-space method both finished: no comparison."]
+    lines += ["", *[f"- {crossover_sentence(r)}" for r in cross]]
+    edges = _edges(tuning)
+    lines += ["", "## Tuning at the edge of its grid", ""]
+    lines += [f"- {e}: widen the grid there (`--grid FILE.toml`)" for e in edges] or [
+        "- No method's chosen point is at an edge of its grid."]
+    lines += ["", "## Final return per method (mean of the seeds, 95% bootstrap interval)",
+              "", "| H | rank | method | space | seeds | mean | 95% interval | diverged |",
+              "|---|---|---|---|---|---|---|---|"]
+    for _, r in table.iterrows():
+        lines.append(f"| {r.horizon} | {int(r['rank'])} | {r.method} | {r.space} | "
+                     f"{r.seeds} | {r['mean']:.4g} | [{r.ci_lo:.4g}, {r.ci_hi:.4g}] | "
+                     f"{r.diverged} |")
+    figures = [p for p in (out / "eval" / "horizons.png", out / "eval" / "gym.png")
+               if p.exists()]
+    lines += ["", *[f"![{p.stem}](eval/{p.name})" for p in figures]]
+    text = "\n".join(lines) + "\n"
+    paths = [out / "verdict.csv", out / "verdict.md", out / "verdict.html"]
+    atomic_write_text(paths[0], table.to_csv(index=False))
+    atomic_write_text(paths[1], text)
+    atomic_write_text(paths[2], _html(text, figures, env))
+    atomic_write_text(out / "gaps.csv", pd.DataFrame(gaps).to_csv(index=False))
+    return paths + [out / "gaps.csv"]
+
+
+def _html(markdown: str, figures: list[Path], title: str) -> str:
+    """The verdict as one self-contained page: the markdown's lines as paragraphs, lists
+    and a table, each figure embedded (base64 PNG), nothing wider than the window."""
+    body, table = [], []
+
+    def flush():
+        if table:
+            head, *rows = [r for r in table if not set(r) <= set("|-")]
+            cells = [[html.escape(c.strip()) for c in r.strip("|").split("|")] for r in rows]
+            body.append("<table><tr>" + "".join(
+                f"<th>{html.escape(c.strip())}</th>" for c in head.strip("|").split("|"))
+                + "</tr>" + "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>"
+                                    for r in cells) + "</table>")
+            table.clear()
+
+    for line in markdown.splitlines():
+        if line.startswith("|"):
+            table.append(line)
+            continue
+        flush()
+        if line.startswith("# "):
+            body.append(f"<h1>{html.escape(line[2:])}</h1>")
+        elif line.startswith("## "):
+            body.append(f"<h2>{html.escape(line[3:])}</h2>")
+        elif line.startswith("- "):
+            body.append(f"<li>{html.escape(line[2:])}</li>")
+        elif line.startswith("!["):
+            continue
+        elif line.strip():
+            body.append(f"<p>{html.escape(line)}</p>")
+    flush()
+    for p in figures:
+        data = base64.b64encode(p.read_bytes()).decode()
+        body.append(f'<img alt="{p.stem}" src="data:image/png;base64,{data}">')
+    style = ("body{font-family:sans-serif;max-width:60em;margin:auto;padding:1em}"
+             "img{max-width:100%}table{border-collapse:collapse;max-width:100%}"
+             "td,th{border:1px solid #ccc;padding:2px 6px}")
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>"
+            f"{html.escape(title)}</title><style>{style}</style></head><body>"
+            + "\n".join(body) + "</body></html>\n")
+
+
+# ---------------------------------------------------------------------------------------
+# The command line: `actionspace compare`
+
+
+def compare_flags(p) -> None:
+    p.add_argument("--env", required=True, metavar="ID|module:Class|file.py:Class",
+                   help="the environment (as for `run gym`)")
+    p.add_argument("--env-kwargs", default=None, metavar="JSON")
+    p.add_argument("--horizons", default=None, metavar="H1,H2,...",
+                   help="compare at each of these horizons (default: the environment's "
+                        "limit)")
+    p.add_argument("--methods", default=None,
+                   help="comma list (default: ars_v1t, ars_v2t, reinforce, exact)")
+    p.add_argument("--seeds", type=seeds_arg, default=5,
+                   help="evaluation seeds: a count (seeds 0, 1, 2, ...) or a comma list")
+    p.add_argument("--tuning-seeds", default=None, metavar="N|S1,S2,...",
+                   help="a count of the experiment's tuning seeds or a comma list of seeds "
+                        "(never evaluation seeds; default 3)")
+    p.add_argument("--budget", type=integer, default=None,
+                   help="environment steps per evaluation run (default 100000)")
+    p.add_argument("--tuning-budget", type=integer, default=None,
+                   help="environment steps for all the tuning together (default: as many "
+                        "as the evaluation takes); each tuning run is shortened to fit")
+    p.add_argument("--grid", default="default",
+                   help="default (log-spaced around the preset's), code (the follow-up's "
+                        "grids) or FILE.toml")
+    p.add_argument("--protocol", default="faithful", choices=["faithful", "corrected"])
+    set_flag(p, "run.KEY: see `run gym --help`")
+    p.add_argument("--out", default="results/compare", help="output directory")
+    executor_flags(p, "inline")
+    p.add_argument("--quiet", action="store_true", help="no log lines")
+
+
+def compare_command(args) -> int:
+    """``actionspace compare``."""
+    ts = args.tuning_seeds
+    if ts is not None:
+        ts = seeds_arg(ts)
+    horizons = int_list("--horizons", args.horizons)
+    table, paths = compare(args.env, args.out, env_kwargs=args.env_kwargs, horizons=horizons,
+                           methods=args.methods, seeds=args.seeds, tuning_seeds=ts,
+                           budget=args.budget, tuning_budget=args.tuning_budget,
+                           grid=args.grid, protocol=args.protocol, sets=args.sets,
+                           executor=args.executor, workers=args.workers,
+                           ray_address=args.ray_address, log=cli_log(args.quiet),
+                           command=command_line())
+    with pd.option_context("display.width", 160):
+        print(table.drop(columns=["std"]).to_string(index=False))
+    for p in paths:
+        print(p)
+    return 0

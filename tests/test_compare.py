@@ -79,6 +79,13 @@ def test_the_verdict_reads_intervals_and_seeds():
     assert g["parameter_method"] == "ars_v1t" and g["difference"] == pytest.approx(9.0)
     assert g["sentence"].startswith("at H = 15, parameter space ahead by 9") and \
         g["sentence"].endswith("the intervals are apart")
+    flipped = summary.assign(method=summary.method.map({"ars_v1t": "exact",
+                                                        "exact": "ars_v1t"}))
+    (g,) = gap_rows(verdict_table(flipped), flipped)
+    assert g["difference"] == pytest.approx(-9.0) and g["ci_hi"] < 0
+    lead = g["sentence"].split("[")[1].split("]")[0].split(", ")
+    assert g["sentence"].startswith("at H = 15, action space ahead by 9 [") and \
+        0 < float(lead[0]) < 9 < float(lead[1])  # the lead's interval, not the signed one
     close = summary.assign(final=[1.0, 5, 2, 8, 3, 2.0, 4, 1, 7, 3])
     (g,) = gap_rows(verdict_table(close), close)
     assert "not separated at 5 seeds; about" in g["sentence"]

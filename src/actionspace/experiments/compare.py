@@ -161,7 +161,7 @@ def _finals(summary: pd.DataFrame, h: int, m: str) -> np.ndarray:
 def gap_rows(table: pd.DataFrame, summary: pd.DataFrame) -> list[dict]:
     """Per H: the best parameter-space method against the best action-space one (by
     mean), their difference (parameter - action) with its 95% interval, and the
-    sentence that reads it."""
+    sentence that reads it (the lead of whichever is ahead, with its interval)."""
     rows = []
     for h, t in table.groupby("horizon"):
         par, act = t[t.space == "parameter"], t[t.space == "action"]
@@ -181,6 +181,8 @@ def gap_rows(table: pd.DataFrame, summary: pd.DataFrame) -> list[dict]:
 
 def _sentence(h: int, d: float, lo: float, hi: float, xa, xp) -> str:
     ahead = "parameter space" if d > 0 else "action space"
+    if d < 0:  # the interval of the lead: action - parameter
+        lo, hi = -hi, -lo
     n = min(len(xa), len(xp))
     head = f"at H = {h}, {ahead} ahead by {abs(d):.4g} [{lo:.4g}, {hi:.4g}]"
     if n < 2:

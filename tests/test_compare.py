@@ -107,3 +107,16 @@ def test_run_gym_says_when_a_method_never_improved():
     assert line.startswith("ars_v1t never improved on its starting return (-10) while "
                            "reinforce did") and "actionspace compare --env Pendulum-v1" in line
     assert never_improved(curves, Cfg, "mine.toml") == []  # a preset of yours: not said
+
+
+def test_exact_is_left_out_with_a_note_where_replays_cannot_meet_the_same_states(tmp_path):
+    from actionspace.experiments.compare import _replayable
+
+    faulty = f"{Path(__file__).resolve().parent / 'envs' / 'faulty.py'}:Faulty"
+    kept, notes = _replayable(faulty, {"unseeded": True}, ["ars_v1t", "exact"], 20)
+    assert kept == ["ars_v1t"] and "exact left out" in notes[0]
+    assert _replayable(faulty, {}, ["ars_v1t", "exact"], 20) == (["ars_v1t", "exact"], [])
+    with pytest.raises(ConfigError, match="ExAct's replays need a reset"):
+        compare(faulty, tmp_path / "x", env_kwargs={"unseeded": True}, methods=["exact"],
+                horizons=[20], seeds=2, budget=2000)
+    assert not list(tmp_path.rglob("*.json"))

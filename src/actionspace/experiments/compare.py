@@ -40,7 +40,8 @@ from ..cliargs import command_line, executor_flags, int_list, integer, set_flag
 from ..cliargs import log as cli_log
 from ..cliargs import seeds as seeds_arg
 from ..config import ConfigError
-from ..envs.make import make_env
+from ..envs.faults import check_reset, check_step
+from ..envs.make import JaxEpisodicEnv, make_env
 from ..methods import METHODS, build_episodic
 from ..stats import bootstrap_ci, diff_ci
 from ..store import Store, atomic_write_text, check_out_dir
@@ -65,7 +66,10 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
     say = log or (lambda s: None)
     out = check_out_dir(out)
     methods = list(DEFAULT_METHODS) if methods is None else methods
+    if isinstance(methods, str):
+        methods = [m.strip() for m in methods.split(",") if m.strip()]
     hs = list(horizons) if horizons else [None]
+    methods, notes = _replayable(env, env_kwargs, list(methods), hs[0])
     # every setting checked before any work: the environment, its spaces, the methods
     # that can run on it, the budget, the seeds
     cfgs = [gym_config(env, env_kwargs, h, methods=methods, seeds=seeds, budget=budget,
@@ -101,11 +105,48 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
     tuning = json.loads((out / "tune" / "tuning.json").read_text())
     table = verdict_table(summary)
     cross = _crossover(table, evals) if len(evals) > 1 else []
-    paths = write_verdict(out, env, table, summary, cross, tuning, evals, command)
+    paths = write_verdict(out, env, table, summary, cross, tuning, evals, command, notes)
     for line in (out / "verdict.md").read_text().splitlines():
         if line.startswith("- At H"):
             say(line[2:])
     return table, paths
+
+
+def _replayable(env: str, env_kwargs, methods: list[str], horizon) -> tuple[list, list]:
+    """(the methods to compare, notes): ExAct's replays need an environment whose
+    ``reset(seed)`` fixes its start and all of its noise; where two episodes from one
+    seed with the same actions meet different states, the replay-level methods are
+    dropped with a note (refused when they are all that was asked)."""
+    replay = [m for m in methods if m in METHODS and METHODS[m].level == "replay"]
+    if not replay:
+        return methods, []
+    e = make_env(env, env_kwargs if not isinstance(env_kwargs, str) else json.loads(env_kwargs))
+    try:
+        if isinstance(e, JaxEpisodicEnv):  # a JAX problem: its replays are exact
+            return methods, []
+        H = int(horizon or getattr(e.spec, "max_episode_steps", None) or 50)
+        a = np.clip(np.zeros(e.action_space.shape), e.action_space.low, e.action_space.high)
+        runs = []
+        for _ in range(2):
+            x, xs = check_reset(e, 12345, env, e.observation_space.shape), []
+            for t in range(min(H, 200)):
+                xs.append(x)
+                x, _, term, trunc = check_step(e, a.astype(e.action_space.dtype), env, t,
+                                               12345, e.observation_space.shape)
+                if term or trunc:
+                    break
+            runs.append(np.array(xs))
+    finally:
+        e.close()
+    if runs[0].shape == runs[1].shape and np.array_equal(runs[0], runs[1]):
+        return methods, []
+    note = (f"{', '.join(replay)} left out: two episodes of {env} from reset(seed=12345) "
+            "with the same actions met different states, and ExAct's replays need a reset "
+            "that fixes the start and all of the noise")
+    kept = [m for m in methods if m not in replay]
+    if not kept:
+        raise ConfigError("methods", ",".join(methods), note)
+    return kept, [note]
 
 
 def _tuning_runs(cfgs, tseeds, grid: str, sets, tuning_budget: int | None) -> tuple[int, int]:
@@ -217,7 +258,8 @@ def _edges(tuning: dict) -> list[str]:
 
 
 def write_verdict(out: Path, env: str, table: pd.DataFrame, summary: pd.DataFrame,
-                  cross: list[dict], tuning: dict, evals, command: str) -> list[Path]:
+                  cross: list[dict], tuning: dict, evals, command: str,
+                  notes: Sequence[str] = ()) -> list[Path]:
     """verdict.csv (the ranked table), verdict.md and verdict.html (the same, figures
     embedded)."""
     gaps = gap_rows(table, summary)
@@ -235,6 +277,7 @@ def write_verdict(out: Path, env: str, table: pd.DataFrame, summary: pd.DataFram
               f"against {g['action_method']})." for g in gaps] or [
         "- No parameter-space and action-space method both finished: no comparison."]
     lines += ["", *[f"- {crossover_sentence(r)}" for r in cross]]
+    lines += ["", *[f"- Note: {n}." for n in notes]] if notes else []
     edges = _edges(tuning)
     lines += ["", "## Tuning at the edge of its grid", ""]
     lines += [f"- {e}: widen the grid there (`--grid FILE.toml`)" for e in edges] or [

@@ -321,6 +321,10 @@ def _html(markdown: str, figures: list[Path], title: str) -> str:
             table.append(line)
             continue
         flush()
+        if line.startswith("- ") and not (body and body[-1].startswith("<li>")):
+            body.append("<ul>")
+        if body and body[-1].startswith("<li>") and not line.startswith("- "):
+            body.append("</ul>")
         if line.startswith("# "):
             body.append(f"<h1>{html.escape(line[2:])}</h1>")
         elif line.startswith("## "):
@@ -332,6 +336,8 @@ def _html(markdown: str, figures: list[Path], title: str) -> str:
         elif line.strip():
             body.append(f"<p>{html.escape(line)}</p>")
     flush()
+    if body and body[-1].startswith("<li>"):
+        body.append("</ul>")
     for p in figures:
         data = base64.b64encode(p.read_bytes()).decode()
         body.append(f'<img alt="{p.stem}" src="data:image/png;base64,{data}">')

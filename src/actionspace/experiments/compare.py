@@ -69,11 +69,18 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
     if isinstance(methods, str):
         methods = [m.strip() for m in methods.split(",") if m.strip()]
     hs = list(horizons) if horizons else [None]
-    methods, notes = _replayable(env, env_kwargs, list(methods), hs[0])
+
+    def configs(methods):
+        return [gym_config(env, env_kwargs, h, methods=methods, seeds=seeds, budget=budget,
+                           protocol=protocol, sets=sets) for h in hs]
+
     # every setting checked before any work: the environment, its spaces, the methods
-    # that can run on it, the budget, the seeds
-    cfgs = [gym_config(env, env_kwargs, h, methods=methods, seeds=seeds, budget=budget,
-                       protocol=protocol, sets=sets) for h in hs]
+    # that can run on it, the budget, the seeds; then whether its replays meet the same
+    # states (ExAct's need)
+    cfgs = configs(methods)
+    methods, notes = _replayable(env, env_kwargs, list(cfgs[0].methods), cfgs[0].horizon)
+    if notes:
+        cfgs = configs(methods)
     hs = [c.horizon for c in cfgs]
     tseeds = tuning_seed_list(GYM, tuning_seeds)
     threshold, cost = _tuning_runs(cfgs, tseeds, grid, sets, tuning_budget)

@@ -492,8 +492,8 @@ def _command(args) -> int:
         return 0
     cfg = gym_config(args.env, args.env_kwargs, args.horizon, **kw)
     summary = run_gym(cfg, out, log=log, **ex)
-    for line in never_improved(Store(out).curves(), cfg, preset):
-        cli_log(False)(line)
+    for line in never_improved(Store(out).curves(), cfg, preset) if log else ():
+        log(line)
     cols = ["method", "seed", "status", "metric", "final", "samples_used",
             "samples_to_threshold"]
     print(summary[cols].to_string(index=False))

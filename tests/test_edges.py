@@ -119,9 +119,10 @@ def test_has_run_counts_only_valid_files(reference, tmp_path):
     assert len(store.read_runs()) == 3
 
 
-def _interrupted(out: Path) -> Path:
-    """A store with a checkpoint of ars_v2t after 1 of its chunks."""
-    cfg = api.linreg_config(6, ["ars_v2t"], 2, 3000, "faithful", grid_points=30)
+def _interrupted(out: Path, cfg=None) -> Path:
+    """A store with a checkpoint after 1 of its chunks: of ``cfg``'s run, by default
+    ars_v2t's."""
+    cfg = cfg or api.linreg_config(6, ["ars_v2t"], 2, 3000, "faithful", grid_points=30)
 
     def cut(method, n, budget):
         def on_chunk(done, total):
@@ -645,7 +646,7 @@ def test_a_checkpoint_is_bound_to_its_runs_not_its_file_name(tmp_path, capsys):
     other_out.mkdir()
     # the other config's checkpoint name, holding the first config's state
     cut2 = tmp_path / "cut2"
-    _, name = _interrupted_name(other, cut2)
+    name = _interrupted(cut2, other).name
     (other_out / "partial").mkdir()
     (other_out / "partial" / name).write_bytes(part.read_bytes())
     capsys.readouterr()
@@ -653,20 +654,6 @@ def test_a_checkpoint_is_bound_to_its_runs_not_its_file_name(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "belongs to another job" in err and "moved to" in err
     np.testing.assert_array_equal(df["value"].to_numpy(), ref["value"].to_numpy())
-
-
-def _interrupted_name(cfg, out: Path) -> tuple[Path, str]:
-    """The checkpoint file name ``cfg``'s run would use (from an interrupted run of it)."""
-    def cut(method, n, budget):
-        def on_chunk(done, total):
-            if done == 1:
-                raise KeyboardInterrupt
-        return on_chunk
-
-    with pytest.raises(KeyboardInterrupt):
-        api.run_config(cfg, out, progress=cut)
-    (part,) = (out / "partial").glob("*.npz")
-    return part, part.name
 
 
 def test_plot_of_a_folder_without_finished_runs_is_an_error(tmp_path, capsys):

@@ -30,8 +30,11 @@ def _what(value: Any) -> str:
     return f"{type(value).__name__}" + (f" of shape {shape}" if shape else "")
 
 
-def _raised(err: BaseException) -> str:
-    text = str(err).splitlines()[0] if str(err) else ""
+def raised(err: BaseException | None) -> str:
+    """``raised TypeName: the message's first line`` (``failed`` without an error)."""
+    if err is None:
+        return "failed"
+    text = str(err).strip().splitlines()[0] if str(err).strip() else ""
     return f"raised {type(err).__name__}" + (f": {text}" if text else "")
 
 
@@ -40,12 +43,12 @@ def reset_fault(name: str, seed: int, out: Any, err: BaseException | None,
     """The fault of a ``reset(seed=...)`` that raised ``err`` or returned ``out``."""
     where = f"{name}: reset(seed={int(seed)})"
     if err is not None and out is None:
-        return EnvFault(f"{where} {_raised(err)}")
+        return EnvFault(f"{where} {raised(err)}")
     if not (isinstance(out, tuple) and len(out) == 2):
         return EnvFault(f"{where} returned {_what(out)}; gymnasium's reset returns "
                         "(observation, info) (the old gym API returned the observation alone)")
     return obs_fault(where, "returned", out[0], obs_shape) or EnvFault(
-        f"{where} returned a value the runner could not store ({_raised(err)})" if err else
+        f"{where} returned a value the runner could not store ({raised(err)})" if err else
         f"{where} failed")
 
 
@@ -55,7 +58,7 @@ def step_fault(name: str, t: int, seed: int, out: Any, err: BaseException | None
     ``err`` (``out`` None) or returned ``out``, which could not be read."""
     where = f"{name}: step {int(t)} of the episode from reset(seed={int(seed)})"
     if out is None:
-        return EnvFault(f"{where} {_raised(err)}")
+        return EnvFault(f"{where} {raised(err)}")
     if not (isinstance(out, tuple) and len(out) == 5):
         old = " (the old gym API: observation, reward, done, info)" if (
             isinstance(out, tuple) and len(out) == 4) else ""
@@ -68,7 +71,7 @@ def step_fault(name: str, t: int, seed: int, out: Any, err: BaseException | None
         return EnvFault(f"{where} returned a reward of shape {np.shape(out[1])}; a reward is "
                         "one number")
     return EnvFault(f"{where} returned what the runner could not read"
-                    + (f" ({_raised(err)})" if err is not None else ""))
+                    + (f" ({raised(err)})" if err is not None else ""))
 
 
 def obs_fault(where: str, verb: str, obs: Any, obs_shape: tuple) -> EnvFault | None:

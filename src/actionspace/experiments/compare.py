@@ -43,12 +43,12 @@ from ..config import ConfigError
 from ..envs.faults import check_reset, check_step
 from ..envs.make import JaxEpisodicEnv, make_env
 from ..methods import METHODS, build_episodic
-from ..stats import bootstrap_ci, diff_ci
+from ..stats import diff_ci
 from ..store import Store, atomic_write_text, check_out_dir
 from ..tune import plans, tune
 from ..tune.grids import tuning_seeds as tuning_seed_list
 from .gym import GYM, gym_config, run_gym, run_gym_horizons, summary_table
-from .horizons import crossover, crossover_sentence
+from .horizons import crossover, crossover_sentence, finals, horizon_table
 
 DEFAULT_METHODS = ("ars_v1t", "ars_v2t", "reinforce", "exact")
 
@@ -185,25 +185,16 @@ def _tuning_runs(cfgs, tseeds, grid: str, sets, tuning_budget: int | None) -> tu
 
 
 def verdict_table(summary: pd.DataFrame) -> pd.DataFrame:
-    """Per (H, method): seeds, mean final return, its 95% bootstrap interval, its rank
-    at that H (1: the highest mean), its space (parameter / action) and the runs that
-    diverged (left out of the mean)."""
-    rows = []
-    for (h, m), g in summary.groupby(["horizon", "method"]):
-        ok = g.final[np.isfinite(g.final) & (g.status != "diverged")].to_numpy(float)
-        mean, lo, hi = bootstrap_ci(ok)
-        rows.append({"horizon": int(h), "method": m, "space": METHODS[m].space,
-                     "seeds": len(g), "mean": mean, "ci_lo": lo, "ci_hi": hi,
-                     "std": float(np.std(ok, ddof=1)) if ok.size > 1 else math.nan,
-                     "diverged": int(len(g) - ok.size)})
-    t = pd.DataFrame(rows)
+    """Per (H, method): the horizon table's seeds, mean final return, its 95% bootstrap
+    interval, median and diverged runs (left out of the mean), with the method's space
+    (parameter / action), the seeds' std and its rank at that H (1: the highest mean)."""
+    t = horizon_table(summary)
+    t["space"] = [METHODS[m].space for m in t.method]
+    t["std"] = [float(np.std(x, ddof=1)) if x.size > 1 else math.nan for x in (
+        finals(summary[(summary.method == m) & (summary.horizon == h)])
+        for m, h in zip(t.method, t.horizon))]
     t["rank"] = t.groupby("horizon")["mean"].rank(ascending=False, method="min")
     return t.sort_values(["horizon", "rank", "method"], ignore_index=True)
-
-
-def _finals(summary: pd.DataFrame, h: int, m: str) -> np.ndarray:
-    g = summary[(summary.horizon == h) & (summary.method == m)]
-    return g.final[np.isfinite(g.final) & (g.status != "diverged")].to_numpy(float)
 
 
 def gap_rows(table: pd.DataFrame, summary: pd.DataFrame) -> list[dict]:
@@ -218,7 +209,8 @@ def gap_rows(table: pd.DataFrame, summary: pd.DataFrame) -> list[dict]:
             continue
         p = par.loc[par["mean"].idxmax()]
         a = act.loc[act["mean"].idxmax()]
-        xa, xp = _finals(summary, h, a.method), _finals(summary, h, p.method)
+        xa, xp = (finals(summary[(summary.horizon == h) & (summary.method == m)])
+                  for m in (a.method, p.method))
         d, lo, hi = diff_ci(xa, xp)  # mean(parameter) - mean(action)
         rows.append({"horizon": int(h), "parameter_method": p.method,
                      "action_method": a.method, "difference": d, "ci_lo": lo, "ci_hi": hi,

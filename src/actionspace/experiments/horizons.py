@@ -16,13 +16,18 @@ from ..stats import bootstrap_ci
 from ..store import Store
 
 
+def finals(runs: pd.DataFrame) -> np.ndarray:
+    """The final returns of the runs that did not diverge (rows of summary.csv)."""
+    return runs.final[np.isfinite(runs.final) & (runs.status != "diverged")].to_numpy(float)
+
+
 def horizon_table(summary: pd.DataFrame) -> pd.DataFrame:
     """Per (method, H): seeds, mean final evaluation, its 95% bootstrap interval, the
     median, and the runs that diverged (left out of the mean, counted here)."""
 
     rows = []
     for (m, h), g in summary.groupby(["method", "horizon"]):
-        ok = g.final[np.isfinite(g.final) & (g.status != "diverged")].to_numpy(float)
+        ok = finals(g)
         mean, lo, hi = bootstrap_ci(ok)
         rows.append({"method": m, "horizon": int(h), "seeds": len(g), "mean": mean,
                      "ci_lo": lo, "ci_hi": hi,

@@ -36,7 +36,7 @@ from jax import lax
 
 from .. import rng
 from ..config import RunFault
-from ..envs.faults import EnvFault, check_episodes, obs_fault, reset_fault, step_fault
+from ..envs.faults import EnvFault, check_episodes, check_reset, raised, step_fault
 from .episodic import Replays, Returns
 
 # compiled functions by (function, static arguments, generator), for every oracle of the
@@ -71,21 +71,8 @@ class EnvList:
         self._obs = None
 
     def reset(self, seed):
-        self._obs = np.zeros((self.num_envs,) + self.obs_shape)
-        for i, (e, s) in enumerate(zip(self.envs, seed, strict=True)):
-            out = None
-            try:
-                out = e.reset(seed=int(s))
-                o, _ = out
-                fault = obs_fault(f"{self.name}: reset(seed={int(s)})", "returned", o,
-                                  self.obs_shape)
-                if fault is not None:
-                    raise fault
-                self._obs[i] = o
-            except EnvFault:
-                raise
-            except Exception as err:  # noqa: BLE001  (the environment's own code)
-                raise reset_fault(self.name, s, out, err, self.obs_shape) from err
+        self._obs = np.array([check_reset(e, s, self.name, self.obs_shape)
+                              for e, s in zip(self.envs, seed, strict=True)], np.float64)
         self._done[:] = False
         return self._obs.copy(), {}
 
@@ -231,7 +218,7 @@ class GymOracle:
         except EnvFault:
             raise
         except _VecFault as err:  # a vector env's own error (async: raised in its worker)
-            raise EnvFault(f"{self.env_id}: {err} {_raised(err.__cause__)}") from err.__cause__
+            raise EnvFault(f"{self.env_id}: {err} {raised(err.__cause__)}") from err.__cause__
 
     def _chunks(self, vec, k, seeds, H, act, stop, xs, rs, alive_all, first):
         n = len(seeds)
@@ -407,13 +394,6 @@ def _vec_call(fn, what: Callable[[], str], *args, **kwargs):
         return fn(*args, **kwargs)
     except Exception as err:  # noqa: BLE001  (the environment's own code, in its workers)
         raise _VecFault(what()) from err
-
-
-def _raised(err: BaseException | None) -> str:
-    if err is None:
-        return "failed"
-    text = str(err).strip().splitlines()
-    return f"raised {type(err).__name__}" + (f": {text[-1]}" if text else "")
 
 
 

@@ -1,6 +1,11 @@
 """Shared fixtures: small shapes, one compiled function reused across tests."""
 
+import html
+import json
 import os
+import re
+import shutil
+import subprocess
 from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
@@ -38,3 +43,45 @@ def problem():
 @pytest.fixture(scope="session")
 def inst(problem):
     return problem.make_instance(jax.random.key(123))
+
+
+# A page seen in a real browser: headless Chromium loads a copy of it (moved away from
+# its folder, so only what it embeds can load), reports its images and its width at a
+# 1280-pixel window, and takes a screenshot.
+_PROBE = """<script>addEventListener('load', () => {
+  const de = document.documentElement, imgs = [...document.images];
+  const pre = document.createElement('pre'); pre.id = 'actionspace-probe';
+  pre.textContent = JSON.stringify({images: imgs.length,
+    broken: imgs.filter(i => !(i.complete && i.naturalWidth > 0)).map(i => i.alt),
+    scrollWidth: de.scrollWidth, clientWidth: de.clientWidth});
+  document.body.appendChild(pre);
+});</script>"""
+
+
+@pytest.fixture(scope="session")
+def browser(tmp_path_factory):
+    """``browser(page) -> (probe, screenshot)``; the test is skipped where no Chromium is
+    installed (``.ci/run`` installs Debian's ``chromium``)."""
+    exe = next((shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome")
+                if shutil.which(n)), None)
+    if exe is None:
+        pytest.skip("no Chromium on PATH (`apt-get install chromium`; .ci/run installs it)")
+    root = tmp_path_factory.mktemp("browser")
+
+    def run(page: Path) -> tuple[dict, Path]:
+        where = root / page.parent.name
+        where.mkdir(exist_ok=True)
+        copy, shot = where / page.name, where / f"{page.stem}.png"
+        copy.write_text(page.read_text().replace("</body>", _PROBE + "</body>"))
+        base = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                "--hide-scrollbars", f"--user-data-dir={where / 'profile'}",
+                "--window-size=1280,900", "--virtual-time-budget=10000"]
+        dom = subprocess.run(base + ["--dump-dom", copy.as_uri()], capture_output=True,
+                             text=True, timeout=120).stdout
+        subprocess.run(base + [f"--screenshot={shot}", copy.as_uri()], capture_output=True,
+                       timeout=120)
+        found = re.search(r'<pre id="actionspace-probe">(.*?)</pre>', dom, re.S)
+        assert found, f"Chromium rendered no probe for {page}: {dom[-500:]!r}"
+        return json.loads(html.unescape(found.group(1))), shot
+
+    return run

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
@@ -28,9 +29,16 @@ def _kw(tmp_path):
                 budget=600, grid=str(grid), sets=SETS)
 
 
-def test_compare_tunes_evaluates_and_gives_a_verdict_that_resumes(tmp_path):
-    out = tmp_path / "c"
-    table, paths = compare(ENV, out, **_kw(tmp_path))
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory):
+    """One comparison, shared: (its folder, the verdict table, the files written)."""
+    root = tmp_path_factory.mktemp("compare")
+    table, paths = compare(ENV, root / "c", **_kw(root))
+    return root / "c", table, paths
+
+
+def test_compare_tunes_evaluates_and_gives_a_verdict_that_resumes(compared, tmp_path):
+    out, table, paths = compared
     assert set(zip(table.horizon, table.method)) == {(h, m) for h in (5, 10)
                                                      for m in ("ars_v1t", "reinforce")}
     assert (table.groupby("horizon")["rank"].min() == 1).all() and (table.seeds == 2).all()
@@ -45,17 +53,28 @@ def test_compare_tunes_evaluates_and_gives_a_verdict_that_resumes(tmp_path):
     assert len(jobs) == 2 * 2 * 2  # 2 methods x 2 points x 2 horizons, 1 tuning seed
     ev = pd.read_csv(out / "eval" / "summary.csv")
     assert set(ev.seed) == {0, 1}
-    again = run_gym(gym_config(ENV, horizon=10, methods=["ars_v1t", "reinforce"], seeds=2,
-                               budget=600, sets=SETS, preset=str(out / "tune" / "tuned.toml")),
-                    tmp_path / "rerun")
+    # tuned.toml alone reruns it: the methods, seeds, budget, run.* values and the budget
+    # rule are in its [experiment] (compare.toml, which it builds on)
+    tuned = out / "tune" / "tuned.toml"
+    assert 'budget_rule = "used"' in tuned.read_text()
+    again = run_gym(gym_config(ENV, horizon=10, preset=str(tuned)), tmp_path / "rerun")
     mine = ev[ev.horizon == 10].sort_values(["method", "seed"]).final.to_numpy()
     np.testing.assert_array_equal(again.sort_values(["method", "seed"]).final.to_numpy(), mine)
     # resumed: nothing reruns, the same verdict bit for bit
     before = {p: p.stat().st_mtime_ns for p in (out / "eval" / "runs").rglob("*.json")}
-    table2, _ = compare(ENV, out, **_kw(tmp_path))
+    table2, _ = compare(ENV, out, **_kw(out.parent))
     assert table2.equals(table) and (out / "verdict.md").read_text() == md
     assert {p: p.stat().st_mtime_ns for p in (out / "eval" / "runs").rglob("*.json")} == before
     assert sorted((out / "tune" / "jobs").glob("*.json")) == jobs
+
+
+def test_the_verdict_page_renders_whole_in_a_browser(compared, browser):
+    out, _, _ = compared
+    probe, shot = browser(out / "verdict.html")
+    assert probe["images"] >= 1 and probe["broken"] == []
+    assert probe["scrollWidth"] <= probe["clientWidth"]  # nothing wider than 1280 px
+    img = plt.imread(shot)
+    assert img.shape[:2] == (900, 1280) and img[..., :3].std() > 0.01  # not a blank page
 
 
 def test_compare_refuses_before_any_work(tmp_path, capsys):
@@ -120,3 +139,41 @@ def test_exact_is_left_out_with_a_note_where_replays_cannot_meet_the_same_states
         compare(faulty, tmp_path / "x", env_kwargs={"unseeded": True}, methods=["exact"],
                 horizons=[20], seeds=2, budget=2000)
     assert not list(tmp_path.rglob("*.json"))
+
+
+def test_the_default_grid_is_sized_from_the_budget():
+    from actionspace.experiments.compare import _tuning_runs
+    from actionspace.tune.grids import sized_grid
+
+    cfg = gym_config(ENV, horizon=10, methods=["ars_v1t", "reinforce"], seeds=5, budget=2000)
+    ars, rf = cfg.methods["ars_v1t"], cfg.methods["reinforce"]  # N = 20, 10 trajectories
+    g = sized_grid(ars, 0, 2 * 20 * 100, 100_000)  # H = 100: 10 updates leave N <= 25
+    assert g["num_directions"] == [1, 4, 20] and len(g["step_size"]) == 5 == \
+        len(g["perturbation"])
+    g = sized_grid(ars, 0, 2 * 20 * 1000, 100_000)  # H = 1000: N <= 5
+    assert g["num_directions"] == [1, 2, 5]
+    assert sized_grid(ars, 4, 2 * 20 * 1000, 100_000) == {
+        "step_size": [0.009, 0.03, 0.09], "num_directions": [5]}
+    assert "num_directions" not in sized_grid(ars, 0, 40_000, 100_000, {"num_top_directions"})
+    assert sized_grid(rf, 3, 10 * 1000, 100_000) == {"lr": [0.0005, 0.005, 0.05],
+                                                    "trajectories": [3, 10]}
+    # compare takes the finest level whose tuning runs get a fifth of the budget or more
+    wide, steps, _, _ = _tuning_runs([cfg], (10000,), "default", [], 10 ** 9)
+    assert len(wide["ars_v1t"]["step_size"]) == 5 and steps == 2000
+    mid, steps, _, _ = _tuning_runs([cfg], (10000,), "default", [], 20_000)
+    assert "perturbation" not in mid["ars_v1t"] and 400 <= steps < 2000
+    narrow, steps, cap, _ = _tuning_runs([cfg], (10000,), "default", [], 8000)
+    assert cap == 8000 and 400 <= steps < 2000 and len(narrow["ars_v1t"]["step_size"]) == 3
+
+
+def test_one_progress_bar_spans_the_tuning_and_the_evaluation():
+    """compare's bar: its totals made up front, the finished work skipped (done, not in
+    the rate), each stage's jobs advancing the same bar, which no stage closes."""
+    from actionspace.sweep import Job, Progress, execute
+
+    bar = Progress("compare", enabled=False, total_runs=5, total_samples=500)
+    bar.skip(1, 100)
+    for key in ("tuning", "evaluation"):
+        execute([Job(key, "math:sqrt", 4.0, runs=2, samples=200)], lambda j, r: None,
+                "inline", progress=bar)
+    assert (bar.done_runs, bar.done_samples, bar.run_samples) == (5, 500, 400)

@@ -449,6 +449,22 @@ def test_target_return_stops_a_run_and_counts_its_episodes():
                        sets=[f"run.target_return={bad}"])
 
 
+def test_the_budget_rules_stop_before_passing_the_budget_or_once_it_is_used():
+    """run.budget_rule: "worst_case" never passes the budget; "used" stops once the steps
+    used reach it (the last update passes it by less than one update)."""
+    base = ["run.bias=false", "run.eval_every=40", "run.eval_episodes=2",
+            "ars_v1t.num_directions=2", "ars_v1t.num_top_directions=2"]  # 20 steps an update
+    used = {}
+    for rule in ("worst_case", "used"):
+        cfg = gym_config("Pendulum-v1", horizon=5, methods=["ars_v1t"], seeds=[0],
+                         budget=210, sets=base + [f"run.budget_rule={rule}"])
+        used[rule] = run_one(cfg, "ars_v1t", 0)["samples_used"]
+    assert used == {"worst_case": 200, "used": 220}
+    with pytest.raises(ConfigError, match="run.budget_rule.*allowed: worst_case, used"):
+        gym_config("Pendulum-v1", horizon=5, methods=["ars_v1t"], seeds=[0], budget=200,
+                   sets=["run.budget_rule=fits"])
+
+
 def test_reward_shift_is_taken_from_every_training_step():
     thetas = jnp.zeros((3, 1, 1))
     orc0 = _oracle(Falls, 3, d=1)

@@ -2,15 +2,23 @@
 
 import json
 import re
+import shutil
 
+import matplotlib.pyplot as plt
 import pandas as pd
+import pytest
 
 from actionspace.report import reproduce
 from actionspace.report.claims import lqr_checks, mean_at, ordering_check
 
 
-def test_reproduce_builds_the_report(tmp_path):
-    path = reproduce(tmp_path, protocol="faithful", sizes={6: (2, 3000)}, mnist=(2, 5000),
+@pytest.fixture(scope="module")
+def first_report(tmp_path_factory):
+    """The folder of one tiny reproduce, and a copy of its first report.html (the test
+    below reruns parts of it in the same folder)."""
+    root = tmp_path_factory.mktemp("report")
+    out = root / "r"
+    reproduce(out, protocol="faithful", sizes={6: (2, 3000)}, mnist=(2, 5000),
                      mnist_points=5, lqr=(2, (3, 6)), lqr_dim=5, lqr_budget=3000,
                      lqr_methods=("ars_v1t", "reinforce", "exact"),
                      theory={"regret": dict(dims=(3, 6), rounds=(1000, 2000), seeds=2),
@@ -19,6 +27,14 @@ def test_reproduce_builds_the_report(tmp_path):
                      effects={"linreg": (6, 2, 3000)},
                      effect_fields={"linreg": ["loss", "test_set", "reinforce_score"]},
                      command="test")
+    (root / "first").mkdir()
+    shutil.copy(out / "report.html", root / "first" / "report.html")
+    return out, root / "first" / "report.html"
+
+
+def test_reproduce_builds_the_report(first_report):
+    tmp_path, _ = first_report
+    path = tmp_path / "report.md"
     text = path.read_text()
     figures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
     assert figures == ["linreg-d6-faithful.png", "mnist-faithful.png", "lqr-faithful.png",
@@ -89,6 +105,14 @@ def test_reproduce_builds_the_report(tmp_path):
     assert set(pd.read_csv(tmp_path / "published_check.csv").experiment) == {"mnist"}
     assert set(pd.read_csv(tmp_path / "summary.csv").experiment) == {"mnist"}
     assert json.loads((tmp_path / "provenance.json").read_text())["only"] == ["mnist"]
+
+
+def test_the_report_renders_whole_in_a_browser(first_report, browser):
+    probe, shot = browser(first_report[1])
+    assert probe["images"] == 9 and probe["broken"] == []  # every figure loaded
+    assert probe["scrollWidth"] <= probe["clientWidth"]  # nothing wider than 1280 px
+    img = plt.imread(shot)
+    assert img.shape[:2] == (900, 1280) and img[..., :3].std() > 0.01
 
 
 def test_lqr_checks_on_hand_made_tables():

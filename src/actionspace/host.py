@@ -93,7 +93,8 @@ class HostRun:
     updates under the stop rules' host forms: evaluate every ``eval_every`` samples (or
     ``eval_updates`` updates; before every update where the environment has an exact
     cost), stop on divergence, at the threshold of an exact cost or a target return, or
-    when the next update would pass the budget."""
+    at the budget (``budget_rule``: before an update whose worst case would pass it, or
+    once the steps used reach it)."""
 
     def __init__(self, cfg, method: str, seed: int, oracle=None, env=None):
         self.cfg, self.method, self.seed = cfg, method, int(seed)
@@ -220,7 +221,8 @@ class HostRun:
                 self.used >= self.next_eval
             if (self.exact is not None or due) and self._evaluate_now():
                 return
-            if self.used + self.per > cfg.budget:
+            if (self.used + self.per > cfg.budget) if cfg.budget_rule == "worst_case" \
+                    else self.used >= cfg.budget:
                 self.status = "censored" if self.exact is not None or \
                     cfg.target_return is not None else "finished"
                 return

@@ -15,6 +15,7 @@ th, td { border: 1px solid #ccc; padding: 0.25rem 0.5rem; text-align: left;
          vertical-align: top; }
 th { background: #f3f3f3; }
 img { max-width: 100%; }
+.wide { overflow-x: auto; max-width: 100%; }
 code { background: #f6f6f6; padding: 0 0.2rem; }
 """
 
@@ -41,9 +42,13 @@ def embed_images(html: str, base: Path) -> tuple[str, list[str]]:
 
 
 def to_html(markdown_text: str, base: Path, title: str = "actionspace report") -> str:
+    """The page: Markdown's HTML with every figure embedded, styled to fit the window."""
     import markdown
 
     body = markdown.markdown(markdown_text, extensions=["tables", "fenced_code"])
     body, _ = embed_images(body, base)
+    # a table wider than the page scrolls in its own box: the page never scrolls sideways
+    body = body.replace("<table>", '<div class="wide"><table>').replace("</table>",
+                                                                        "</table></div>")
     return (f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>{_html.escape(title)}"
             f"</title><style>{STYLE}</style></head><body>\n{body}\n</body></html>\n")

@@ -34,7 +34,7 @@ import numpy as np
 from .config import config_hash
 from .settings import versions
 from .store import Store, check_out_dir
-from .sweep import Job, SweepError, check_executor, execute
+from .sweep import Job, Progress, SweepError, check_executor, execute
 
 RunKey = tuple  # (experiment id, protocol, method, seed, config hash): a run's name
 
@@ -166,7 +166,8 @@ def run_plan(spec: Spec, cfgs: Sequence[Any], out: str | Path, **kw) -> list[Run
 def run_plans(spec: Spec, items: Sequence[tuple[Sequence[Any], str | Path]], *,
               executor: str = "inline", workers: int | None = None,
               ray_address: str | None = None, log: Callable[[str], None] | None = None,
-              progress: Callable | None = None, title: str = "runs") -> list[list[Run]]:
+              progress: Callable | None = None, title: str = "runs",
+              bar: Progress | None = None) -> list[list[Run]]:
     """Every (configs, output folder) pair as one sweep: one pool of workers for all their
     jobs, each job's records to its folder's store.  Returns each pair's plan.
 
@@ -174,9 +175,10 @@ def run_plans(spec: Spec, items: Sequence[tuple[Sequence[Any], str | Path]], *,
     while it is computed (``.locks/JOB.lock``), so a second process on the same folder
     first takes the jobs no one holds, then waits for the rest and skips what the first
     one finished.  ``progress(title, n_runs, budget)`` (inline jobs only) returns the
-    ``on_chunk(done, total)`` a compiled worker calls after each chunk."""
+    ``on_chunk(done, total)`` a compiled worker calls after each chunk; ``bar``, a bar
+    of a larger whole that these jobs advance (and the runs found finished)."""
     check_executor(executor, workers, ray_address)
-    sweep = _Sweep(spec, executor, log or (lambda s: None), progress)
+    sweep = _Sweep(spec, executor, log or (lambda s: None), progress, bar)
     outs = [check_out_dir(out) for _, out in items]
     plans = [plan(spec, cfgs) for cfgs, _ in items]
     jobs = [job for runs, out in zip(plans, outs)
@@ -211,8 +213,9 @@ class _Sweep:
     """One sweep's jobs: made from the plan, claimed in the store, computed, written."""
 
     def __init__(self, spec: Spec, executor: str, say: Callable[[str], None],
-                 progress: Callable | None):
+                 progress: Callable | None, bar: Progress | None = None):
         self.spec, self.executor, self.say, self.progress = spec, executor, say, progress
+        self.bar = bar
         self.of: dict[str, tuple[Group, Path]] = {}
         self.cost: dict[str, float] = {}
 
@@ -233,6 +236,9 @@ class _Sweep:
             for r in g.runs:
                 if r not in todo:
                     spec.skipped(out, r, store)
+            if self.bar is not None and len(todo) < len(g.runs):
+                done = [r for r in g.runs if r not in todo]
+                self.bar.skip(len(done), spec.samples(done))
             if not todo:
                 for part in _by_point(g.runs):
                     say(f"{spec.describe(part)}: all {len(part)} run(s) already finished, "
@@ -292,7 +298,8 @@ class _Sweep:
                     job.payload["on_chunk"] = self.progress(
                         self.spec.title(g.runs), job.runs, getattr(g.runs[0].cfg, "budget", 0))
                 job.payload["log"] = self.say
-                execute([job], self.write, "inline", progress=False)
+                execute([job], self.write, "inline",
+                        progress=self.bar if self.bar is not None else False)
             finally:
                 os.close(fd)
 
@@ -310,7 +317,8 @@ class _Sweep:
                 if todo:
                     self.say(f"{len(todo)} job(s) -> {self.executor}")
                     execute(todo, self.write, self.executor, workers, ray_address,
-                            progress=self.progress is not None, title=title)
+                            progress=self.bar if self.bar is not None
+                            else self.progress is not None, title=title)
             finally:
                 for fd, _ in held:
                     os.close(fd)

@@ -72,54 +72,86 @@ def check_executor(executor: str, workers: int | None = None,
 
 
 class Progress:
-    """Live finished/total runs, samples per second and time left; silent off a terminal."""
+    """Live finished/total runs, samples per second and time left; silent off a terminal.
 
-    def __init__(self, title: str, jobs: Sequence[Job], enabled: bool = True):
-        self.total_runs = sum(j.runs for j in jobs)
-        self.total_samples = sum(j.samples for j in jobs)
-        self.done_runs = self.done_samples = 0
+    One bar may span several ``execute`` calls (``compare``: the tuning, then the
+    evaluation): make it with the totals of all of them and pass it as ``progress``; work
+    found finished is ``skip``ped (counted done, not in the rate), and the time left is
+    the samples still to run at the rate of the samples run so far."""
+
+    def __init__(self, title: str, jobs: Sequence[Job] = (), enabled: bool = True, *,
+                 total_runs: int | None = None, total_samples: int | None = None):
+        self.total_runs = sum(j.runs for j in jobs) if total_runs is None else total_runs
+        self.total_samples = sum(j.samples for j in jobs) if total_samples is None \
+            else total_samples
+        self.done_runs = self.done_samples = self.run_samples = 0
         self.t0 = time.time()
         self.bar = None
-        if enabled and sys.stderr.isatty() and jobs:
+        if enabled and sys.stderr.isatty() and self.total_runs:
             from rich.progress import (
                 BarColumn,
                 MofNCompleteColumn,
                 TextColumn,
                 TimeElapsedColumn,
-                TimeRemainingColumn,
             )
             from rich.progress import Progress as RichProgress
 
-            self.bar = RichProgress(TextColumn(title), BarColumn(), MofNCompleteColumn(),
-                                    TextColumn("runs"), TextColumn("{task.fields[rate]}"),
-                                    TimeElapsedColumn(), TimeRemainingColumn())
-            self.task = self.bar.add_task(title, total=self.total_runs, rate="")
+            self.bar = RichProgress(TextColumn("{task.description}"), BarColumn(),
+                                    MofNCompleteColumn(), TextColumn("runs"),
+                                    TextColumn("{task.fields[rate]}"), TimeElapsedColumn(),
+                                    TextColumn("{task.fields[left]}"))
+            self.task = self.bar.add_task(title, total=self.total_runs, rate="", left="")
             self.bar.start()
+
+    def stage(self, title: str) -> None:
+        if self.bar is not None:
+            self.bar.update(self.task, description=title)
+
+    def skip(self, runs: int, samples: int) -> None:
+        """Work found finished (a resumed store): done, but not run at this rate."""
+        self.done_runs += runs
+        self.done_samples += samples
+        self._show()
 
     def advance(self, job: Job) -> None:
         self.done_runs += job.runs
         self.done_samples += job.samples
-        if self.bar is not None:
-            rate = self.done_samples / max(time.time() - self.t0, 1e-9)
-            self.bar.update(self.task, completed=self.done_runs, rate=f"{rate:,.0f} samples/s")
+        self.run_samples += job.samples
+        self._show()
+
+    def _show(self) -> None:
+        if self.bar is None:
+            return
+        rate = self.run_samples / max(time.time() - self.t0, 1e-9)
+        left = max(self.total_samples - self.done_samples, 0) / rate if rate > 0 else None
+        self.bar.update(self.task, completed=self.done_runs,
+                        rate=f"{rate:,.0f} samples/s" if rate else "",
+                        left="" if left is None else f"~{_clock(left)} left")
 
     def close(self) -> None:
         if self.bar is not None:
             self.bar.stop()
 
 
+def _clock(seconds: float) -> str:
+    s = int(round(seconds))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
 def execute(jobs: Sequence[Job], on_result: Callable[[Job, Any], None],
             executor: str = "processes", workers: int | None = None,
-            ray_address: str | None = None, progress: bool = True,
+            ray_address: str | None = None, progress: bool | Progress = True,
             title: str = "sweep") -> None:
-    """Run ``jobs``; ``on_result(job, result)`` in this process as each one finishes."""
+    """Run ``jobs``; ``on_result(job, result)`` in this process as each one finishes.
+    ``progress``: show a bar of these jobs, or advance a ``Progress`` of a larger whole."""
     check_executor(executor, workers, ray_address)
     jobs = list(jobs)
     if len({j.key for j in jobs}) != len(jobs):
         raise ValueError("job keys must be unique")
     if not jobs:
         return
-    bar = Progress(title, jobs, progress)
+    shared = isinstance(progress, Progress)
+    bar = progress if shared else Progress(title, jobs, progress)
     try:
         if executor == "inline":
             for job in jobs:
@@ -130,7 +162,8 @@ def execute(jobs: Sequence[Job], on_result: Callable[[Job, Any], None],
         else:
             _ray(jobs, on_result, workers, ray_address, bar)
     finally:
-        bar.close()
+        if not shared:
+            bar.close()
 
 
 def default_workers() -> int:

@@ -26,8 +26,6 @@ run is shortened to fit, and refused if that is shorter than one update.
 
 from __future__ import annotations
 
-import base64
-import html
 import json
 import math
 from collections.abc import Callable, Sequence
@@ -35,17 +33,21 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import tomli_w
 
 from ..cliargs import command_line, executor_flags, int_list, integer, set_flag
 from ..cliargs import log as cli_log
 from ..cliargs import seeds as seeds_arg
-from ..config import ConfigError
+from ..config import ConfigError, load_preset, parse_sets
 from ..envs.faults import check_reset, check_step
 from ..envs.make import JaxEpisodicEnv, make_env
+from ..html import to_html
 from ..methods import METHODS, build_episodic
 from ..stats import diff_ci
 from ..store import Store, atomic_write_text, check_out_dir
+from ..sweep import Progress
 from ..tune import plans, tune
+from ..tune.grids import COUNT_FIELDS, SIZED_LEVELS, preset_key, sized_grid
 from ..tune.grids import tuning_seeds as tuning_seed_list
 from .gym import GYM, gym_config, run_gym, run_gym_horizons, summary_table
 from .horizons import crossover, crossover_sentence, finals, horizon_table
@@ -60,9 +62,11 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
             grid: str = "default", protocol: str = "faithful", sets: Sequence[str] = (),
             executor: str = "inline", workers: int | None = None,
             ray_address: str | None = None, log: Callable[[str], None] | None = None,
-            command: str = "") -> tuple[pd.DataFrame, list[Path]]:
+            command: str = "", progress: bool = True) -> tuple[pd.DataFrame, list[Path]]:
     """Tune every method on the tuning seeds, evaluate the chosen settings on the
-    evaluation seeds, write the verdict; returns (the verdict table, the files written)."""
+    evaluation seeds, write the verdict; returns (the verdict table, the files written).
+    ``progress``: one bar for the whole protocol on a terminal (runs done of all, the
+    time left from the rate so far)."""
     say = log or (lambda s: None)
     out = check_out_dir(out)
     methods = list(DEFAULT_METHODS) if methods is None else methods
@@ -83,31 +87,44 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
         cfgs = configs(methods)
     hs = [c.horizon for c in cfgs]
     tseeds = tuning_seed_list(GYM, tuning_seeds)
-    threshold, cost = _tuning_runs(cfgs, tseeds, grid, sets, tuning_budget)
+    grid, threshold, cost, tuning_runs = _tuning_runs(cfgs, tseeds, grid, sets, tuning_budget)
+    sized = grid if isinstance(grid, dict) else {}
+    if sized:  # the sized default grid, written out for a rerun
+        (out / "tune").mkdir(exist_ok=True)
+        atomic_write_text(out / "tune" / "grid.toml", tomli_w.dumps(grid))
+        grid = str(out / "tune" / "grid.toml")
     say(f"compare {env}: {len(cfgs[0].methods)} methods x {len(hs)} horizon(s); tuning on "
-        f"seeds {', '.join(map(str, tseeds))} at {threshold:,} steps a run (at most "
-        f"{cost:,} steps), then {len(cfgs[0].seeds)} evaluation seeds at "
-        f"{cfgs[0].budget:,} steps a run")
-    tune(GYM, out / "tune", methods=list(cfgs[0].methods), grid=grid, tuning_seeds=tseeds,
-         threshold=threshold, protocol=protocol, sets=sets, executor=executor,
-         workers=workers, ray_address=ray_address, progress=False, log=say,
-         command=command, env=env, env_kwargs=env_kwargs,
-         horizons=hs if horizons else None)
-    tuned = out / "tune" / "tuned.toml"
-    if not tuned.exists():
-        raise ConfigError("grid", grid, "every point of some method's grid diverged on the "
-                          f"tuning seeds (see {out / 'tune' / 'tuning.md'}): no setting to "
-                          "evaluate; give a --grid FILE.toml with smaller steps")
-    evals = [gym_config(env, env_kwargs, h, methods=list(c.methods), seeds=seeds,
-                        budget=c.budget, protocol=protocol, sets=sets, preset=str(tuned))
-             for h, c in zip(hs, cfgs)]
-    ev = out / "eval"
-    if len(evals) > 1:
-        run_gym_horizons(evals, ev, log=say, executor=executor, workers=workers,
-                         ray_address=ray_address)
-    else:
-        run_gym(evals[0], ev, log=say, executor=executor, workers=workers,
-                ray_address=ray_address)
+        f"seeds {', '.join(map(str, tseeds))}: {tuning_runs} runs at {threshold:,} steps "
+        f"({cost:,} in all; a run passes its share by less than one update), then "
+        f"{len(cfgs[0].seeds)} evaluation seeds at {cfgs[0].budget:,} steps a run")
+    base = _base_preset(out, cfgs[0], sets, hs if horizons else None, sized)
+    eval_runs = sum(len(c.methods) * len(c.seeds) for c in cfgs)
+    bar = Progress("compare: tuning", enabled=progress,
+                   total_runs=tuning_runs + eval_runs, total_samples=tuning_runs * threshold
+                   + sum(len(c.methods) * len(c.seeds) * c.budget for c in cfgs))
+    ex = dict(executor=executor, workers=workers, ray_address=ray_address)
+    try:  # the two stages, each resumed from its store
+        tune(GYM, out / "tune", methods=list(cfgs[0].methods), grid=grid,
+             tuning_seeds=tseeds, threshold=threshold, protocol=protocol, sets=sets,
+             preset=str(base), **ex, progress=bar, log=say, command=command, env=env,
+             env_kwargs=env_kwargs, horizons=hs if horizons else None)
+        tuned = out / "tune" / "tuned.toml"
+        if not tuned.exists():
+            raise ConfigError("grid", grid, "every point of some method's grid diverged on "
+                              f"the tuning seeds (see {out / 'tune' / 'tuning.md'}): no "
+                              "setting to evaluate; give a --grid FILE.toml with smaller "
+                              "steps")
+        evals = [gym_config(env, env_kwargs, h, methods=list(c.methods), seeds=seeds,
+                            budget=c.budget, protocol=protocol, sets=sets, preset=str(tuned))
+                 for h, c in zip(hs, cfgs)]
+        bar.stage("compare: evaluation")
+        ev = out / "eval"
+        if len(evals) > 1:
+            run_gym_horizons(evals, ev, log=say, bar=bar, **ex)
+        else:
+            run_gym(evals[0], ev, log=say, bar=bar, **ex)
+    finally:
+        bar.close()
     summary = pd.concat([summary_table(Store(ev), c) for c in evals], ignore_index=True)
     tuning = json.loads((out / "tune" / "tuning.json").read_text())
     table = verdict_table(summary)
@@ -117,6 +134,38 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
         if line.startswith("- At H"):
             say(line[2:])
     return table, paths
+
+
+def _base_preset(out: Path, cfg, sets, horizons: list[int] | None, sized: dict) -> Path:
+    """``OUT/compare.toml``, the preset that tuning starts from and ``tuned.toml`` builds
+    on: the gym preset with the evaluation's budget and seeds, the ``run.*`` and
+    ``protocol.*`` values of ``--set``, and ``budget_rule = "used"`` unless one was set
+    (on an environment whose episodes end early, the worst-case rule stops ARS, whose
+    update is the largest, with up to 2 N H steps of its budget left: no fair race).
+    With the sized default grid, each method's count is its grid's largest (b = N),
+    so the base point itself fits the tuning runs."""
+    p = load_preset("gym")
+    exp = p.setdefault("experiment", {})
+    exp.update(budget=cfg.budget, seeds=list(cfg.seeds), methods=list(cfg.methods),
+               budget_rule="used")
+    if horizons:
+        exp.update({"horizon": horizons[0]} if len(horizons) == 1 else {"horizons": horizons})
+    for section, key, value in parse_sets(list(sets)):
+        if section == "run":
+            exp[key] = value
+        elif section == "protocol":
+            p.setdefault("protocol", {}).setdefault(cfg.protocol_name, {})[key] = value
+    for m, g in sized.items():
+        for c in COUNT_FIELDS:
+            if c in g:
+                table = p.setdefault("methods", {}).setdefault(m, {})
+                table[c] = max(g[c])
+                if c == "num_directions" and hasattr(cfg.methods[m], "num_top_directions"):
+                    table["num_top_directions"] = max(g[c])
+    path = out / "compare.toml"
+    atomic_write_text(path, "# Written by `actionspace compare`: the preset its tuning starts "
+                      "from (tune/tuned.toml adds the chosen settings).\n" + tomli_w.dumps(p))
+    return path
 
 
 def _replayable(env: str, env_kwargs, methods: list[str], horizon) -> tuple[list, list]:
@@ -156,10 +205,14 @@ def _replayable(env: str, env_kwargs, methods: list[str], horizon) -> tuple[list
     return kept, [note]
 
 
-def _tuning_runs(cfgs, tseeds, grid: str, sets, tuning_budget: int | None) -> tuple[int, int]:
-    """(steps per tuning run, the tuning cost's cap): each tuning run gets the
-    evaluation's budget, shortened so that every grid point x tuning seed x horizon fits
-    in ``tuning_budget`` (default: the evaluation's steps)."""
+def _tuning_runs(cfgs, tseeds, grid: str, sets, tuning_budget: int | None
+                 ) -> tuple[str | dict, int, int, int]:
+    """(the grid, steps per tuning run, the tuning cost's cap, the tuning runs).  Each
+    tuning run gets the evaluation's budget, shortened so that every grid point x tuning
+    seed x horizon fits in ``tuning_budget`` (default: the evaluation's steps).
+    ``default`` is sized from the budget: the finest level of ``SIZED_LEVELS`` whose runs
+    get at least a fifth of the evaluation's budget (else the coarsest, if its runs hold
+    one update)."""
     evaluation = sum(len(c.methods) * len(c.seeds) * c.budget for c in cfgs)
     cap = evaluation if tuning_budget is None else tuning_budget
     if isinstance(cap, bool) or not isinstance(cap, int) or cap < 1:
@@ -168,20 +221,39 @@ def _tuning_runs(cfgs, tseeds, grid: str, sets, tuning_budget: int | None) -> tu
     tcfgs = [gym_config(c.env, c.env_kwargs, c.horizon, methods=list(c.methods),
                         seeds=list(tseeds), budget=c.budget, protocol=c.protocol_name,
                         sets=sets) for c in cfgs]
-    plan_list = plans(GYM, tcfgs, grid, sets)
-    points = sum(int(sum(p.in_grid)) for p in plan_list)
-    runs = points * len(tseeds)
-    steps = min(cfgs[0].budget, cap // max(runs, 1))
-    need = max(build_episodic(p.method, p.cfg.methods[p.method], p.cfg.protocol,
-                              compiled=False).samples_per_update(p.cfg.horizon)
-               for p in plan_list)
+    budget = cfgs[0].budget
+
+    def fit(g):
+        plan_list = plans(GYM, tcfgs, g, sets)
+        points = sum(len(p.points) for p in plan_list)
+        need = max(build_episodic(p.method, hp, p.cfg.protocol, compiled=False)
+                   .samples_per_update(p.cfg.horizon) for p in plan_list for hp in p.points)
+        return points, min(budget, cap // max(points * len(tseeds), 1)), need
+
+    if grid == "default":
+        fixed = {}
+        for section, key, _ in parse_sets(list(sets)):
+            fixed.setdefault(section, set()).add(key)
+        top = max(tcfgs, key=lambda c: c.horizon)
+        per = {m: build_episodic(m, hp, top.protocol, compiled=False)
+               .samples_per_update(top.horizon) for m, hp in top.methods.items()}
+        for level in range(len(SIZED_LEVELS)):
+            g = {m: sized_grid(hp, level, per[m], budget,
+                               fixed.get(m, set()) | fixed.get(preset_key(m), set()))
+                 for m, hp in top.methods.items()}
+            points, steps, need = fit(g)
+            if steps >= max(need, budget // 5):
+                break
+        grid = g
+    else:
+        points, steps, need = fit(grid)
     if steps < need:
-        raise ConfigError("tuning-budget", cap, f"{runs} tuning runs ({points} grid points x "
-                          f"{len(tseeds)} tuning seeds) would get {steps:,} steps each, less "
-                          f"than one update ({need:,} steps): give at least "
-                          f"--tuning-budget {need * runs}, fewer tuning seeds or a smaller "
-                          "grid")
-    return int(steps), int(cap)
+        raise ConfigError("tuning-budget", cap, f"{points * len(tseeds)} tuning runs ({points} "
+                          f"grid points x {len(tseeds)} tuning seeds) would get {steps:,} "
+                          f"steps each, less than one update ({need:,} steps): give at least "
+                          f"--tuning-budget {need * points * len(tseeds)}, fewer tuning seeds "
+                          "or a smaller grid")
+    return grid, int(steps), int(cap), points * len(tseeds)
 
 
 def verdict_table(summary: pd.DataFrame) -> pd.DataFrame:
@@ -295,57 +367,9 @@ def write_verdict(out: Path, env: str, table: pd.DataFrame, summary: pd.DataFram
     paths = [out / "verdict.csv", out / "verdict.md", out / "verdict.html"]
     atomic_write_text(paths[0], table.to_csv(index=False))
     atomic_write_text(paths[1], text)
-    atomic_write_text(paths[2], _html(text, figures, env))
+    atomic_write_text(paths[2], to_html(text, out, f"{env}: the verdict"))
     atomic_write_text(out / "gaps.csv", pd.DataFrame(gaps).to_csv(index=False))
     return paths + [out / "gaps.csv"]
-
-
-def _html(markdown: str, figures: list[Path], title: str) -> str:
-    """The verdict as one self-contained page: the markdown's lines as paragraphs, lists
-    and a table, each figure embedded (base64 PNG), nothing wider than the window."""
-    body, table = [], []
-
-    def flush():
-        if table:
-            head, *rows = [r for r in table if not set(r) <= set("|-")]
-            cells = [[html.escape(c.strip()) for c in r.strip("|").split("|")] for r in rows]
-            body.append("<table><tr>" + "".join(
-                f"<th>{html.escape(c.strip())}</th>" for c in head.strip("|").split("|"))
-                + "</tr>" + "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>"
-                                    for r in cells) + "</table>")
-            table.clear()
-
-    for line in markdown.splitlines():
-        if line.startswith("|"):
-            table.append(line)
-            continue
-        flush()
-        if line.startswith("- ") and not (body and body[-1].startswith("<li>")):
-            body.append("<ul>")
-        if body and body[-1].startswith("<li>") and not line.startswith("- "):
-            body.append("</ul>")
-        if line.startswith("# "):
-            body.append(f"<h1>{html.escape(line[2:])}</h1>")
-        elif line.startswith("## "):
-            body.append(f"<h2>{html.escape(line[3:])}</h2>")
-        elif line.startswith("- "):
-            body.append(f"<li>{html.escape(line[2:])}</li>")
-        elif line.startswith("!["):
-            continue
-        elif line.strip():
-            body.append(f"<p>{html.escape(line)}</p>")
-    flush()
-    if body and body[-1].startswith("<li>"):
-        body.append("</ul>")
-    for p in figures:
-        data = base64.b64encode(p.read_bytes()).decode()
-        body.append(f'<img alt="{p.stem}" src="data:image/png;base64,{data}">')
-    style = ("body{font-family:sans-serif;max-width:60em;margin:auto;padding:1em}"
-             "img{max-width:100%}table{border-collapse:collapse;max-width:100%}"
-             "td,th{border:1px solid #ccc;padding:2px 6px}")
-    return (f"<!doctype html><html><head><meta charset='utf-8'><title>"
-            f"{html.escape(title)}</title><style>{style}</style></head><body>"
-            + "\n".join(body) + "</body></html>\n")
 
 
 # ---------------------------------------------------------------------------------------
@@ -393,7 +417,7 @@ def compare_command(args) -> int:
                            grid=args.grid, protocol=args.protocol, sets=args.sets,
                            executor=args.executor, workers=args.workers,
                            ray_address=args.ray_address, log=cli_log(args.quiet),
-                           command=command_line())
+                           command=command_line(), progress=not args.quiet)
     with pd.option_context("display.width", 160):
         print(table.drop(columns=["std"]).to_string(index=False))
     for p in paths:

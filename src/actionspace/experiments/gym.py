@@ -78,6 +78,7 @@ from ..settings import (
 )
 from ..stoprules import EXPLODE, exploded
 from ..store import Store, atomic_write_text, check_out_dir, expect_metrics, varying_settings
+from ..sweep import Progress
 from .base import Experiment
 from .horizons import (
     crossover,
@@ -89,7 +90,9 @@ from .horizons import (
 )
 
 RUN_KEYS = ("bias", "eval_every", "eval_episodes", "threshold", "budget_per_step",
-            "target_return", "reward_shift", "eval_updates", "explode", "checkpoint_every")
+            "target_return", "reward_shift", "eval_updates", "explode", "checkpoint_every",
+            "budget_rule")
+BUDGET_RULES = ("worst_case", "used")
 EXPERIMENT = "gym"  # its name in the registry (experiments/) and in stored runs
 expect_metrics(EXPERIMENT, "return", "cost")  # cost: an environment with exact costs
 
@@ -127,6 +130,12 @@ class GymConfig:
     # seconds between checkpoints of a run in progress (0: none); changes no number, so
     # it is not part of the config hash
     checkpoint_every: float = 60.0
+    # when a run stops for its budget: "worst_case" before an update whose worst case
+    # (every episode H steps) would pass it, so no run passes the budget; "used" once the
+    # steps used reach it, as the follow-up's MuJoCo code (`timesteps >= max_num_steps`):
+    # the last update may pass it by less than one update, and on an environment whose
+    # episodes end early no run stops while most of its budget is left
+    budget_rule: str = "worst_case"
 
     def validate(self) -> None:
         check_budget(self.budget)
@@ -139,6 +148,7 @@ class GymConfig:
         if self.num_envs is not None:
             _positive("num-envs", self.num_envs, integer=True)
         _choice("vector", self.vector, ("sync", "async"))
+        _choice("run.budget_rule", self.budget_rule, BUDGET_RULES)
         if self.eval_updates is not None:
             _positive("run.eval_updates", self.eval_updates, integer=True)
         _positive("run.explode", self.explode)
@@ -175,7 +185,9 @@ class GymConfig:
                    if self.target_return is not None else {}),
                 **({"reward_shift": self.reward_shift} if self.reward_shift else {}),
                 **({"eval_updates": self.eval_updates} if self.eval_updates else {}),
-                **({"explode": self.explode} if self.explode != EXPLODE else {})}
+                **({"explode": self.explode} if self.explode != EXPLODE else {}),
+                **({"budget_rule": self.budget_rule}
+                   if self.budget_rule != "worst_case" else {})}
 
     @property
     def experiment_id(self) -> str:
@@ -205,7 +217,8 @@ def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | No
     run = {**{k: exp[k] for k in RUN_KEYS if k in exp}, **sets_run}
     types = {"bias": "bool", "eval_every": "int", "eval_episodes": "int", "threshold": "float",
              "budget_per_step": "int", "target_return": "float", "reward_shift": "float",
-             "eval_updates": "int", "explode": "float", "checkpoint_every": "float"}
+             "eval_updates": "int", "explode": "float", "checkpoint_every": "float",
+             "budget_rule": "str"}
     run = {k: (v if types[k] == "bool" else coerce(f"run.{k}", types[k], v))
            for k, v in run.items()}
     # the follow-up's budget: so many environment steps per step of the horizon
@@ -343,18 +356,20 @@ def _tag(cfg) -> str:
 
 def run_gym(cfg: GymConfig, out: str | Path, log: Callable[[str], None] | None = None,
             executor: str = "inline", workers: int | None = None,
-            ray_address: str | None = None) -> pd.DataFrame:
+            ray_address: str | None = None, bar: Progress | None = None) -> pd.DataFrame:
     """Every (method, seed) not yet finished in ``out``; tables and the figure; summary.
 
     Each (method, seed) is one job of the sweep engine (``executor``: inline, processes,
     ray); a run is written as soon as it returns, so an interruption loses at most the
-    runs in flight, and rerunning the same command resumes."""
-    _run_configs([cfg], out, log, executor, workers, ray_address)
+    runs in flight, and rerunning the same command resumes.  ``bar``: a progress bar of
+    a larger whole (``compare``) that these runs advance."""
+    _run_configs([cfg], out, log, executor, workers, ray_address, bar)
     return summary_table(Store(Path(out)), cfg)
 
 
 def _run_configs(cfgs: Sequence[GymConfig], out: str | Path, log, executor: str,
-                 workers: int | None, ray_address: str | None) -> None:
+                 workers: int | None, ray_address: str | None,
+                 bar: Progress | None = None) -> None:
     """The jobs of every config in ``cfgs`` (one per horizon, say) in ONE sweep: one
     pool of workers for all of them, so no pool is started per horizon and none waits on
     its last job before the next horizon's start; the longest runs go first, so the
@@ -367,7 +382,7 @@ def _run_configs(cfgs: Sequence[GymConfig], out: str | Path, log, executor: str,
     if len(cfgs) > 1:
         _TAGGED.update(id(c) for c in cfgs)
     run_plan(PIPELINE, cfgs, out, executor=executor, workers=workers,
-             ray_address=ray_address, log=log, title="gym")
+             ray_address=ray_address, log=log, title="gym", bar=bar)
     store = Store(out)
     atomic_write_text(out / "summary.csv", summary_table(store).to_csv(index=False))
     plot_gym(out)
@@ -379,8 +394,8 @@ def _run_configs(cfgs: Sequence[GymConfig], out: str | Path, log, executor: str,
 
 def run_gym_horizons(cfgs: Sequence[GymConfig], out: str | Path,
                      log: Callable[[str], None] | None = None, executor: str = "inline",
-                     workers: int | None = None, ray_address: str | None = None
-                     ) -> tuple[pd.DataFrame, list[dict]]:
+                     workers: int | None = None, ray_address: str | None = None,
+                     bar: Progress | None = None) -> tuple[pd.DataFrame, list[dict]]:
     """Every config (one per horizon H, same environment) into one ``out``; then
     ``horizons.csv`` (per method and H: the final evaluation return over seeds, mean
     and 95% bootstrap interval), ``crossover.csv`` (``crossover``) and
@@ -390,7 +405,7 @@ def run_gym_horizons(cfgs: Sequence[GymConfig], out: str | Path,
     for c in cfgs:
         if log:
             log(f"== H = {c.horizon}: budget {c.budget:,} steps, {len(c.seeds)} seeds")
-    _run_configs(cfgs, out, log, executor, workers, ray_address)  # one sweep for all H
+    _run_configs(cfgs, out, log, executor, workers, ray_address, bar)  # one sweep, all H
     out = Path(out)
     store = Store(out)
     summary = pd.concat([summary_table(store, c) for c in cfgs], ignore_index=True)
@@ -539,9 +554,8 @@ def _grid_tables(source: str, cfg) -> tuple[dict, str]:
 
 GYM = Experiment("gym", "episodic", "grid", "return", True, False, None, 3,
                  per_horizon_presets=True,
-                 preset_keys=frozenset({"budget", "seeds", "methods", "eval_every",
-                                        "eval_episodes", "bias", "threshold", "horizon",
-                                        "horizons", "budget_per_step"}),
+                 preset_keys=frozenset({"budget", "seeds", "methods", "horizon",
+                                        "horizons", *RUN_KEYS}),
                  flags=_flags, command=_command, tune_flags=_tune_flags,
                  seed_pool=index_seeds, tuning_pool=tuning_seeds_index,
                  tune_configs=_tune_configs, grid_tables=_grid_tables,

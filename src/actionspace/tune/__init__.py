@@ -48,7 +48,7 @@ from ..config import ConfigError, config_hash, parse_sets
 from ..experiments import experiment as experiment_spec
 from ..experiments.bandit import n_params as model_params
 from ..store import atomic_write_text, check_out_dir
-from ..sweep import Job, check_executor, execute
+from ..sweep import Job, Progress, check_executor, execute
 from .grids import (
     GRID_SOURCES,
     check_disjoint,
@@ -209,14 +209,15 @@ def tune(experiment, out: str | Path, *, methods: Sequence[str] | str | None = N
          threshold: int | None = None, protocol: str = "faithful", sets: Sequence = (),
          preset: str | None = None, executor: str = "processes", workers: int | None = None,
          ray_address: str | None = None, points_per_job: int | None = None,
-         progress: bool = True, log: Callable[[str], None] | None = None,
+         progress: bool | Progress = True, log: Callable[[str], None] | None = None,
          command: str = "", **coords) -> pd.DataFrame:
     """Tune ``experiment`` (a name, "file.py:Class" or an Experiment): run the grid
     (skipping finished jobs in ``out``), select, write the outputs; returns
     ``tuning.csv``'s table.  ``coords`` are the experiment's own settings (``dim``,
     ``horizon`` or ``horizons``, ``env``, ``env_kwargs``); ``threshold`` the samples of
     each tuning run (default: 100,000; LQG its budget; gym its preset's budget).
-    ``tuned.toml`` is written when every plan chose a setting without divergence."""
+    ``tuned.toml`` is written when every plan chose a setting without divergence.
+    ``progress``: a bar of these jobs, or a ``Progress`` of a larger whole to advance."""
     say = log or (lambda s: None)
     spec = experiment if hasattr(experiment, "tune_configs") else experiment_spec(experiment)
     if spec.tune_configs is None:
@@ -245,6 +246,10 @@ def tune(experiment, out: str | Path, *, methods: Sequence[str] | str | None = N
     todo = [j for j in all_jobs if finished[j.key] is None]
     if len(todo) < len(all_jobs):
         say(f"{len(all_jobs) - len(todo)} of {len(all_jobs)} jobs already finished, skipped")
+    shared = isinstance(progress, Progress)
+    if shared:
+        done = [j for j in all_jobs if finished[j.key] is not None]
+        progress.skip(sum(j.runs for j in done), sum(j.samples for j in done))
 
     def store(job: Job, result: dict) -> None:
         record = {"key": job.key, "method": job.payload["method"],
@@ -257,7 +262,8 @@ def tune(experiment, out: str | Path, *, methods: Sequence[str] | str | None = N
     todo.sort(key=lambda j: -j.samples)  # stable: the longest first, the pool's last short
     host = _backend(spec) == "host"
     execute(todo, store, "inline" if host and len(todo) <= 1 else executor, workers,
-            ray_address, progress and not host, title=f"tune {spec.name}")
+            ray_address, progress if shared else progress and not host,
+            title=f"tune {spec.name}")
     wall = time.time() - t0
     if todo:
         say(f"{len(todo)} job(s) in {wall:.1f}s ({executor})")

@@ -31,6 +31,16 @@ GRID_SOURCES = ("paper", "code", "default")
 # the default grid: these fields of a method's own setting, times these factors
 DEFAULT_FACTORS = (0.1, 0.3, 1.0, 3.0, 10.0)
 DEFAULT_FIELDS = ("step_size", "lr", "perturbation")
+# compare's default grid, sized from the budget: its levels, finest first, each (the
+# factors of the step size / learning rate, of the perturbation, how many direction or
+# trajectory counts); compare takes the finest whose tuning runs fit its tuning budget
+SIZED_LEVELS = (((0.1, 0.3, 1.0, 3.0, 10.0), (0.1, 0.3, 1.0, 3.0, 10.0), 3),
+                ((0.1, 0.3, 1.0, 3.0, 10.0), (0.3, 1.0, 3.0), 3),
+                ((0.1, 0.3, 1.0, 3.0, 10.0), (1.0,), 3),
+                ((0.1, 1.0, 10.0), (1.0,), 2),
+                ((0.3, 1.0, 3.0), (1.0,), 1))
+COUNT_FIELDS = ("num_directions", "trajectories")
+MIN_UPDATES = 10  # the largest count of a sized grid leaves this many worst-case updates
 
 
 def tuning_seeds(spec, seeds: int | Sequence[int] | None) -> tuple[int, ...]:
@@ -71,6 +81,8 @@ def load_grid(grid: str, spec, methods: Sequence[str], cfg: Any = None,
     experiment (its ``grid_tables`` hook, else ``[GRID.EXPERIMENT.KEY]``), the
     ``default`` grid around ``bases`` (each method's setting), or a TOML file."""
     spec = experiment_spec(spec) if isinstance(spec, str) else spec
+    if isinstance(grid, dict):  # tables made by the caller (compare's sized grid)
+        return grid_tables(grid, "the grid given", "tables", methods, preset_key)
     if grid == "default":
         return {m: default_grid(bases[m]) for m in methods}
     if grid in GRID_SOURCES:
@@ -122,6 +134,36 @@ def default_grid(base) -> dict[str, list]:
         raise ConfigError("grid", "default", f"{type(base).__name__} has none of "
                           f"{', '.join(DEFAULT_FIELDS)}: give --grid FILE.toml")
     return {f: [float(f"{getattr(base, f) * x:.6g}") for x in DEFAULT_FACTORS] for f in fields}
+
+
+def sized_grid(base, level: int, per_update: int, budget: int,
+               fixed: Sequence[str] = ()) -> dict[str, list]:
+    """compare's default grid for one method at ``level`` of ``SIZED_LEVELS``: the step
+    size (or learning rate) and the perturbation at its factors of ``base``'s, and the
+    direction (or trajectory) count on up to three log-spaced values from 1 to the
+    largest that leaves ``MIN_UPDATES`` updates of ``per_update`` (the worst case of
+    ``base``'s count) in ``budget``, and at most ``base``'s.  A listed count without
+    ``num_top_directions`` ties b to N (``expand``).  ``fixed``: fields a ``--set``
+    fixed, left out."""
+    steps, perts, k = SIZED_LEVELS[level]
+    out = {}
+    for f, factors in (("step_size", steps), ("lr", steps), ("perturbation", perts)):
+        if hasattr(base, f) and f not in fixed and len(factors) > 1:
+            out[f] = [float(f"{getattr(base, f) * x:.6g}") for x in factors]
+    c = next((f for f in COUNT_FIELDS if hasattr(base, f)), None)
+    if c is not None and c not in fixed and not (c == "num_directions"
+                                                 and "num_top_directions" in fixed):
+        n = getattr(base, c)
+        hi = max(1, min(n, n * budget // (MIN_UPDATES * max(per_update, 1))))
+        vals = [hi] if k == 1 else sorted({-(-hi // 4), hi}) if k == 2 else \
+            sorted({1, max(1, round(hi ** 0.5)), hi})
+        if len(vals) > 1 or vals[0] != n:
+            out[c] = vals
+    if not out:
+        raise ConfigError("grid", "default", f"{type(base).__name__} has none of "
+                          f"{', '.join(DEFAULT_FIELDS + COUNT_FIELDS)} left to tune: give "
+                          "--grid FILE.toml")
+    return out
 
 
 def expand(method: str, base, fields: dict[str, list]) -> tuple[list[Any], int]:

@@ -62,11 +62,13 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
             grid: str = "default", protocol: str = "faithful", sets: Sequence[str] = (),
             executor: str = "inline", workers: int | None = None,
             ray_address: str | None = None, log: Callable[[str], None] | None = None,
-            command: str = "", progress: bool = True) -> tuple[pd.DataFrame, list[Path]]:
+            command: str = "", progress: bool = True, preset: str = "gym"
+            ) -> tuple[pd.DataFrame, list[Path]]:
     """Tune every method on the tuning seeds, evaluate the chosen settings on the
     evaluation seeds, write the verdict; returns (the verdict table, the files written).
     ``progress``: one bar for the whole protocol on a terminal (runs done of all, the
-    time left from the rate so far)."""
+    time left from the rate so far); ``preset``: the settings to start from (the gym
+    preset, ``followup``, or a FILE.toml)."""
     say = log or (lambda s: None)
     out = check_out_dir(out)
     methods = list(DEFAULT_METHODS) if methods is None else methods
@@ -76,7 +78,7 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
 
     def configs(methods):
         return [gym_config(env, env_kwargs, h, methods=methods, seeds=seeds, budget=budget,
-                           protocol=protocol, sets=sets) for h in hs]
+                           protocol=protocol, sets=sets, preset=preset) for h in hs]
 
     # every setting checked before any work: the environment, its spaces, the methods
     # that can run on it, the budget, the seeds; then whether its replays meet the same
@@ -87,7 +89,8 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
         cfgs = configs(methods)
     hs = [c.horizon for c in cfgs]
     tseeds = tuning_seed_list(GYM, tuning_seeds)
-    grid, threshold, cost, tuning_runs = _tuning_runs(cfgs, tseeds, grid, sets, tuning_budget)
+    grid, threshold, cost, tuning_runs = _tuning_runs(cfgs, tseeds, grid, sets, tuning_budget,
+                                                      preset)
     sized = grid if isinstance(grid, dict) else {}
     if sized:  # the sized default grid, written out for a rerun
         (out / "tune").mkdir(exist_ok=True)
@@ -97,7 +100,7 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
         f"seeds {', '.join(map(str, tseeds))}: {tuning_runs} runs at {threshold:,} steps "
         f"({cost:,} in all; a run passes its share by less than one update), then "
         f"{len(cfgs[0].seeds)} evaluation seeds at {cfgs[0].budget:,} steps a run")
-    base = _base_preset(out, cfgs[0], sets, hs if horizons else None, sized)
+    base = _base_preset(out, preset, cfgs[0], sets, hs if horizons else None, sized)
     eval_runs = sum(len(c.methods) * len(c.seeds) for c in cfgs)
     bar = Progress("compare: tuning", enabled=progress,
                    total_runs=tuning_runs + eval_runs, total_samples=tuning_runs * threshold
@@ -136,16 +139,20 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
     return table, paths
 
 
-def _base_preset(out: Path, cfg, sets, horizons: list[int] | None, sized: dict) -> Path:
+def _base_preset(out: Path, preset: str, cfg, sets, horizons: list[int] | None,
+                 sized: dict) -> Path:
     """``OUT/compare.toml``, the preset that tuning starts from and ``tuned.toml`` builds
-    on: the gym preset with the evaluation's budget and seeds, the ``run.*`` and
-    ``protocol.*`` values of ``--set``, and ``budget_rule = "used"`` unless one was set
-    (on an environment whose episodes end early, the worst-case rule stops ARS, whose
-    update is the largest, with up to 2 N H steps of its budget left: no fair race).
+    on: ``preset`` (the gym preset by default) with the evaluation's budget and seeds,
+    the ``run.*`` and ``protocol.*`` values of ``--set``, and ``budget_rule = "used"``
+    unless one was set (on an environment whose episodes end early, the worst-case rule
+    stops ARS, whose update is the largest, with up to 2 N H steps of its budget left:
+    no fair race).
     With the sized default grid, each method's count is its grid's largest (b = N),
     so the base point itself fits the tuning runs."""
-    p = load_preset("gym")
+    p = load_preset(preset)
     exp = p.setdefault("experiment", {})
+    exp.pop("horizon", None)
+    exp.pop("horizons", None)
     exp.update(budget=cfg.budget, seeds=list(cfg.seeds), methods=list(cfg.methods),
                budget_rule="used")
     if horizons:
@@ -205,8 +212,8 @@ def _replayable(env: str, env_kwargs, methods: list[str], horizon) -> tuple[list
     return kept, [note]
 
 
-def _tuning_runs(cfgs, tseeds, grid: str, sets, tuning_budget: int | None
-                 ) -> tuple[str | dict, int, int, int]:
+def _tuning_runs(cfgs, tseeds, grid: str, sets, tuning_budget: int | None,
+                 preset: str = "gym") -> tuple[str | dict, int, int, int]:
     """(the grid, steps per tuning run, the tuning cost's cap, the tuning runs).  Each
     tuning run gets the evaluation's budget, shortened so that every grid point x tuning
     seed x horizon fits in ``tuning_budget`` (default: the evaluation's steps).
@@ -220,7 +227,7 @@ def _tuning_runs(cfgs, tseeds, grid: str, sets, tuning_budget: int | None
                                                           "integer")
     tcfgs = [gym_config(c.env, c.env_kwargs, c.horizon, methods=list(c.methods),
                         seeds=list(tseeds), budget=c.budget, protocol=c.protocol_name,
-                        sets=sets) for c in cfgs]
+                        sets=sets, preset=preset) for c in cfgs]
     budget = cfgs[0].budget
 
     def fit(g):
@@ -399,6 +406,10 @@ def compare_flags(p) -> None:
                    help="default (log-spaced around the preset's), code (the follow-up's "
                         "grids) or FILE.toml")
     p.add_argument("--protocol", default="faithful", choices=["faithful", "corrected"])
+    p.add_argument("--preset", default="gym", metavar="NAME|FILE.toml",
+                   help="the settings tuning starts from: gym (default), followup (the "
+                        "follow-up's MuJoCo protocol: no bias, 100 evaluation episodes, N = "
+                        "b = 1) or a FILE.toml")
     set_flag(p, "run.KEY: see `run gym --help`")
     p.add_argument("--out", default="results/compare", help="output directory")
     executor_flags(p, "inline")
@@ -417,7 +428,8 @@ def compare_command(args) -> int:
                            grid=args.grid, protocol=args.protocol, sets=args.sets,
                            executor=args.executor, workers=args.workers,
                            ray_address=args.ray_address, log=cli_log(args.quiet),
-                           command=command_line(), progress=not args.quiet)
+                           command=command_line(), progress=not args.quiet,
+                           preset=args.preset)
     with pd.option_context("display.width", 160):
         print(table.drop(columns=["std"]).to_string(index=False))
     for p in paths:

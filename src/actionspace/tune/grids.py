@@ -41,6 +41,7 @@ SIZED_LEVELS = (((0.1, 0.3, 1.0, 3.0, 10.0), (0.1, 0.3, 1.0, 3.0, 10.0), 3),
                 ((0.3, 1.0, 3.0), (1.0,), 1))
 COUNT_FIELDS = ("num_directions", "trajectories")
 MIN_UPDATES = 10  # the largest count of a sized grid leaves this many worst-case updates
+COUNT_CAP = 16  # ... and is at most this, or the base setting's count where that is more
 
 
 def tuning_seeds(spec, seeds: int | Sequence[int] | None) -> tuple[int, ...]:
@@ -142,9 +143,9 @@ def sized_grid(base, level: int, per_update: int, budget: int,
     size (or learning rate) and the perturbation at its factors of ``base``'s, and the
     direction (or trajectory) count on up to three log-spaced values from 1 to the
     largest that leaves ``MIN_UPDATES`` updates of ``per_update`` (the worst case of
-    ``base``'s count) in ``budget``, and at most ``base``'s.  A listed count without
-    ``num_top_directions`` ties b to N (``expand``).  ``fixed``: fields a ``--set``
-    fixed, left out."""
+    ``base``'s count) in ``budget``, and at most ``COUNT_CAP`` (``base``'s if more).  A
+    listed count without ``num_top_directions`` ties b to N (``expand``).  ``fixed``:
+    fields a ``--set`` fixed, left out."""
     steps, perts, k = SIZED_LEVELS[level]
     out = {}
     for f, factors in (("step_size", steps), ("lr", steps), ("perturbation", perts)):
@@ -154,7 +155,7 @@ def sized_grid(base, level: int, per_update: int, budget: int,
     if c is not None and c not in fixed and not (c == "num_directions"
                                                  and "num_top_directions" in fixed):
         n = getattr(base, c)
-        hi = max(1, min(n, n * budget // (MIN_UPDATES * max(per_update, 1))))
+        hi = max(1, min(max(n, COUNT_CAP), n * budget // (MIN_UPDATES * max(per_update, 1))))
         vals = [hi] if k == 1 else sorted({-(-hi // 4), hi}) if k == 2 else \
             sorted({1, max(1, round(hi ** 0.5)), hi})
         if len(vals) > 1 or vals[0] != n:

@@ -142,7 +142,7 @@ def test_exact_is_left_out_with_a_note_where_replays_cannot_meet_the_same_states
 
 
 def test_the_default_grid_is_sized_from_the_budget():
-    from actionspace.experiments.compare import _tuning_runs
+    from actionspace.experiments.sizing import TuningStage
     from actionspace.tune.grids import sized_grid
 
     cfg = gym_config(ENV, horizon=10, methods=["ars_v1t", "reinforce"], seeds=5, budget=2000)
@@ -158,12 +158,26 @@ def test_the_default_grid_is_sized_from_the_budget():
     assert sized_grid(rf, 3, 10 * 1000, 100_000) == {"lr": [0.0005, 0.005, 0.05],
                                                     "trajectories": [3, 10]}
     # compare takes the finest level whose tuning runs get a fifth of the budget or more
-    wide, steps, _, _ = _tuning_runs([cfg], (10000,), "default", [], 10 ** 9)
-    assert len(wide["ars_v1t"]["step_size"]) == 5 and steps == 2000
-    mid, steps, _, _ = _tuning_runs([cfg], (10000,), "default", [], 20_000)
-    assert "perturbation" not in mid["ars_v1t"] and 400 <= steps < 2000
-    narrow, steps, cap, _ = _tuning_runs([cfg], (10000,), "default", [], 8000)
-    assert cap == 8000 and 400 <= steps < 2000 and len(narrow["ars_v1t"]["step_size"]) == 3
+    def stage(cap, widen=0):
+        return TuningStage([cfg], (10000,), "default", [], cap, widen=widen)
+
+    s = stage(10 ** 9)
+    assert len(s.grid["ars_v1t"]["step_size"]) == 5 and s.steps == 2000
+    s = stage(20_000)
+    assert "perturbation" not in s.grid["ars_v1t"] and 400 <= s.steps < 2000
+    s = stage(8000)
+    assert s.cap == 8000 and 400 <= s.steps < 2000 and len(s.grid["ars_v1t"]["step_size"]) == 3
+    assert s.runs * s.steps <= 8000
+    s = stage(8000, widen=2)  # a quarter kept for widening: the first round gets 6,000
+    assert s.runs * s.steps <= 6000
+    # a chosen point at the top of the step sizes and of the counts: one value beyond each
+    chosen = {"step_size": max(s.grid["ars_v1t"]["step_size"]),
+              "num_directions": max(s.grid["ars_v1t"]["num_directions"]),
+              "perturbation": 0.02}
+    grid, added = s.widened({"plans": [{"method": "ars_v1t", "chosen": chosen}]})
+    assert grid["ars_v1t"]["step_size"][-1] == pytest.approx(chosen["step_size"] * 10)
+    assert added[0].startswith("ars_v1t step_size") and \
+        grid["reinforce"] == s.grid["reinforce"]
 
 
 def test_one_progress_bar_spans_the_tuning_and_the_evaluation():
@@ -177,3 +191,26 @@ def test_one_progress_bar_spans_the_tuning_and_the_evaluation():
         execute([Job(key, "math:sqrt", 4.0, runs=2, samples=200)], lambda j, r: None,
                 "inline", progress=bar)
     assert (bar.done_runs, bar.done_samples, bar.run_samples) == (5, 500, 400)
+
+
+def test_the_default_grid_widens_where_the_chosen_point_sits_at_its_edge(tmp_path):
+    """compare --grid default: sized from the budget (here its coarsest level, 3 step
+    sizes), widened at the edge its chosen point sits at, reusing every tuning run (each
+    stored by what it runs); resumed, nothing is run again."""
+    import tomllib
+
+    kw = dict(horizons=[5], methods=["ars_v1t"], seeds=2, tuning_seeds=1, budget=200,
+              tuning_budget=300, sets=["run.eval_episodes=2"], widen=1)
+    lines = []
+    compare(ENV, tmp_path / "w", log=lines.append, **kw)
+    assert "widening the grid at its edges (ars_v1t step_size 0.0027): 1 more tuning " \
+        "run(s)" in lines
+    grid = tomllib.loads((tmp_path / "w" / "tune" / "grid.toml").read_text())
+    assert grid["ars_v1t"]["step_size"] == [0.0027, 0.009, 0.03, 0.09]
+    jobs = sorted((tmp_path / "w" / "tune" / "jobs").glob("*.json"))
+    assert len(jobs) == 4  # the 3 first points, reused, and the one beyond
+    again = []
+    compare(ENV, tmp_path / "w", log=again.append, **kw)
+    assert sorted((tmp_path / "w" / "tune" / "jobs").glob("*.json")) == jobs
+    assert tomllib.loads((tmp_path / "w" / "tune" / "grid.toml").read_text()) == grid
+    assert not any("job(s) in" in x for x in again)  # no tuning job ran

@@ -85,6 +85,7 @@ class Progress:
         self.total_samples = sum(j.samples for j in jobs) if total_samples is None \
             else total_samples
         self.done_runs = self.done_samples = self.run_samples = 0
+        self.counted: set[str] = set()
         self.t0 = time.time()
         self.bar = None
         if enabled and sys.stderr.isatty() and self.total_runs:
@@ -107,13 +108,26 @@ class Progress:
         if self.bar is not None:
             self.bar.update(self.task, description=title)
 
-    def skip(self, runs: int, samples: int) -> None:
-        """Work found finished (a resumed store): done, but not run at this rate."""
+    def skip(self, runs: int, samples: int, key: str | None = None) -> None:
+        """Work found finished (a resumed store): done, but not run at this rate; a job
+        (``key``) counted once however often it is found."""
+        if key is not None:
+            if key in self.counted:
+                return
+            self.counted.add(key)
         self.done_runs += runs
         self.done_samples += samples
         self._show()
 
+    def extend(self, runs: int, samples: int) -> None:
+        """More work than planned (compare's widened grid)."""
+        self.total_runs += runs
+        self.total_samples += samples
+        if self.bar is not None:
+            self.bar.update(self.task, total=self.total_runs)
+
     def advance(self, job: Job) -> None:
+        self.counted.add(job.key)
         self.done_runs += job.runs
         self.done_samples += job.samples
         self.run_samples += job.samples

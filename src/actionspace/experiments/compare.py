@@ -42,15 +42,15 @@ from ..config import ConfigError, load_preset, parse_sets
 from ..envs.faults import check_reset, check_step
 from ..envs.make import JaxEpisodicEnv, make_env
 from ..html import to_html
-from ..methods import METHODS, build_episodic
+from ..methods import METHODS
 from ..stats import diff_ci
 from ..store import Store, atomic_write_text, check_out_dir
 from ..sweep import Progress
-from ..tune import plans, tune
-from ..tune.grids import COUNT_FIELDS, SIZED_LEVELS, preset_key, sized_grid
+from ..tune.grids import COUNT_FIELDS
 from ..tune.grids import tuning_seeds as tuning_seed_list
 from .gym import GYM, gym_config, run_gym, run_gym_horizons, summary_table
 from .horizons import crossover, crossover_sentence, finals, horizon_table
+from .sizing import TuningStage
 
 DEFAULT_METHODS = ("ars_v1t", "ars_v2t", "reinforce", "exact")
 
@@ -62,13 +62,14 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
             grid: str = "default", protocol: str = "faithful", sets: Sequence[str] = (),
             executor: str = "inline", workers: int | None = None,
             ray_address: str | None = None, log: Callable[[str], None] | None = None,
-            command: str = "", progress: bool = True, preset: str = "gym"
-            ) -> tuple[pd.DataFrame, list[Path]]:
+            command: str = "", progress: bool = True, preset: str = "gym",
+            widen: int = 2) -> tuple[pd.DataFrame, list[Path]]:
     """Tune every method on the tuning seeds, evaluate the chosen settings on the
     evaluation seeds, write the verdict; returns (the verdict table, the files written).
     ``progress``: one bar for the whole protocol on a terminal (runs done of all, the
     time left from the rate so far); ``preset``: the settings to start from (the gym
-    preset, ``followup``, or a FILE.toml)."""
+    preset, ``followup``, or a FILE.toml); ``widen``: rounds that widen the default grid
+    where a chosen point sits at its edge (``sizing``)."""
     say = log or (lambda s: None)
     out = check_out_dir(out)
     methods = list(DEFAULT_METHODS) if methods is None else methods
@@ -89,28 +90,23 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
         cfgs = configs(methods)
     hs = [c.horizon for c in cfgs]
     tseeds = tuning_seed_list(GYM, tuning_seeds)
-    grid, threshold, cost, tuning_runs = _tuning_runs(cfgs, tseeds, grid, sets, tuning_budget,
-                                                      preset)
-    sized = grid if isinstance(grid, dict) else {}
-    if sized:  # the sized default grid, written out for a rerun
-        (out / "tune").mkdir(exist_ok=True)
-        atomic_write_text(out / "tune" / "grid.toml", tomli_w.dumps(grid))
-        grid = str(out / "tune" / "grid.toml")
+    stage = TuningStage(cfgs, tseeds, grid, sets, tuning_budget, preset, widen)
     say(f"compare {env}: {len(cfgs[0].methods)} methods x {len(hs)} horizon(s); tuning on "
-        f"seeds {', '.join(map(str, tseeds))}: {tuning_runs} runs at {threshold:,} steps "
-        f"({cost:,} in all; a run passes its share by less than one update), then "
-        f"{len(cfgs[0].seeds)} evaluation seeds at {cfgs[0].budget:,} steps a run")
-    base = _base_preset(out, preset, cfgs[0], sets, hs if horizons else None, sized)
+        f"seeds {', '.join(map(str, tseeds))}: {stage.runs} runs at {stage.steps:,} steps "
+        f"(at most {stage.cap:,} in all, widening rounds included; a run passes its share "
+        f"by less than one update), then {len(cfgs[0].seeds)} evaluation seeds at "
+        f"{cfgs[0].budget:,} steps a run")
+    base = _base_preset(out, preset, cfgs[0], sets, hs if horizons else None,
+                        stage.grid if isinstance(stage.grid, dict) else {})
     eval_runs = sum(len(c.methods) * len(c.seeds) for c in cfgs)
     bar = Progress("compare: tuning", enabled=progress,
-                   total_runs=tuning_runs + eval_runs, total_samples=tuning_runs * threshold
+                   total_runs=stage.runs + eval_runs, total_samples=stage.runs * stage.steps
                    + sum(len(c.methods) * len(c.seeds) * c.budget for c in cfgs))
     ex = dict(executor=executor, workers=workers, ray_address=ray_address)
     try:  # the two stages, each resumed from its store
-        tune(GYM, out / "tune", methods=list(cfgs[0].methods), grid=grid,
-             tuning_seeds=tseeds, threshold=threshold, protocol=protocol, sets=sets,
-             preset=str(base), **ex, progress=bar, log=say, command=command, env=env,
-             env_kwargs=env_kwargs, horizons=hs if horizons else None)
+        stage.run(out / "tune", bar, say, methods=list(cfgs[0].methods), protocol=protocol,
+                  preset=str(base), **ex, command=command, env=env, env_kwargs=env_kwargs,
+                  horizons=hs if horizons else None)
         tuned = out / "tune" / "tuned.toml"
         if not tuned.exists():
             raise ConfigError("grid", grid, "every point of some method's grid diverged on "
@@ -210,57 +206,6 @@ def _replayable(env: str, env_kwargs, methods: list[str], horizon) -> tuple[list
     if not kept:
         raise ConfigError("methods", ",".join(methods), note)
     return kept, [note]
-
-
-def _tuning_runs(cfgs, tseeds, grid: str, sets, tuning_budget: int | None,
-                 preset: str = "gym") -> tuple[str | dict, int, int, int]:
-    """(the grid, steps per tuning run, the tuning cost's cap, the tuning runs).  Each
-    tuning run gets the evaluation's budget, shortened so that every grid point x tuning
-    seed x horizon fits in ``tuning_budget`` (default: the evaluation's steps).
-    ``default`` is sized from the budget: the finest level of ``SIZED_LEVELS`` whose runs
-    get at least a fifth of the evaluation's budget (else the coarsest, if its runs hold
-    one update)."""
-    evaluation = sum(len(c.methods) * len(c.seeds) * c.budget for c in cfgs)
-    cap = evaluation if tuning_budget is None else tuning_budget
-    if isinstance(cap, bool) or not isinstance(cap, int) or cap < 1:
-        raise ConfigError("tuning-budget", tuning_budget, "environment steps: a positive "
-                                                          "integer")
-    tcfgs = [gym_config(c.env, c.env_kwargs, c.horizon, methods=list(c.methods),
-                        seeds=list(tseeds), budget=c.budget, protocol=c.protocol_name,
-                        sets=sets, preset=preset) for c in cfgs]
-    budget = cfgs[0].budget
-
-    def fit(g):
-        plan_list = plans(GYM, tcfgs, g, sets)
-        points = sum(len(p.points) for p in plan_list)
-        need = max(build_episodic(p.method, hp, p.cfg.protocol, compiled=False)
-                   .samples_per_update(p.cfg.horizon) for p in plan_list for hp in p.points)
-        return points, min(budget, cap // max(points * len(tseeds), 1)), need
-
-    if grid == "default":
-        fixed = {}
-        for section, key, _ in parse_sets(list(sets)):
-            fixed.setdefault(section, set()).add(key)
-        top = max(tcfgs, key=lambda c: c.horizon)
-        per = {m: build_episodic(m, hp, top.protocol, compiled=False)
-               .samples_per_update(top.horizon) for m, hp in top.methods.items()}
-        for level in range(len(SIZED_LEVELS)):
-            g = {m: sized_grid(hp, level, per[m], budget,
-                               fixed.get(m, set()) | fixed.get(preset_key(m), set()))
-                 for m, hp in top.methods.items()}
-            points, steps, need = fit(g)
-            if steps >= max(need, budget // 5):
-                break
-        grid = g
-    else:
-        points, steps, need = fit(grid)
-    if steps < need:
-        raise ConfigError("tuning-budget", cap, f"{points * len(tseeds)} tuning runs ({points} "
-                          f"grid points x {len(tseeds)} tuning seeds) would get {steps:,} "
-                          f"steps each, less than one update ({need:,} steps): give at least "
-                          f"--tuning-budget {need * points * len(tseeds)}, fewer tuning seeds "
-                          "or a smaller grid")
-    return grid, int(steps), int(cap), points * len(tseeds)
 
 
 def verdict_table(summary: pd.DataFrame) -> pd.DataFrame:
@@ -406,6 +351,9 @@ def compare_flags(p) -> None:
                    help="default (log-spaced around the preset's), code (the follow-up's "
                         "grids) or FILE.toml")
     p.add_argument("--protocol", default="faithful", choices=["faithful", "corrected"])
+    p.add_argument("--widen", type=integer, default=2, metavar="ROUNDS",
+                   help="rounds that add a value beyond each edge of the default grid where "
+                        "a chosen point sits, within the tuning budget (default 2; 0: none)")
     p.add_argument("--preset", default="gym", metavar="NAME|FILE.toml",
                    help="the settings tuning starts from: gym (default), followup (the "
                         "follow-up's MuJoCo protocol: no bias, 100 evaluation episodes, N = "
@@ -429,7 +377,7 @@ def compare_command(args) -> int:
                            executor=args.executor, workers=args.workers,
                            ray_address=args.ray_address, log=cli_log(args.quiet),
                            command=command_line(), progress=not args.quiet,
-                           preset=args.preset)
+                           preset=args.preset, widen=args.widen)
     with pd.option_context("display.width", 160):
         print(table.drop(columns=["std"]).to_string(index=False))
     for p in paths:

@@ -158,7 +158,8 @@ def jobs(spec, plan: Plan, threshold: int, points_per_job: int | None) -> list[J
             c = dataclasses.replace(plan.cfg, methods={plan.method: hp})
             for s in plan.cfg.seeds:
                 payload = {"cfg": c, "method": plan.method, "seeds": [s], "indices": [i]}
-                key = f"H{plan.horizon}-{plan.method}-p{i}-seed{s}-" \
+                # named by what it runs, not by where in the grid: a widened grid reuses it
+                key = f"H{plan.horizon}-{plan.method}-seed{s}-" \
                       f"{config_hash(_identity(spec, plan, payload))}"
                 out.append(Job(key, WORKERS["host"], payload, runs=1, samples=c.budget))
         return out
@@ -243,13 +244,17 @@ def tune(experiment, out: str | Path, *, methods: Sequence[str] | str | None = N
     finished = {j.key: read_job(out, out / "jobs" / f"{j.key}.json", j.key,
                                 len(j.payload["indices"]), len(j.payload["seeds"]))
                 for j in all_jobs}
+    for j in all_jobs:  # a job found finished stands at its point's place in this grid
+        if finished[j.key] is not None:
+            finished[j.key]["indices"] = j.payload["indices"]
     todo = [j for j in all_jobs if finished[j.key] is None]
     if len(todo) < len(all_jobs):
         say(f"{len(all_jobs) - len(todo)} of {len(all_jobs)} jobs already finished, skipped")
     shared = isinstance(progress, Progress)
     if shared:
-        done = [j for j in all_jobs if finished[j.key] is not None]
-        progress.skip(sum(j.runs for j in done), sum(j.samples for j in done))
+        for j in all_jobs:
+            if finished[j.key] is not None:
+                progress.skip(j.runs, j.samples, j.key)
 
     def store(job: Job, result: dict) -> None:
         record = {"key": job.key, "method": job.payload["method"],

@@ -213,11 +213,17 @@ def traced(hp) -> tuple[str, ...]:
 
 def edges(points: Sequence[Any], chosen) -> list[str]:
     """The fields whose chosen value is the smallest or largest the grid tried (where the
-    grid has more than one value): the best may lie beyond it."""
+    grid has more than one value): the best may lie beyond it (not a count of 1, nor b
+    where every point ties b to N)."""
     out = []
+    tied = all(getattr(p, "num_top_directions", 0) == getattr(p, "num_directions", 1)
+               for p in points)
     for f in dataclasses.fields(chosen):
         vals = sorted({getattr(p, f.name) for p in points})
         v = getattr(chosen, f.name)
+        if (f.name in COUNT_FIELDS and v == 1 == vals[0]) or (
+                f.name == "num_top_directions" and tied):
+            continue  # a count of 1 has nothing below it; b tied to N is N's edge
         if len(vals) > 1 and isinstance(v, (int, float)) and v in (vals[0], vals[-1]):
             out.append(f"{f.name} = {v:g} ({'smallest' if v == vals[0] else 'largest'} of "
                        f"{len(vals)})")

@@ -182,7 +182,28 @@ def test_published_check_near_far_and_reasons():
     (row,) = [r for r in published_rows(far, pub, "linreg", 1000) if r["samples"] == 1000]
     assert row["near"].startswith("no: the code's SGD learning rate")  # a known gap
     text = _published_md(list(rows.values()))
-    assert "2 of 3 published points" in text and "linreg d = 1000, ARS V2-t" in text
+    assert "2 of 3 published points that the runs measure" in text and \
+        "linreg d = 1000, ARS V2-t" in text
+
+
+def test_a_published_point_between_coarse_evaluations_is_not_measured():
+    """MNIST SGD at 5,000 samples from a run evaluated every 10,000: the curve rises far
+    more than its seeds' spread across that step, so a straight line there is no
+    measurement; on a flat stretch, or at an evaluation within 2%, it is read."""
+    from actionspace.report.published import published_rows, read_at
+    from actionspace.report.render import _published_md
+
+    df = pd.DataFrame([{"method": "sgd", "seed": s, "samples": x, "value": v + 0.01 * s}
+                       for s in range(5) for x, v in ((0, 0.1), (10_000, 0.88),
+                                                      (20_000, 0.93), (30_000, 0.935))])
+    (row,) = published_rows(df, {"samples": [5000], "sgd": [0.8]}, "mnist", None)
+    assert row["near"].startswith("not measured: the run evaluates at 0 and 10,000")
+    assert not (row["ours"] == row["ours"])  # NaN: no number stands for it
+    vals, why = read_at(df, 25_000)  # 0.93 -> 0.935, inside the seeds' spread
+    assert why == "" and vals.mean() == pytest.approx(0.9325 + 0.02)
+    vals, _ = read_at(df, 10_150)  # within 2% of an evaluation: read there
+    assert vals.mean() == pytest.approx(0.88 + 0.02)
+    assert "1 more are not measured" in _published_md([row])
 
 
 def test_published_check_heavy_tails():

@@ -18,6 +18,34 @@ READ_TOLERANCE = {"linreg": 0.3, "mnist": 0.01}
 # seeds behind each published mean (PROTOCOL 0.2)
 PUBLISHED_SEEDS = 10
 
+# an evaluation this close to a published sample count (relative) stands for it
+GRID_TOLERANCE = 0.02
+
+
+def read_at(g: pd.DataFrame, x: float) -> tuple[np.ndarray | None, str]:
+    """Each seed's value at sample count ``x``, read from the run's own evaluations:
+    at an evaluation within ``GRID_TOLERANCE`` of ``x``, or interpolated between the two
+    around it where the mean curve changes between them by no more than its seeds'
+    spread (std) there.  Where it changes more, a straight line across the step is a
+    guess, not a measurement: (None, why it is not measured)."""
+    xs = np.sort(g["samples"].unique().astype(float))
+    close = xs[np.abs(xs - x) <= GRID_TOLERANCE * x]
+    if close.size:
+        return _per_seed_at(g, float(close[np.argmin(np.abs(close - x))])), ""
+    below, above = xs[xs < x], xs[xs > x]
+    if not below.size or not above.size:
+        return None, f"not measured: no evaluation around {x:,.0f} samples"
+    a, b = float(below[-1]), float(above[0])
+    va, vb = _per_seed_at(g, a), _per_seed_at(g, b)
+    change = abs(float(np.nanmean(vb)) - float(np.nanmean(va)))
+    spread = max(float(np.nanstd(va, ddof=1)), float(np.nanstd(vb, ddof=1))) \
+        if min(va.size, vb.size) > 1 else 0.0
+    if change <= spread:
+        return _per_seed_at(g, x), ""
+    return None, (f"not measured: the run evaluates at {a:,.0f} and {b:,.0f} samples, "
+                  f"where its mean changes by {change:.3g}, more than its seeds' spread "
+                  f"({spread:.3g}); evaluate at {x:,.0f} to compare")
+
 
 # known reasons a published curve is not what a faithful run gives (PROTOCOL sections 2,
 # 7 and 9); a row off the published number without one is flagged "unexplained"
@@ -41,7 +69,9 @@ def published_rows(df: pd.DataFrame, pub: dict, experiment: str, dim: int | None
     such means: near = inside the central 95% of PUBLISHED_SEEDS-seed means resampled
     from our seeds (``stats.mean_spread``, which resamples our seeds first, so our own
     sampling error counts too), widened by the reading error of the PNGs.  ``builtin``
-    (MNIST): the runs used the built-in subset, a known reason for a gap."""
+    (MNIST): the runs used the built-in subset, a known reason for a gap.  Ours is read
+    off the run's evaluations (``read_at``): a published point the grid does not reach
+    honestly is "not measured", with the reason."""
 
     tol = READ_TOLERANCE[experiment]
     budget = float(df["samples"].max())
@@ -53,7 +83,7 @@ def published_rows(df: pd.DataFrame, pub: dict, experiment: str, dim: int | None
         for x, v in zip(pub["samples"], pub[m]):
             if x > budget or not math.isfinite(v):
                 continue
-            vals = _per_seed_at(g, x)
+            vals, unmeasured = read_at(g, x)
             ok = vals[np.isfinite(vals)] if vals is not None else np.array([])
             mean = float(ok.mean()) if len(ok) else math.nan
             se = float(ok.std(ddof=1) / math.sqrt(len(ok))) if len(ok) > 1 else math.nan
@@ -66,5 +96,6 @@ def published_rows(df: pd.DataFrame, pub: dict, experiment: str, dim: int | None
                          "published": v, "ours": mean, "se": se, "n": len(ok),
                          "spread_lo": lo, "spread_hi": hi,
                          "diverged": 0 if vals is None else int(np.sum(~np.isfinite(vals))),
-                         "near": "yes" if near else ("no: " + (reason or "unexplained"))})
+                         "near": unmeasured or ("yes" if near else
+                                                ("no: " + (reason or "unexplained")))})
     return rows

@@ -203,22 +203,31 @@ def _published_md(rows: list) -> str:
         return ""
     t = pd.DataFrame(rows)
     n_near = int((t.near == "yes").sum())
+    unmeasured = t.near.str.startswith("not measured")
     lines = ["## Published numbers: near or not", "",
-             f"{n_near} of {len(t)} published points (`faithful` runs; the published curves "
-             "are the authors' code) are near ours.  A published number is a mean over "
-             f"{PUBLISHED_SEEDS} seeds of per-seed values that can be heavy-tailed, so it is "
-             f"near when it lies inside the central 95% of {PUBLISHED_SEEDS}-seed means "
+             f"{n_near} of {int((~unmeasured).sum())} published points that the runs "
+             f"measure (`faithful` runs; the published curves are the authors' code) are "
+             f"near ours; {int(unmeasured.sum())} more are not measured (between two "
+             "evaluations where the curve steps by more than its seeds' spread, or outside "
+             "them: a straight line there would be a guess).  A "
+             f"published number is a mean over {PUBLISHED_SEEDS} seeds of per-seed values "
+             f"that can be heavy-tailed, so it is near when it lies inside the central 95% of "
+             f"{PUBLISHED_SEEDS}-seed means "
              "resampled from our seeds (our seeds resampled first, so our own sampling "
              "error counts), widened by the reading error of the PNGs "
              f"(±{READ_TOLERANCE['linreg']:g} loss, ±{READ_TOLERANCE['mnist']:g} accuracy).  "
              "The others give the known reason, or say `unexplained`.  Table: "
              "`published_check.csv`.", ""]
-    off = t[t.near != "yes"]
+    off = t[(t.near != "yes") & ~unmeasured]
     for (exp, dim, m), g in off.groupby(["experiment", "dim", "method"], dropna=False):
         where = f"{exp}" + (f" d = {int(dim)}" if pd.notna(dim) else "")
         pts = ", ".join(f"{int(r.samples):,}: {r.published:g} vs our {r.ours:.3g}, "
                         f"spread {r.spread_lo:.3g}..{r.spread_hi:.3g}" for r in g.itertuples())
         lines.append(f"- {where}, {LABELS.get(m, m)} ({pts}): {g.near.iloc[0][4:]}")
+    for r in t[unmeasured].itertuples():
+        where = f"{r.experiment}" + (f" d = {int(r.dim)}" if pd.notna(r.dim) else "")
+        lines.append(f"- {where}, {LABELS.get(r.method, r.method)} at {int(r.samples):,} "
+                     f"(published {r.published:g}): {r.near}")
     return "\n".join(lines) + "\n\n"
 
 

@@ -155,7 +155,7 @@ def test_the_default_grid_is_sized_from_the_budget():
     assert sized_grid(ars, 4, 2 * 20 * 1000, 100_000) == {
         "step_size": [0.009, 0.03, 0.09], "num_directions": [5]}
     assert "num_directions" not in sized_grid(ars, 0, 40_000, 100_000, {"num_top_directions"})
-    assert sized_grid(rf, 3, 10 * 1000, 100_000) == {"lr": [0.0005, 0.005, 0.05],
+    assert sized_grid(rf, 2, 10 * 1000, 100_000) == {"lr": [0.0005, 0.005, 0.05],
                                                     "trajectories": [3, 10]}
     # compare takes the finest level whose tuning runs get a fifth of the budget or more
     def stage(cap, widen=0):
@@ -163,8 +163,8 @@ def test_the_default_grid_is_sized_from_the_budget():
 
     s = stage(10 ** 9)
     assert len(s.grid["ars_v1t"]["step_size"]) == 5 and s.steps == 2000
-    s = stage(20_000)
-    assert "perturbation" not in s.grid["ars_v1t"] and 400 <= s.steps < 2000
+    s = stage(20_000)  # coarser: 3 step sizes x 3 perturbations x 2 direction counts
+    assert s.grid["ars_v1t"]["perturbation"] == [0.002, 0.02, 0.2] and 400 <= s.steps < 2000
     s = stage(8000)
     assert s.cap == 8000 and 400 <= s.steps < 2000 and len(s.grid["ars_v1t"]["step_size"]) == 3
     assert s.runs * s.steps <= 8000

@@ -35,9 +35,9 @@ DEFAULT_FIELDS = ("step_size", "lr", "perturbation")
 # factors of the step size / learning rate, of the perturbation, how many direction or
 # trajectory counts); compare takes the finest whose tuning runs fit its tuning budget
 SIZED_LEVELS = (((0.1, 0.3, 1.0, 3.0, 10.0), (0.1, 0.3, 1.0, 3.0, 10.0), 3),
-                ((0.1, 0.3, 1.0, 3.0, 10.0), (0.3, 1.0, 3.0), 3),
-                ((0.1, 0.3, 1.0, 3.0, 10.0), (1.0,), 3),
-                ((0.1, 1.0, 10.0), (1.0,), 2),
+                ((0.1, 0.3, 1.0, 3.0, 10.0), (0.1, 1.0, 10.0), 3),
+                ((0.1, 1.0, 10.0), (0.1, 1.0, 10.0), 2),
+                ((0.1, 1.0, 10.0), (0.1, 1.0, 10.0), 1),
                 ((0.3, 1.0, 3.0), (1.0,), 1))
 COUNT_FIELDS = ("num_directions", "trajectories")
 MIN_UPDATES = 10  # the largest count of a sized grid leaves this many worst-case updates

@@ -258,6 +258,13 @@ def test_categorical_reinforce_is_the_gradient_of_the_papers_surrogate(mnist):
 
     np.testing.assert_allclose(g, jax.grad(surrogate)(theta), rtol=1e-4, atol=1e-6)
     assert float(jnp.linalg.norm(g)) > 0
+    # Q31: a saturated float32 softmax (raw pixels, weights x 30) is exactly 1.0 at the
+    # sampled label, so the log-softmax gives no gradient, as the code's clamp does
+    hot = theta * 30.0
+    probs = jax.nn.softmax(mnist.train_apply(hot, x, k_model))
+    assert probs.dtype == jnp.float32 and float(jnp.mean(probs.max(axis=1) == 1.0)) > 0.5
+    g_hot, _, _ = est.estimate(key, hot, (), oracle)
+    assert float(jnp.linalg.norm(g_hot)) < 1e-3 * float(jnp.linalg.norm(g))
 
 
 def test_bootstrap_accuracy_equals_scoring_the_drawn_images(mnist):

@@ -8,7 +8,8 @@ the finest level of ``SIZED_LEVELS`` whose runs get at least a fifth of the eval
 budget (else the coarsest, if its runs hold one update), in two thirds of the
 tuning budget.  The last third pays for up to ``widen`` rounds: after each, a field
 whose chosen value is the grid's smallest or largest gets one more value beyond it (the
-next log step; a count doubled or halved) and the tuner runs again over the wider grid,
+next log step; a count doubled or halved; one field a method a round, the step size
+first, so the grid grows by one slice) and the tuner runs again over the wider grid,
 reusing every run it has (a tuning run is stored by what it runs, not by where in the
 grid).  A grid of yours (``code``, ``FILE.toml``) is tuned as given.
 """
@@ -97,13 +98,14 @@ class TuningStage:
         return sum(len(p.points) for p in plan_list), need
 
     def widened(self, tuning: dict) -> tuple[dict, list[str]]:
-        """The grid with one value beyond each edge that a chosen point sits at (where an
-        update at that value fits a tuning run), and what was added."""
+        """The grid with one value beyond an edge that a method's chosen point sits at,
+        one field a method (the step size first, then the perturbation, then the count;
+        a count only where an update at it fits a tuning run), and what was added."""
         new = {m: {f: list(v) for f, v in t.items()} for m, t in self.grid.items()}
-        added = []
+        added, done = [], set()
         for e in tuning["plans"]:
             m, chosen = e["method"], e["chosen"]
-            for f, vals in (self.grid.get(m, {}) if chosen else {}).items():
+            for f, vals in (self.grid.get(m, {}) if chosen and m not in done else {}).items():
                 vals, v = sorted(vals), chosen.get(f)
                 if len(vals) < 2 or v not in (vals[0], vals[-1]) or (
                         f in COUNT_FIELDS and v == 1 == vals[0]):
@@ -118,6 +120,8 @@ class TuningStage:
                     continue
                 new[m][f] = sorted([*new[m][f], beyond])
                 added.append(f"{m} {f} {beyond:g}")
+                done.add(m)  # one field a method a round: the grid grows by one slice
+                break
         return new, added
 
     def _fits(self, method: str, field: str, value) -> bool:

@@ -93,8 +93,8 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
     stage = TuningStage(cfgs, tseeds, grid, sets, tuning_budget, preset, widen)
     say(f"compare {env}: {len(cfgs[0].methods)} methods x {len(hs)} horizon(s); tuning on "
         f"seeds {', '.join(map(str, tseeds))}: {stage.runs} runs at {stage.steps:,} steps "
-        f"(at most {stage.cap:,} in all, widening rounds included; a run passes its share "
-        f"by less than one update), then {len(cfgs[0].seeds)} evaluation seeds at "
+        f"({stage.cap:,} planned in all, widening rounds included; each run may pass its "
+        f"share by less than one update), then {len(cfgs[0].seeds)} evaluation seeds at "
         f"{cfgs[0].budget:,} steps a run")
     base = _base_preset(out, preset, cfgs[0], sets, hs if horizons else None,
                         stage.grid if isinstance(stage.grid, dict) else {})
@@ -257,7 +257,10 @@ def _sentence(h: int, d: float, lo: float, hi: float, xa, xp) -> str:
     if d == 0 or not math.isfinite(var):
         return f"{head}: not separated at {n} seeds"
     need = math.ceil(1.96 ** 2 * var / d ** 2)  # seeds a side for a 95% interval to clear 0
-    return (f"{head}: not separated at {n} seeds; about {max(need, n + 1)} seeds a side "
+    if need > 10_000:
+        return (f"{head}: not separated at {n} seeds; a difference this small next to the "
+                "spread seen would take more than 10,000 seeds a side to separate")
+    return (f"{head}: not separated at {n} seeds; about {max(need, n + 1):,} seeds a side "
             "would separate a difference of this size, from the spread seen")
 
 

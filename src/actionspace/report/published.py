@@ -22,11 +22,12 @@ PUBLISHED_SEEDS = 10
 GRID_TOLERANCE = 0.02
 
 
-def read_at(g: pd.DataFrame, x: float) -> tuple[np.ndarray | None, str]:
+def read_at(g: pd.DataFrame, x: float, tol: float = 0.0) -> tuple[np.ndarray | None, str]:
     """Each seed's value at sample count ``x``, read from the run's own evaluations:
     at an evaluation within ``GRID_TOLERANCE`` of ``x``, or interpolated between the two
     around it where the mean curve changes between them by no more than its seeds'
-    spread (std) there.  Where it changes more, a straight line across the step is a
+    spread (std) there or ``tol`` (the reading error: an interpolation is off by less
+    than the change).  Where it changes more, a straight line across the step is a
     guess, not a measurement: (None, why it is not measured)."""
     xs = np.sort(g["samples"].unique().astype(float))
     close = xs[np.abs(xs - x) <= GRID_TOLERANCE * x]
@@ -40,11 +41,12 @@ def read_at(g: pd.DataFrame, x: float) -> tuple[np.ndarray | None, str]:
     change = abs(float(np.nanmean(vb)) - float(np.nanmean(va)))
     spread = max(float(np.nanstd(va, ddof=1)), float(np.nanstd(vb, ddof=1))) \
         if min(va.size, vb.size) > 1 else 0.0
-    if change <= spread:
+    if change <= max(spread, tol):
         return _per_seed_at(g, x), ""
     return None, (f"not measured: the run evaluates at {a:,.0f} and {b:,.0f} samples, "
                   f"where its mean changes by {change:.3g}, more than its seeds' spread "
-                  f"({spread:.3g}); evaluate at {x:,.0f} to compare")
+                  f"({spread:.3g}) and the reading error ({tol:g}); evaluate at {x:,.0f} "
+                  "to compare")
 
 
 # known reasons a published curve is not what a faithful run gives (PROTOCOL sections 2,
@@ -83,7 +85,7 @@ def published_rows(df: pd.DataFrame, pub: dict, experiment: str, dim: int | None
         for x, v in zip(pub["samples"], pub[m]):
             if x > budget or not math.isfinite(v):
                 continue
-            vals, unmeasured = read_at(g, x)
+            vals, unmeasured = read_at(g, x, tol)
             ok = vals[np.isfinite(vals)] if vals is not None else np.array([])
             mean = float(ok.mean()) if len(ok) else math.nan
             se = float(ok.std(ddof=1) / math.sqrt(len(ok))) if len(ok) > 1 else math.nan

@@ -46,7 +46,6 @@ from ..methods import METHODS
 from ..stats import diff_ci
 from ..store import Store, atomic_write_text, check_out_dir
 from ..sweep import Progress
-from ..tune.grids import COUNT_FIELDS
 from ..tune.grids import tuning_seeds as tuning_seed_list
 from .gym import GYM, gym_config, run_gym, run_gym_horizons, summary_table
 from .horizons import crossover, crossover_sentence, finals, horizon_table
@@ -97,11 +96,10 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
         f"share by less than one update), then {len(cfgs[0].seeds)} evaluation seeds at "
         f"{cfgs[0].budget:,} steps a run")
     base = _base_preset(out, preset, cfgs[0], sets, hs if horizons else None,
-                        stage.grid if isinstance(stage.grid, dict) else {})
+                        stage.base_tables())
     eval_runs = sum(len(c.methods) * len(c.seeds) for c in cfgs)
-    bar = Progress("compare: tuning", enabled=progress,
-                   total_runs=stage.runs + eval_runs, total_samples=stage.runs * stage.steps
-                   + sum(len(c.methods) * len(c.seeds) * c.budget for c in cfgs))
+    bar = Progress("compare: tuning", enabled=progress, total_runs=stage.runs + eval_runs,
+                   total_samples=stage.runs * stage.steps + stage.evaluation)
     ex = dict(executor=executor, workers=workers, ray_address=ray_address)
     try:  # the two stages, each resumed from its store
         stage.run(out / "tune", bar, say, methods=list(cfgs[0].methods), protocol=protocol,
@@ -136,15 +134,14 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
 
 
 def _base_preset(out: Path, preset: str, cfg, sets, horizons: list[int] | None,
-                 sized: dict) -> Path:
+                 tables: dict) -> Path:
     """``OUT/compare.toml``, the preset that tuning starts from and ``tuned.toml`` builds
     on: ``preset`` (the gym preset by default) with the evaluation's budget and seeds,
     the ``run.*`` and ``protocol.*`` values of ``--set``, and ``budget_rule = "used"``
     unless one was set (on an environment whose episodes end early, the worst-case rule
     stops ARS, whose update is the largest, with up to 2 N H steps of its budget left:
     no fair race).
-    With the sized default grid, each method's count is its grid's largest (b = N),
-    so the base point itself fits the tuning runs."""
+    ``tables``: method settings on top (``TuningStage.base_tables``)."""
     p = load_preset(preset)
     exp = p.setdefault("experiment", {})
     exp.pop("horizon", None)
@@ -158,13 +155,8 @@ def _base_preset(out: Path, preset: str, cfg, sets, horizons: list[int] | None,
             exp[key] = value
         elif section == "protocol":
             p.setdefault("protocol", {}).setdefault(cfg.protocol_name, {})[key] = value
-    for m, g in sized.items():
-        for c in COUNT_FIELDS:
-            if c in g:
-                table = p.setdefault("methods", {}).setdefault(m, {})
-                table[c] = max(g[c])
-                if c == "num_directions" and hasattr(cfg.methods[m], "num_top_directions"):
-                    table["num_top_directions"] = max(g[c])
+    for m, t in tables.items():
+        p.setdefault("methods", {}).setdefault(m, {}).update(t)
     path = out / "compare.toml"
     atomic_write_text(path, "# Written by `actionspace compare`: the preset its tuning starts "
                       "from (tune/tuned.toml adds the chosen settings).\n" + tomli_w.dumps(p))

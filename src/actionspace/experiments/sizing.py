@@ -40,8 +40,8 @@ class TuningStage:
 
     def __init__(self, cfgs, tseeds, grid: str, sets, tuning_budget: int | None,
                  preset: str = "gym", widen: int = 2):
-        evaluation = sum(len(c.methods) * len(c.seeds) * c.budget for c in cfgs)
-        cap = evaluation if tuning_budget is None else tuning_budget
+        self.evaluation = sum(len(c.methods) * len(c.seeds) * c.budget for c in cfgs)
+        cap = self.evaluation if tuning_budget is None else tuning_budget
         if isinstance(cap, bool) or not isinstance(cap, int) or cap < 1:
             raise ConfigError("tuning-budget", tuning_budget, "environment steps: a "
                                                               "positive integer")
@@ -75,6 +75,19 @@ class TuningStage:
                               f"least --tuning-budget {-(-need * runs * cap // room)}, fewer "
                               "tuning seeds or a smaller grid")
         self.grid, self.steps, self.runs = grid, int(steps), points * len(tseeds)
+
+    def base_tables(self) -> dict[str, dict]:
+        """Each method's count at its sized grid's largest (b = N), for the base preset, so
+        that the base point itself fits a tuning run (nothing for a grid of yours)."""
+        out: dict[str, dict] = {}
+        for m, g in (self.grid if isinstance(self.grid, dict) else {}).items():
+            for c in COUNT_FIELDS:
+                if c in g:
+                    out.setdefault(m, {})[c] = max(g[c])
+                    if c == "num_directions" and hasattr(self.top.methods[m],
+                                                         "num_top_directions"):
+                        out[m]["num_top_directions"] = max(g[c])
+        return out
 
     def sized(self, level: int, budget: int) -> dict:
         """The default grid at ``level``, less the fields a ``--set`` fixed."""

@@ -521,14 +521,16 @@ def test_an_exploding_return_is_recorded_as_diverged(tmp_path):
 
 
 @pytest.mark.parametrize("method", ["ars_v2t", "reinforce", "exact"])
+@pytest.mark.parametrize("policy", ["linear", "mlp:4"])
 def test_an_interrupted_run_continues_from_its_checkpoint_to_the_same_numbers(
-        tmp_path, monkeypatch, method):
+        tmp_path, monkeypatch, method, policy):
     """Ctrl-C in the middle of a run leaves a checkpoint (estimator state, curve, best
-    policy, counters); the rerun continues from it to the uninterrupted run's record."""
+    policy, counters); the rerun continues from it to the uninterrupted run's record,
+    for a linear policy and an MLP."""
     import actionspace.host as gymrun
 
     cfg = gym_config(f"{ROOT / 'examples' / 'point_mass.py'}:PointMass", {"horizon": 6},
-                     methods=[method], seeds=[4], budget=1200,
+                     methods=[method], seeds=[4], budget=1200, policy=policy,
                      sets=["run.eval_every=100", "run.eval_episodes=2",
                            "run.checkpoint_every=0"])
     clean = run_one(cfg, method, 4, store_root=tmp_path)  # checkpoint_every = 0: none

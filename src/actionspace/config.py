@@ -35,6 +35,7 @@ KEY_ENV = 1  # an episodic problem's environment: start states, process noise
 KEY_INIT = 1  # a bandit's initial parameters (its contexts are drawn from the learner's key)
 KEY_ALG = 2  # the learner: directions, action noise, a bandit's contexts
 KEY_EVAL = 3  # the evaluation: test batches, evaluation episodes
+KEY_POLICY = 4  # an episodic policy's initial parameters (an MLP's hidden layers)
 
 
 class ConfigError(ValueError):

@@ -19,6 +19,7 @@ from .config import (
     KEY_ENV,
     KEY_EVAL,
     KEY_INSTANCE,
+    KEY_POLICY,
     ConfigError,
     RunFault,
     check_memory,
@@ -26,10 +27,10 @@ from .config import (
 )
 from .envs.faults import check_reset, check_step
 from .envs.make import EnvFactory, JaxEpisodicEnv
-from .estimators.episodic import LinearPolicy
+from .estimators.policies import LinearPolicy, make_policy
 from .methods import build_episodic
 from .pipeline import Checkpoint, run_record
-from .policy import linear_action
+from .policyspec import check_policy_memory, linear_action
 from .problems.gym import EnvList, GymOracle
 from .stoprules import diverged
 
@@ -52,7 +53,7 @@ def _exact_cost(env, cfg):
     """(J(K) function, J*) when the environment has exact costs and the policy is a
     plain state feedback (no bias), else None."""
     u = env.unwrapped
-    if cfg.bias or getattr(u, "action_bound", None) is not None or not (
+    if cfg.bias or cfg.policy != "linear" or getattr(u, "action_bound", None) is not None or not (
             hasattr(u, "policy_cost") and hasattr(u, "optimal_cost")):
         return None
     if any(m in ("ars_v2", "ars_v2t") for m in cfg.methods):
@@ -102,7 +103,7 @@ class HostRun:
         self.own_env = env is None
         self.env = env = env or factory()
         d, m = env.observation_space.shape[0], env.action_space.shape[0]
-        self.policy = LinearPolicy(bias=cfg.bias)
+        self.policy = make_policy(cfg.policy, d, m, cfg.bias)
         est = build_episodic(method, cfg.methods[method], cfg.protocol, self.policy,
                              compiled=False)
         self.est, self.per = est, est.samples_per_update(cfg.horizon)
@@ -116,12 +117,9 @@ class HostRun:
             oracle = GymOracle(_vector_maker(cfg, factory), width, d, m, cfg.env,
                                reward_shift=cfg.reward_shift)
         self.oracle = oracle
-        K0 = np.zeros((m, d + int(cfg.bias)))
-        k0 = getattr(env.unwrapped, "K0", None)
-        if k0 is not None and np.shape(k0) == (m, d):
-            K0[:, :d] = k0
         self.exact = _exact_cost(env, cfg)
         self.key = key = jax.random.key(self.seed)
+        K0 = _initial_params(self.policy, env, d, m, jax.random.fold_in(key, KEY_POLICY))
         self.k_env, self.k_alg = jax.random.fold_in(key, KEY_ENV), jax.random.fold_in(key, KEY_ALG)
         self.eval_seeds = GymOracle.seeds(jax.random.fold_in(key, KEY_EVAL), cfg.eval_episodes)
         self.state = est.init(jnp.asarray(K0))
@@ -152,7 +150,7 @@ class HostRun:
         if self.exact is not None:
             return float(self.exact[0](K))
         ps = self._pstate(state)
-        return float(np.mean(_episode_returns(self.env, K, ps, self.policy, self.eval_seeds,
+        return float(np.mean(episode_returns(self.env, K, ps, self.policy, self.eval_seeds,
                                               self.cfg.horizon, self.cfg.env)))
 
     def _pstate(self, state):
@@ -277,12 +275,13 @@ class HostRun:
             samples_per_update=self.per, episodes=self.e * self.episodes,
             episodes_to_threshold=self.reached_episodes,
             optimal_cost=self.exact[1] if self.exact is not None else None,
-            policy={"gain": K.tolist(), "bias": cfg.bias,
+            policy={**_params_record(self.policy, K), "bias": cfg.bias,
                     "filter": None if ps is None else [v.tolist() for v in ps]},
             best_policy=None if best["K"] is None else {
-                "gain": best["K"].tolist(), "value": best["value"],
+                **_params_record(self.policy, best["K"]), "value": best["value"],
                 "samples": best["samples"],
                 "filter": None if best["ps"] is None else [v.tolist() for v in best["ps"]]},
+            policy_dim=int(K.size),
             check_steps=0 if self.oracle is None else self.oracle.check_steps,
             resumes=self.resumes)
 
@@ -397,21 +396,54 @@ def _compiled_runner(problem, est, policy, cfg, key_instance):
             lambda K, key: evaluate(K, inst, key))
 
 
-def _episode_returns(env, K, pstate, policy, seeds, horizon, name: str) -> list[float]:
+def _initial_params(policy, env, d: int, m: int, key) -> np.ndarray:
+    """The starting parameters: the linear gain at zero (or the environment's ``K0``,
+    the LQR gain), any other policy from its ``init`` with the run's policy key."""
+    if not isinstance(policy, LinearPolicy):
+        return np.asarray(policy.init(key), np.float64)
+    K0 = np.zeros((m, d + int(policy.bias)))
+    k0 = getattr(env.unwrapped, "K0", None)
+    if k0 is not None and np.shape(k0) == (m, d):
+        K0[:, :d] = k0
+    return K0
+
+
+def _params_record(policy, K) -> dict:
+    """A policy's parameters in a run record: the linear gain as ``gain`` (as stored
+    always), any other as its ``spec`` and flat ``params``."""
+    if isinstance(policy, LinearPolicy):
+        return {"gain": K.tolist()}
+    return {"spec": policy.spec.text, "obs_dim": policy.obs_dim, "act_dim": policy.act_dim,
+            "params": np.asarray(K).ravel().tolist()}
+
+
+def episode_returns(env, K, pstate, policy, seeds, horizon, name: str) -> list[float]:
     """Returns of the deterministic policy K on one environment (evaluation; not counted)."""
     out = []
+    linear = isinstance(policy, LinearPolicy)
     shape, dtype = env.observation_space.shape, env.action_space.dtype
     for s in seeds:
         x = check_reset(env, s, name, shape)
         total = 0.0
         for t in range(horizon):
-            a = linear_action(K, x, pstate, policy.bias)
+            a = linear_action(K, x, pstate, policy.bias) if linear else \
+                policy.numpy_each(K[None], x[None], pstate)[0]
             x, r, term, trunc = check_step(env, a.astype(dtype), name, t, s, shape)
             total += r
             if term or trunc:
                 break
         out.append(total)
     return out
+
+
+def check_policy(cfg, d: int, m: int) -> None:
+    """Build the run's policy (a file of yours is called once here) and refuse, before
+    any work, a d whose per-update arrays cannot fit in memory."""
+    pol = make_policy(cfg.policy, d, m, cfg.bias)
+    dim = m * (d + int(cfg.bias)) if isinstance(pol, LinearPolicy) else pol.dim
+    rows = max(build_episodic(name, hp, cfg.protocol, compiled=False).samples_per_update(1)
+               for name, hp in cfg.methods.items())
+    check_policy_memory(pol.spec, dim, rows)
 
 
 def check_host_sizes(cfg, d: int, m: int) -> None:

@@ -36,14 +36,13 @@ from .estimators.episodic import (
     ExAct,
     ExActCoordinate,
     ExActParams,
-    LinearPolicy,
     LQRReinforceParams,
-    PerRowPolicy,
 )
 from .estimators.episodic import Reinforce as EpisodicReinforce
 from .estimators.full import NewtonParams, SGDParams
 from .estimators.online import ONLINE_LEARNERS, OnlineLearner
 from .estimators.parameter import ARSParams, BanditPolicy
+from .estimators.policies import LinearPolicy, PerRowPolicy
 from .plugins import source_digest
 from .problems.mnist import MNIST
 

@@ -124,7 +124,15 @@ def source_digest(obj) -> str | None:
     if path is None:
         return None
     file = Path(path).resolve()
-    if file.is_relative_to(PACKAGE) or not file.is_file():
+    if file.is_relative_to(PACKAGE):
+        return None
+    return file_digest(file)
+
+
+def file_digest(path: str | Path) -> str | None:
+    """The digest of the file at ``path`` (as :func:`source_digest`), None if absent."""
+    file = Path(path).resolve()
+    if not file.is_file():
         return None
     st = file.stat()
     return _file_digest(file, st.st_size, st.st_mtime_ns)

@@ -27,6 +27,13 @@ arrays, JSON where they hold a structure):
 ``versions``           JSON: actionspace, gymnasium and, where loaded, mujoco
 =====================  ==============================================================
 
+Any other policy class (``run.policy``, ``policyspec``) is saved as its arrays: the keys
+``final_layer{i}_weight`` (out, in) and ``final_layer{i}_bias`` (out,) of an MLP, layer 0
+reading the (filtered) observation, tanh after every layer but the last (the same for
+``best_``); ``final_params`` (the flat vector) for a policy file of yours; then ``policy``
+(its name, e.g. "mlp:64,64"), ``obs_dim``, ``act_dim``, and ``format`` 2.  A linear
+policy's file keeps format 1 and its keys above (``policy`` = "linear" added).
+
 ``load_policy(path)`` gives a :class:`Policy` (``act(obs)``), ``evaluate_policy`` runs
 it on its environment with a plain gymnasium loop, and ``actionspace eval RUN_DIR``
 does both from the command line.  This module needs NumPy only (gymnasium to evaluate).
@@ -49,6 +56,15 @@ from . import __version__
 from .config import ConfigError
 from .envs.faults import check_reset, check_step
 from .envs.make import make_env
+from .policyspec import (  # noqa: F401  (linear_features, linear_action: their home before)
+    LINEAR,
+    linear_action,
+    linear_features,
+    mlp_forward,
+    mlp_shapes,
+    parse_policy,
+    unflatten,
+)
 from .store import atomic_write_bytes
 
 
@@ -68,10 +84,11 @@ def write_policy(out: str | Path, cfg, rec: dict) -> Path:
     values = [v for v in rec["values"] if v is not None]
 
     def pair(p):
-        return np.asarray(p["gain"]), None if p["filter"] is None else tuple(p["filter"])
+        return record_arrays(pol, p), None if p["filter"] is None else tuple(p["filter"])
 
     data = policy_bytes(
         final=pair(pol), best=pair(bp), bias=bool(pol["bias"]), metric=rec["metric"],
+        spec=pol.get("spec", LINEAR), dims=(pol.get("obs_dim"), pol.get("act_dim")),
         env_id=cfg.env, env_kwargs=cfg.env_kwargs, horizon=cfg.horizon,
         method=rec["method"], seed=rec["seed"], config=rec["config"],
         final_value=rec["values"][-1] if rec["values"] and rec["values"][-1] is not None
@@ -83,15 +100,30 @@ def write_policy(out: str | Path, cfg, rec: dict) -> Path:
     return path
 
 
-FORMAT = 1
+def record_arrays(pol: dict, p: dict) -> dict[str, np.ndarray]:
+    """The arrays of a run record's policy ``p`` under their saved names (``pol``: the
+    record's final policy, which names the class and sizes)."""
+    spec = parse_policy(pol.get("spec", LINEAR))
+    if spec.kind == "linear":
+        return {"gain": np.asarray(p["gain"], np.float64)}
+    theta = np.asarray(p["params"], np.float64)
+    if spec.kind == "file":
+        return {"params": theta}
+    shapes = mlp_shapes(spec.widths, pol["obs_dim"], pol["act_dim"], bool(pol["bias"]))
+    return dict(zip([n for n, _ in shapes], unflatten(theta, shapes), strict=True))
+
+
+FORMAT = 1  # a linear policy's file
+FORMATS = (1, 2)  # 2: any other policy class (its arrays by layer)
 WHICH = ("final", "best")
 
 
 @dataclass(frozen=True)
 class Policy:
-    """A trained linear policy and where it came from."""
+    """A trained policy and where it came from: a linear one's ``gain``, or any other
+    class's ``arrays`` (by saved name) and ``spec``."""
 
-    gain: np.ndarray
+    gain: np.ndarray | None
     obs_mean: np.ndarray | None
     obs_std: np.ndarray | None
     bias: bool
@@ -103,30 +135,32 @@ class Policy:
     seed: int = 0
     value: float = float("nan")
     metric: str = "return"
+    spec: str = LINEAR
+    arrays: dict = field(default_factory=dict)
+    dims: tuple = (None, None)  # (obs_dim, act_dim) of a non-linear policy
 
     def act(self, obs) -> np.ndarray:
         """The action for one observation (float64), as the run evaluated it."""
         ps = None if self.obs_mean is None else (self.obs_mean, self.obs_std)
-        return linear_action(self.gain, obs, ps, self.bias)
+        if self.gain is not None:
+            return linear_action(self.gain, obs, ps, self.bias)
+        x = linear_features(obs, ps, False)
+        spec = parse_policy(self.spec)
+        if spec.kind == "mlp":
+            names = list(self.arrays)
+            return mlp_forward([self.arrays[n] for n in names], names, x)
+        return file_action(spec, self.dims, self.bias, self.arrays["params"], x)
 
     __call__ = act
 
 
-def linear_features(obs, pstate, bias: bool) -> np.ndarray:
-    """[(x - mean) / std, 1] in NumPy for one state or rows of states (``pstate`` (mean,
-    std) or None; the 1 only with ``bias``)."""
-    x = np.asarray(obs, np.float64)
-    if pstate is not None:
-        x = (x - pstate[0]) / pstate[1]
-    if bias:
-        x = np.concatenate([x, np.ones(x.shape[:-1] + (1,))], axis=-1)
-    return x
+def file_action(spec, dims, bias: bool, theta, x) -> np.ndarray:
+    """A policy file of yours acting on one observation: your ``apply`` (JAX; imported
+    only here, the built-in classes act with NumPy)."""
+    from .estimators.policies import make_policy
 
-
-def linear_action(K, obs, pstate, bias: bool) -> np.ndarray:
-    """a = K [(x - mean) / std, 1] in NumPy: the trained policy, as evaluated and as
-    saved."""
-    return K @ linear_features(obs, pstate, bias)
+    pol = make_policy(spec, dims[0], dims[1], bias)
+    return np.asarray(pol.numpy_each(theta[None], np.asarray(x)[None], None)[0], np.float64)
 
 
 def _versions() -> dict[str, str]:
@@ -148,12 +182,19 @@ def _filter_arrays(pstate) -> tuple[np.ndarray, np.ndarray]:
 def policy_bytes(*, final: tuple, best: tuple, bias: bool, metric: str, env_id: str,
                  env_kwargs: dict, horizon: int, method: str, seed: int, config: dict,
                  final_value: float, final_samples: int, best_value: float,
-                 best_samples: int) -> bytes:
-    """The ``.npz`` of a run; ``final`` and ``best`` are (K, filter state or None)."""
-    arrays: dict[str, Any] = {"format": np.int64(FORMAT), "bias": np.bool_(bias)}
-    for name, (gain, pstate) in (("final", final), ("best", best)):
+                 best_samples: int, spec: str = LINEAR, dims: tuple = (None, None)) -> bytes:
+    """The ``.npz`` of a run; ``final`` and ``best`` are (arrays by saved name, filter
+    state or None); a linear policy's arrays are {"gain": K} (K alone is taken too)."""
+    linear = spec == LINEAR
+    arrays: dict[str, Any] = {"format": np.int64(FORMAT if linear else 2),
+                              "bias": np.bool_(bias), "policy": np.str_(spec)}
+    if not linear:
+        arrays["obs_dim"], arrays["act_dim"] = np.int64(dims[0]), np.int64(dims[1])
+    for name, (parts, pstate) in (("final", final), ("best", best)):
         mean, std = _filter_arrays(pstate)
-        arrays[f"{name}_gain"] = np.asarray(gain, np.float64)
+        parts = parts if isinstance(parts, dict) else {"gain": parts}
+        for key, value in parts.items():
+            arrays[f"{name}_{key}"] = np.asarray(value, np.float64)
         arrays[f"{name}_obs_mean"], arrays[f"{name}_obs_std"] = mean, std
     arrays.update({
         "final_value": np.float64(final_value), "final_samples": np.int64(final_samples),
@@ -189,9 +230,9 @@ def load_policy(path: str | Path, which: str = "final") -> Policy:
             d = {k: z[k] for k in z.files}
     except Exception as err:  # noqa: BLE001  (any unreadable file gets the same answer)
         raise ConfigError("policy", str(path), f"is not a policy file ({err})") from None
-    if int(d.get("format", -1)) != FORMAT:
+    if int(d.get("format", -1)) not in FORMATS:
         raise ConfigError("policy", str(path), f"has format {d.get('format')}, this "
-                                               f"version reads {FORMAT}")
+                                               f"version reads {', '.join(map(str, FORMATS))}")
     try:
         trained = json.loads(str(d["config"])).get("env")
     except (KeyError, ValueError, AttributeError):
@@ -201,7 +242,15 @@ def load_policy(path: str | Path, which: str = "final") -> Policy:
                                                f"trained on {trained!r} (its config): the file "
                                                "was edited or damaged")
     mean, std = d[f"{which}_obs_mean"], d[f"{which}_obs_std"]
-    return Policy(gain=d[f"{which}_gain"], obs_mean=mean if mean.size else None,
+    spec = str(d.get("policy", LINEAR))
+    pre = f"{which}_"
+    arrays = {} if spec == LINEAR else {k[len(pre):]: v for k, v in d.items()
+                                        if k.startswith(pre) and not k.startswith(pre + "obs_")
+                                        and k not in (pre + "value", pre + "samples")}
+    return Policy(gain=d[f"{which}_gain"] if spec == LINEAR else None,
+                  spec=spec, arrays=arrays,
+                  dims=(int(d.get("obs_dim", -1)), int(d.get("act_dim", -1))),
+                  obs_mean=mean if mean.size else None,
                   obs_std=std if std.size else None, bias=bool(d["bias"]),
                   env_id=str(d["env_id"]), env_kwargs=json.loads(str(d["env_kwargs"])),
                   horizon=int(d["horizon"]), which=which, method=str(d["method"]),
@@ -225,9 +274,17 @@ def check_fits(policy: Policy, env, env_id: str) -> None:
     """Refuse, before acting, a policy whose sizes are not the environment's: its gain
     is (action_dim, obs_dim [+ 1]) and its filter (obs_dim,)."""
     obs, act = env.observation_space.shape, env.action_space.shape
-    want = (act[0] if act else 1, (obs[0] if obs else 1) + int(policy.bias))
     theirs = f"the policy ({policy.which} of {policy.method} seed {policy.seed}, trained " \
              f"on {policy.env_id})"
+    if policy.gain is None:
+        if len(obs) != 1 or len(act) != 1 or tuple(policy.dims) != (obs[0], act[0]):
+            raise ConfigError("policy", policy.env_id,
+                              f"{theirs} ({policy.spec}) reads observations of "
+                              f"{policy.dims[0]} and acts in {policy.dims[1]}; {env_id} has "
+                              f"observations of shape {tuple(obs)} and actions of shape "
+                              f"{tuple(act)}")
+        return
+    want = (act[0] if act else 1, (obs[0] if obs else 1) + int(policy.bias))
     if len(obs) != 1 or len(act) != 1 or tuple(policy.gain.shape) != want or (
             policy.obs_mean is not None and policy.obs_mean.shape != obs):
         raise ConfigError("policy", policy.env_id,

@@ -25,14 +25,13 @@ from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 
 from .. import rng
 from ..config import ConfigError, _positive
-from ..policy import linear_features
 from .base import host_jit
 from .parameter import _validate_search, top_b_step
+from .policies import STATE_POLICY, LinearPolicy, PerRowPolicy  # noqa: F401  (their home before)
 
 
 @dataclass(frozen=True)
@@ -69,55 +68,6 @@ class ExActParams:
         _validate_search(m, self)
 
 
-class LinearPolicy(NamedTuple):
-    """a = K phi(x) with phi(x) = [(x - mean) / std, 1]: the filter when ``pstate`` is
-    (mean, std), the 1 when ``bias``.  K has shape (m, d + bias)."""
-
-    bias: bool = False
-
-    def features(self, x, pstate=None):
-        if pstate is not None:
-            x = (x - pstate[0]) / pstate[1]
-        if self.bias:
-            x = jnp.concatenate([x, jnp.ones(x.shape[:-1] + (1,), x.dtype)], axis=-1)
-        return x
-
-    def apply(self, K, x, pstate=None):
-        """One gain K (m, p) for rows x (n, d): actions (n, m)."""
-        return self.features(x, pstate) @ K.T
-
-    def apply_each(self, gains, x, pstate=None):
-        """Gains (n, m, p), one per row of x (n, d): a_i = gains_i phi(x_i)."""
-        return jnp.einsum("nmd,nd->nm", gains, self.features(x, pstate))
-
-
-STATE_POLICY = LinearPolicy()  # a = K x: the LQR gain
-
-
-class PerRowPolicy(NamedTuple):
-    """a_i = gains_i phi(x_i), one gain per row: the policies ARS rolls out.  ``numpy`` is
-    the same map in NumPy, for the host-side oracle, which calls it once per environment
-    step (a compiled call costs more than this small matmul there)."""
-
-    policy: LinearPolicy
-
-    def __call__(self, gains, x, pstate=None):
-        return self.policy.apply_each(gains, x, pstate)
-
-    def numpy(self, gains, x, pstate=None):
-        return np.einsum("nmd,nd->nm", gains, linear_features(x, pstate, self.policy.bias))
-
-    def filter_dim(self, K) -> int:
-        return K.shape[-1] - int(self.policy.bias)
-
-    def filter_inputs(self, x):
-        return x
-
-    def bind(self, pstate, t):
-        """(the policy the oracle rolls out, the filter snapshot it applies)."""
-        return self, pstate
-
-
 class ReinforceState(NamedTuple):
     K: jax.Array
     log_std: jax.Array
@@ -152,7 +102,7 @@ class Reinforce:
         return self.hp.trajectories * H
 
     def init(self, K0) -> ReinforceState:
-        log_std = jnp.full((K0.shape[0],), self.hp.init_log_std, K0.dtype)
+        log_std = jnp.full((self.policy.action_dim(K0),), self.hp.init_log_std, K0.dtype)
         return ReinforceState(K0, log_std, self.opt.init((K0, log_std)))
 
     def gain(self, state):
@@ -161,7 +111,8 @@ class Reinforce:
     def draw(self, params, key_alg, t, n: int):
         """eps_t, the action noise of step t for the n trajectories."""
         K = params[0]
-        return rng.normal(jax.random.fold_in(key_alg, t), (n, K.shape[0]), K.dtype)
+        return rng.normal(jax.random.fold_in(key_alg, t), (n, self.policy.action_dim(K)),
+                          K.dtype)
 
     def act(self, params, x, eps):
         """a_t = K phi(x_t) + s eps_t."""
@@ -174,16 +125,17 @@ class Reinforce:
         K, std = params
         G, C, sK, ss, cK, cs = c
         minus_one = 1.0 if self.score == "exact" else 0.0
-        phi = self.policy.features(x)
-        score_K = (eps / std)[:, :, None] * phi[:, None, :]  # (n, m, d)
+        # the score of a ~ N(mu(K, x), s^2) in K: J' (a - mu) / s^2 = J' eps / s, J the
+        # policy's Jacobian (linear: eps phi(x)' / s, (n, m, d))
+        score_K = self.policy.score_rows(K, x, eps / std)
         score_s = eps**2 - minus_one  # (n, m)
         if alive is not None:
-            r, score_K, score_s = r * alive, score_K * alive[:, None, None], \
-                score_s * alive[:, None]
+            live = alive.reshape(alive.shape + (1,) * (score_K.ndim - 1))
+            r, score_K, score_s = r * alive, score_K * live, score_s * alive[:, None]
         sK, ss = sK + score_K, ss + score_s
         if self.returns == "to_go":  # G_{n,t} = G_n - C_{n,t}, centred if baseline
             Cc = C - jnp.mean(C) if self.baseline == "batch_mean" else C
-            cK = cK + Cc[:, None, None] * score_K
+            cK = cK + Cc.reshape(Cc.shape + (1,) * (score_K.ndim - 1)) * score_K
             cs = cs + Cc[:, None] * score_s
         return G + r, C + r, sK, ss, cK, cs
 
@@ -191,9 +143,9 @@ class Reinforce:
         """The ascent estimate (g_K, g_log_std) from one fresh batch, and its samples."""
         n = self.hp.trajectories
         K, log_std = state.K, state.log_std
-        m, d = K.shape
+        m = self.policy.action_dim(K)
         z = jnp.zeros
-        acc0 = (z((n,)), z((n,)), z((n, m, d)), z((n, m)), z((n, m, d)), z((n, m)))
+        acc0 = (z((n,)), z((n,)), z((n,) + K.shape), z((n, m)), z((n,) + K.shape), z((n, m)))
         acc, samples = oracle.rollouts(self.draw, self.act, self.observe, acc0,
                                        (K, jnp.exp(log_std)), key_alg, key_env, n, H)
         gK, gs = self.batch_gradient(acc, samples)
@@ -207,7 +159,9 @@ class Reinforce:
         G, _, sK, ss, cK, cs = acc
         to_go = self.returns == "to_go"
         w = G - jnp.mean(G) if self.baseline == "batch_mean" else G
-        gK = jnp.einsum("n,nmd->md", w, sK) - (jnp.sum(cK, 0) if to_go else 0.0)
+        # the linear gain's sum as it always was; any other theta: the same sum over n
+        gK = (jnp.einsum("n,nmd->md", w, sK) if sK.ndim == 3 else jnp.tensordot(w, sK, 1)) \
+            - (jnp.sum(cK, 0) if to_go else 0.0)
         gs = jnp.einsum("n,nm->m", w, ss) - (jnp.sum(cs, 0) if to_go else 0.0)
         denom = samples if self.average == "steps" else n
         return gK / denom, gs / denom
@@ -262,8 +216,8 @@ class ExAct:
     def draw(self, params, t):
         """The perturbations of step t, delta_kt, for the N directions."""
         K, key_alg = params
-        return rng.normal(jax.random.fold_in(key_alg, t), (self.hp.num_directions, K.shape[0]),
-                          K.dtype)
+        return rng.normal(jax.random.fold_in(key_alg, t),
+                          (self.hp.num_directions, self.policy.action_dim(K)), K.dtype)
 
     def base(self, params, x):
         return self.policy.apply(params[0], x)
@@ -278,8 +232,9 @@ class ExAct:
         return (self.policy.apply(K, y) if self.closed else a) + self.hp.perturbation * dlt
 
     def observe(self, params, Z, delta, x):
-        phi = self.policy.features(x)
-        return Z + delta[:, :, None] * phi[0][None, None, :]  # sum_t delta_t phi(x_t)'
+        # sum_t J(x_t)' delta_t, the chain rule of eq. action_space_rl (linear: delta_t
+        # phi(x_t)'; any other policy: its vector-Jacobian product at x_t)
+        return Z + self.policy.pullback_at(params[0], x, delta)
 
     def update(self, K, oracle, key_alg, key_env, H):
         return self._step(K, oracle, (K, key_alg), key_env, H, self.common)
@@ -338,7 +293,7 @@ class ExActCoordinate(ExAct):
         N = self.hp.num_directions
         k_t, k_d = jax.random.split(key_alg)
         t_k = jax.random.randint(k_t, (N,), 0, H)
-        delta = rng.normal(k_d, (N, K.shape[0]), K.dtype)
+        delta = rng.normal(k_d, (N, self.policy.action_dim(K)), K.dtype)
         return jnp.where((t_k == t)[:, None], delta, jnp.zeros_like(delta))
 
     def update(self, K, oracle, key_alg, key_env, H):

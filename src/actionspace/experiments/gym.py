@@ -64,10 +64,11 @@ from ..config import (
     validate_run_parts,
 )
 from ..envs.make import JaxEpisodicEnv, _check_spaces, check_horizon, env_code, make_env
-from ..host import check_host_sizes, checkpoint_id, run_one
+from ..host import check_host_sizes, check_policy, checkpoint_id, run_one
 from ..methods import build_episodic, methods_in
 from ..pipeline import Checkpoint, Spec, run_plan
 from ..policy import policy_path, write_policy
+from ..policyspec import parse_policy, policy_code
 from ..problems.protocols import EpisodicProtocol
 from ..settings import (
     check_tuning_seeds,
@@ -91,7 +92,7 @@ from .horizons import (
 
 RUN_KEYS = ("bias", "eval_every", "eval_episodes", "threshold", "budget_per_step",
             "target_return", "reward_shift", "eval_updates", "explode", "checkpoint_every",
-            "budget_rule")
+            "budget_rule", "policy")
 BUDGET_RULES = ("worst_case", "used")
 EXPERIMENT = "gym"  # its name in the registry (experiments/) and in stored runs
 expect_metrics(EXPERIMENT, "return", "cost")  # cost: an environment with exact costs
@@ -114,6 +115,8 @@ class GymConfig:
     eval_every: int = 5000
     eval_episodes: int = 5
     bias: bool = True
+    # the policy class (``policyspec``): "linear", "mlp:W1,W2,..." or "FILE.py:NAME"
+    policy: str = "linear"
     threshold: float = 0.05
     num_envs: int | None = None  # episodes stepped at once (None: one update's batch)
     vector: str = "sync"  # "sync": one process; "async": one process per member (spawn)
@@ -145,6 +148,9 @@ class GymConfig:
         _positive("run.threshold", self.threshold)
         if not isinstance(self.bias, bool):
             raise ConfigError("run.bias", self.bias, "true or false")
+        if parse_policy(self.policy, "run.policy").text != self.policy:
+            raise ConfigError("run.policy", self.policy, "give it as parse_policy writes it: "
+                              f"{parse_policy(self.policy).text!r}")
         if self.num_envs is not None:
             _positive("num-envs", self.num_envs, integer=True)
         _choice("vector", self.vector, ("sync", "async"))
@@ -187,19 +193,23 @@ class GymConfig:
                 **({"eval_updates": self.eval_updates} if self.eval_updates else {}),
                 **({"explode": self.explode} if self.explode != EXPLODE else {}),
                 **({"budget_rule": self.budget_rule}
-                   if self.budget_rule != "worst_case" else {})}
+                   if self.budget_rule != "worst_case" else {}),
+                **({"policy": self.policy, **policy_code(self.policy)}
+                   if self.policy != "linear" else {})}
 
     @property
     def experiment_id(self) -> str:
         slug = re.sub(r"[^A-Za-z0-9.]+", "-", self.env).strip("-")
-        return f"gym-{slug}-H{self.horizon}"
+        pol = parse_policy(self.policy).slug
+        return f"gym-{slug}-H{self.horizon}" + (f"-{pol}" if pol else "")
 
 
 def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | None = None,
                methods: Sequence[str] | str | None = None,
                seeds: int | Sequence[int] | None = None, budget: int | None = None,
                protocol: str = "faithful", sets: Sequence[str] = (), preset: str = "gym",
-               num_envs: int | None = None, vector: str = "sync") -> GymConfig:
+               num_envs: int | None = None, vector: str = "sync",
+               policy: str | None = None) -> GymConfig:
     """Resolve the gym preset, the environment and ``--set`` overrides into a config."""
     if not isinstance(env, str) or not env:
         raise ConfigError("env", env, "a gymnasium id (e.g. Pendulum-v1) or module:Class")
@@ -218,9 +228,13 @@ def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | No
     types = {"bias": "bool", "eval_every": "int", "eval_episodes": "int", "threshold": "float",
              "budget_per_step": "int", "target_return": "float", "reward_shift": "float",
              "eval_updates": "int", "explode": "float", "checkpoint_every": "float",
-             "budget_rule": "str"}
+             "budget_rule": "str", "policy": "str"}
     run = {k: (v if types[k] == "bool" else coerce(f"run.{k}", types[k], v))
            for k, v in run.items()}
+    if policy is not None:
+        run["policy"] = policy
+    if "policy" in run:
+        run["policy"] = parse_policy(run["policy"], "policy").text
     # the follow-up's budget: so many environment steps per step of the horizon
     per_step = run.pop("budget_per_step", None)
     if per_step is not None:
@@ -262,8 +276,10 @@ def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | No
                                   else exp.get("budget", 100_000)),
                     num_envs=num_envs, vector=vector, **run)
     cfg.validate()
+    obs_dim, act_dim = e.observation_space.shape[0], e.action_space.shape[0]
+    check_policy(cfg, obs_dim, act_dim)
     if not isinstance(e, JaxEpisodicEnv):
-        check_host_sizes(cfg, e.observation_space.shape[0], e.action_space.shape[0])
+        check_host_sizes(cfg, obs_dim, act_dim)
     return cfg
 
 
@@ -473,6 +489,9 @@ def _flags(p) -> None:
                    help="episode length H (default: the environment's limit)")
     h.add_argument("--horizons", default=None, metavar="H1,H2,...",
                    help="a sweep over horizons (horizons.csv, crossover.csv, horizons.png)")
+    p.add_argument("--policy", default=None, metavar="linear|mlp:W1,W2,...|FILE.py:NAME",
+                   help="the policy class (default linear; run.policy): an MLP with tanh "
+                        "hidden layers of these widths, or your own (init, apply) pair")
     p.add_argument("--num-envs", type=integer, default=None,
                    help="episodes stepped at once (default: one update's batch); results do "
                         "not depend on it")
@@ -491,7 +510,7 @@ def _command(args) -> int:
         preset, None if args.horizons is None else int_list("--horizons", args.horizons))
     kw = dict(methods=args.methods, seeds=args.seeds, budget=args.budget,
               protocol=args.protocol or "faithful", sets=args.sets, preset=preset,
-              num_envs=args.num_envs, vector=args.vector or "sync")
+              num_envs=args.num_envs, vector=args.vector or "sync", policy=args.policy)
     out = args.out or "results/gym"
     log = cli_log(args.quiet)
     ex = dict(executor=args.executor, workers=args.workers, ray_address=args.ray_address)

@@ -1,0 +1,218 @@
+"""Policy classes: every episodic estimator acts with a linear policy or an MLP (shapes,
+counting, determinism, resume), ExAct's generic pull-back is today's linear update, a
+saved MLP acts with NumPy alone, and bad policy names are refused before any work."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from actionspace.config import ConfigError
+from actionspace.estimators.policies import (
+    LinearPolicy,
+    MLPPolicy,
+    make_policy,
+    vjp_at,
+    vjp_rows,
+)
+from actionspace.experiments.gym import gym_config, run_gym
+from actionspace.host import run_one
+from actionspace.methods import build_episodic, methods_in
+from actionspace.policy import evaluate_policy, load_policy
+from actionspace.policyspec import parse_policies, parse_policy, policy_dim
+
+ROOT = Path(__file__).resolve().parents[1]
+POINT = f"{ROOT / 'examples' / 'point_mass.py'}:PointMass"
+HOST = list(methods_in("episodic", compiled=False))
+RUN = ["run.eval_every=60", "run.eval_episodes=2", "run.checkpoint_every=0"]
+
+
+def _small(methods):
+    """Two directions (ARS, ExAct) or trajectories (REINFORCE): one compiled program
+    per method and policy, shapes kept tiny."""
+    return RUN + [s for m in methods for s in (
+        [f"{m}.trajectories=2"] if m == "reinforce" else
+        [f"{m}.num_directions=2", f"{m}.num_top_directions=2"])]
+
+
+def _cfg(policy, methods=HOST, budget=240, **kw):
+    return gym_config(POINT, {"horizon": 6}, methods=methods, seeds=[3], budget=budget,
+                      sets=_small(methods), policy=policy, **kw)
+
+
+@pytest.fixture(scope="module")
+def mlp_runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mlp")
+    cfg = _cfg("mlp:4")
+    summary = run_gym(cfg, out)
+    return cfg, out, summary
+
+
+def test_every_episodic_estimator_runs_an_mlp_counts_every_step_and_repeats(mlp_runs):
+    cfg, out, summary = mlp_runs
+    assert sorted(summary.method) == sorted(HOST) and set(summary.status) == {"finished"}
+    d = policy_dim(parse_policy("mlp:4"), 2, 1, True)
+    assert d == 4 * 2 + 4 + 1 * 4 + 1
+    for rec in (json.loads(p.read_text()) for p in (out / "runs").rglob("*.json")):
+        est = build_episodic(rec["method"], cfg.methods[rec["method"]], cfg.protocol,
+                             compiled=False)
+        # no episode of the point mass ends early at H = 6: whole updates, each counted
+        assert rec["samples_used"] == rec["updates"] * est.samples_per_update(6)
+        assert rec["policy_dim"] == d and len(rec["policy"]["params"]) == d
+        assert rec["policy"]["spec"] == "mlp:4" and rec["config"]["policy"] == "mlp:4"
+        assert rec["experiment_id"].endswith("-mlp4")
+    # the same seed gives the same numbers (a fresh run of each, in this process)
+    for m in ("ars_v2t", "reinforce", "exact_coord"):
+        again = run_one(cfg, m, 3)
+        first = json.loads(next((out / "runs").rglob(f"{m}/*.json")).read_text())
+        assert again["values"] == first["values"] and again["policy"] == first["policy"]
+
+
+def test_the_linear_policy_keeps_its_runs_and_an_mlp_is_a_run_of_its_own():
+    lin, mlp = _cfg("linear", ["ars_v1t"]), _cfg("mlp:4", ["ars_v1t"])
+    assert "policy" not in lin.method_config("ars_v1t")  # hash as before policies existed
+    assert lin.experiment_id == "gym-" + lin.experiment_id[4:] and "mlp" not in \
+        lin.experiment_id
+    assert mlp.method_config("ars_v1t")["policy"] == "mlp:4"
+
+
+def test_an_mlp_starts_as_the_zero_policy_with_fan_in_hidden_layers():
+    pol = MLPPolicy((5, 3), 4, 2, True)
+    theta = pol.init(jax.random.key(0))
+    assert theta.shape == (pol.dim,) and pol.dim == 5 * 4 + 5 + 3 * 5 + 3 + 2 * 3 + 2
+    arr = pol.arrays(theta)
+    assert np.abs(arr["layer0_weight"]).max() <= 0.5 and arr["layer0_weight"].std() > 0
+    assert np.abs(arr["layer1_weight"]).max() <= 1 / np.sqrt(5)
+    assert not arr["layer2_weight"].any() and not arr["layer2_bias"].any()
+    x = jax.random.normal(jax.random.key(1), (7, 4))
+    np.testing.assert_array_equal(pol.apply(theta, x), np.zeros((7, 2)))
+    # per-row parameters: row i acts with theta_i; NumPy's map is the JAX one
+    thetas = theta + 0.1 * jax.random.normal(jax.random.key(2), (7, pol.dim))
+    each = pol.apply_each(thetas, x)
+    for i in range(7):
+        np.testing.assert_allclose(each[i], pol.apply(thetas[i], x[i:i + 1])[0], rtol=1e-12)
+    ps = (np.full(4, 0.5), np.full(4, 2.0))
+    np.testing.assert_allclose(pol.numpy_each(np.asarray(thetas), np.asarray(x), ps),
+                               pol.apply_each(thetas, x, ps), rtol=1e-12)
+
+
+def test_the_generic_pull_back_is_the_linear_update_to_round_off():
+    """vjp of a = K phi(x) in K is v phi(x)': ExAct's and REINFORCE's linear arithmetic."""
+    pol = LinearPolicy(bias=True)
+    K = jax.random.normal(jax.random.key(0), (2, 4))
+    x = jax.random.normal(jax.random.key(1), (5, 3))
+    V = jax.random.normal(jax.random.key(2), (5, 2))
+    np.testing.assert_allclose(vjp_at(pol.apply, K, x[:1], V), pol.pullback_at(K, x[:1], V),
+                               rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(vjp_rows(pol.apply, K, x, V), pol.score_rows(K, x, V),
+                               rtol=1e-13, atol=1e-15)
+
+    class Generic(LinearPolicy):  # the linear map, its products from jax.vjp
+        def pullback_at(self, K, x, V):
+            return vjp_at(self.apply, K, x, V)
+
+        def score_rows(self, K, x, v):
+            return vjp_rows(self.apply, K, x, v)
+
+    cfg = _cfg("linear", ["exact", "reinforce"])
+    for m in ("exact", "reinforce"):
+        plain = run_one(cfg, m, 3)
+        import actionspace.host as host
+
+        orig = host.make_policy
+        host.make_policy = lambda *a: Generic(bias=True)
+        try:
+            generic = run_one(cfg, m, 3)
+        finally:
+            host.make_policy = orig
+        np.testing.assert_allclose(generic["policy"]["gain"], plain["policy"]["gain"],
+                                   rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(generic["values"], plain["values"], rtol=1e-9)
+
+
+def test_a_saved_mlp_acts_with_numpy_alone_as_it_trained(mlp_runs):
+    cfg, out, _ = mlp_runs
+    f = next((out / "policies").glob("ars_v2t-*.npz"))
+    with np.load(f) as z:
+        assert str(z["policy"]) == "mlp:4" and int(z["format"]) == 2
+        assert z["final_layer0_weight"].shape == (4, 2) and z["final_layer1_bias"].shape == (1,)
+    rec = json.loads(next((out / "runs").rglob("ars_v2t/*.json")).read_text())
+    pol = load_policy(f)
+    mlp = make_policy("mlp:4", 2, 1, True)
+    x = np.array([0.4, -1.0])
+    ps = tuple(np.asarray(v) for v in rec["policy"]["filter"])
+    np.testing.assert_allclose(pol.act(x), mlp.numpy_each(
+        np.asarray(rec["policy"]["params"])[None], x[None], ps)[0], rtol=1e-12)
+    code = ("import sys, numpy as np\nfrom actionspace.policy import load_policy, "
+            f"evaluate_policy\np = load_policy({str(f)!r})\n"
+            "r = evaluate_policy(p, episodes=2, seed=1)\n"
+            "assert 'jax' not in sys.modules, 'jax imported'\nprint(repr(r))")
+    got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=ROOT, check=True)
+    assert eval(got.stdout) == evaluate_policy(pol, episodes=2, seed=1)
+
+
+def test_a_policy_file_of_yours_trains_saves_and_evaluates(tmp_path):
+    spec = f"{ROOT / 'examples' / 'squashed_policy.py'}:make"
+    cfg = gym_config(POINT, {"horizon": 6}, methods=["ars_v1t", "exact"], seeds=[0],
+                     budget=240, sets=_small(["ars_v1t", "exact"]), policy=spec)
+    summary = run_gym(cfg, tmp_path)
+    assert set(summary.status) == {"finished"}
+    rec = json.loads(next((tmp_path / "runs").rglob("exact/*.json")).read_text())
+    assert rec["policy_dim"] == 3 and "policy_code" in rec["config"]
+    f = next((tmp_path / "policies").glob("exact-*.npz"))
+    pol = load_policy(f)
+    a = pol.act(np.array([0.5, 0.5]))
+    w = np.asarray(rec["policy"]["params"])  # ravel_pytree order: b, then w
+    np.testing.assert_allclose(a, 2.0 * np.tanh(w[1:] @ [0.5, 0.5] + w[0]), rtol=1e-12)
+    assert len(evaluate_policy(pol, episodes=1)) == 1
+
+
+def test_old_linear_policy_files_keep_loading(mlp_runs, tmp_path):
+    cfg = _cfg("linear", ["ars_v1t"])
+    run_gym(cfg, tmp_path)
+    f = next((tmp_path / "policies").glob("*.npz"))
+    with np.load(f) as z:
+        arrays = {k: z[k] for k in z.files if k != "policy"}  # as written before policies
+    np.savez(tmp_path / "old.npz", **arrays)
+    old, new = load_policy(tmp_path / "old.npz"), load_policy(f)
+    np.testing.assert_array_equal(old.gain, new.gain)
+    assert old.act(np.ones(2)) == new.act(np.ones(2))
+
+
+@pytest.mark.parametrize("bad, match", [
+    ("mlp:0", "hidden widths"), ("mlp:-3", "hidden widths"), ("mlp:abc", "hidden widths"),
+    ("mlp:", "hidden widths"), ("mlp", "hidden widths"), ("conv:3", "unknown policy class"),
+    ("", "name a policy"), ("mlp:8,,8", "hidden widths")])
+def test_a_bad_policy_name_is_refused_with_its_value(bad, match):
+    with pytest.raises(ConfigError, match=match) as err:
+        parse_policy(bad)
+    assert repr(bad) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_bad_policy_lists_files_and_sizes_are_refused_before_any_work(tmp_path):
+    with pytest.raises(ConfigError, match="name each policy once"):
+        parse_policies("linear,mlp:8,mlp:8")
+    with pytest.raises(ConfigError, match="join an MLP's widths with x"):
+        parse_policies("linear,mlp:8,8")
+    assert [s.text for s in parse_policies("linear,mlp:8,mlp:32x32")] == [
+        "linear", "mlp:8", "mlp:32,32"]
+    (tmp_path / "none.py").write_text("x = 1\n")
+    with pytest.raises(ConfigError, match="has no make"):
+        _cfg(f"{tmp_path / 'none.py'}:make", ["ars_v1t"])
+    (tmp_path / "wrong.py").write_text(
+        "import jax.numpy as jnp\n"
+        "def make():\n"
+        "    return (lambda key, n, m: jnp.zeros(3)), (lambda p, x: p)\n")
+    with pytest.raises(ConfigError, match=r"action of shape \(3,\).*actions have shape \(1,\)"):
+        _cfg(f"{tmp_path / 'wrong.py'}:make", ["ars_v1t"])
+    with pytest.raises(ConfigError, match="no file"):
+        _cfg(f"{tmp_path / 'absent.py'}:make", ["ars_v1t"])
+    with pytest.raises(ConfigError, match=r"policy = 'mlp:60000,60000'.*GiB"):
+        _cfg("mlp:60000,60000", ["ars_v1t"])

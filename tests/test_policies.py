@@ -216,3 +216,72 @@ def test_bad_policy_lists_files_and_sizes_are_refused_before_any_work(tmp_path):
         _cfg(f"{tmp_path / 'absent.py'}:make", ["ars_v1t"])
     with pytest.raises(ConfigError, match=r"policy = 'mlp:60000,60000'.*GiB"):
         _cfg("mlp:60000,60000", ["ars_v1t"])
+
+
+def test_crossover_d_reads_where_action_space_pulls_ahead():
+    import pandas as pd
+
+    from actionspace.experiments.daxis import crossover_d, crossover_d_sentence
+
+    rows = []
+    for d, pol, p, a in ((3, "linear", 10.0, 5.0), (17, "mlp:4", 8.0, 8.5),
+                         (337, "mlp:16,16", 2.0, 9.0)):
+        for m, v in (("ars_v1t", p), ("exact", a)):
+            rows.append({"method": m, "policy": pol, "d": d, "horizon": 5, "seeds": 3,
+                         "mean": v, "ci_lo": v - 0.5, "ci_hi": v + 0.5})
+    r, = crossover_d(pd.DataFrame(rows), 1)
+    assert (r["d_star"], r["stays_ahead"], r["policy_at_d_star"], r["H_m"]) == (
+        17, True, "mlp:4", 5)
+    assert r["largest_d"] == 337 and r["apart_at_largest"] is True
+    assert "d* = 17 (mlp:4; H m = 5, stays ahead)" in crossover_d_sentence(r)
+    rows[3]["mean"] = 20.0  # ars ahead again at d = 337? no: exact at 337 is rows[5]
+    rows[5]["mean"] = 1.0
+    r, = crossover_d(pd.DataFrame(rows), 1)
+    assert r["d_star"] == 17 and r["stays_ahead"] is False
+
+
+def test_a_policy_sweep_writes_its_table_crossover_and_map(tmp_path):
+    import pandas as pd
+
+    from actionspace.cli import main
+
+    out = tmp_path / "d"
+    assert main(["run", "gym", "--env", POINT, "--env-kwargs", '{"horizon": 6}',
+                 "--methods", "ars_v1t,exact", "--policies", "linear,mlp:4,mlp:3x3",
+                 "--seeds", "2", "--budget", "240", *sum((["--set", s] for s in
+                                                          _small(["ars_v1t", "exact"])), []),
+                 "--out", str(out), "--quiet"]) == 0
+    t = pd.read_csv(out / "policies.csv")
+    assert sorted(set(t.policy)) == ["linear", "mlp:3,3", "mlp:4"]
+    assert sorted(set(t.d)) == [3, 17, 3 * 2 + 3 + 9 + 3 + 3 + 1] and (t.seeds == 2).all()
+    c = pd.read_csv(out / "crossover-d.csv")
+    assert list(c.parameter_method) == ["ars_v1t"] and c.largest_d.iloc[0] == 25
+    assert (out / "map.png").stat().st_size > 0
+    # the same runs again: nothing reruns
+    assert main(["run", "gym", "--env", POINT, "--env-kwargs", '{"horizon": 6}',
+                 "--methods", "ars_v1t,exact", "--policies", "linear,mlp:4,mlp:3x3",
+                 "--seeds", "2", "--budget", "240", *sum((["--set", s] for s in
+                                                          _small(["ars_v1t", "exact"])), []),
+                 "--out", str(out), "--quiet"]) == 0
+    assert len(list((out / "runs").rglob("*.json"))) == 12
+
+
+def test_compare_tunes_each_policy_and_maps_them(tmp_path):
+    from actionspace.experiments.compare import compare_policies
+
+    grid = tmp_path / "grid.toml"  # step sizes only: one compiled program a method
+    grid.write_text("[ars_v1t]\nstep_size = [0.01, 0.1]\n[exact]\nstep_size = [0.01, 0.1]\n")
+    table, cross, paths = compare_policies(
+        POINT, tmp_path / "c", "linear,mlp:4", env_kwargs={"horizon": 6},
+        methods=["ars_v1t", "exact"], seeds=2, tuning_seeds=1, budget=240, grid=str(grid),
+        progress=False, sets=_small(["ars_v1t", "exact"]))
+    assert sorted(set(table.policy)) == ["linear", "mlp:4"] and len(cross) == 1
+    tuned = tmp_path / "c" / "mlp4" / "tune" / "tuned.toml"
+    assert 'policy = "mlp:4"' in tuned.read_text()
+    assert 'policy = "linear"' in (tmp_path / "c" / "linear" / "tune" / "tuned.toml").read_text()
+    tmp_path = tmp_path / "c"
+    md = (tmp_path / "policies.md").read_text()
+    assert "[mlp:4](mlp4/verdict.md)" in md and "ars_v1t against exact" in md
+    assert all(p.exists() for p in paths)
+    with pytest.raises(ConfigError, match="--policies names the policies"):
+        compare_policies(POINT, tmp_path, "linear", sets=["run.policy=mlp:4"])

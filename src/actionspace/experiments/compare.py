@@ -43,11 +43,13 @@ from ..envs.faults import check_reset, check_step
 from ..envs.make import JaxEpisodicEnv, make_env
 from ..html import to_html
 from ..methods import METHODS
+from ..policyspec import parse_policies, parse_policy
 from ..stats import diff_ci
 from ..store import Store, atomic_write_text, check_out_dir
 from ..sweep import Progress
 from ..tune.grids import tuning_seeds as tuning_seed_list
-from .gym import GYM, gym_config, run_gym, run_gym_horizons, summary_table
+from . import daxis
+from .gym import GYM, action_size, gym_config, run_gym, run_gym_horizons, summary_table
 from .horizons import crossover, crossover_sentence, finals, horizon_table
 from .sizing import TuningStage
 
@@ -69,6 +71,20 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
     time left from the rate so far); ``preset``: the settings to start from (the gym
     preset, ``followup``, or a FILE.toml); ``widen``: rounds that widen the default grid
     where a chosen point sits at its edge (``sizing``)."""
+    table, paths, _ = _compare(env, out, env_kwargs=env_kwargs, horizons=horizons,
+                               methods=methods, seeds=seeds, tuning_seeds=tuning_seeds,
+                               budget=budget, tuning_budget=tuning_budget, grid=grid,
+                               protocol=protocol, sets=sets, executor=executor,
+                               workers=workers, ray_address=ray_address, log=log,
+                               command=command, progress=progress, preset=preset,
+                               widen=widen)
+    return table, paths
+
+
+def _compare(env, out, *, env_kwargs, horizons, methods, seeds, tuning_seeds, budget,
+             tuning_budget, grid, protocol, sets, executor, workers, ray_address, log,
+             command, progress, preset, widen):
+    """:func:`compare`, and the evaluation runs' summary (``gym.summary_table``)."""
     say = log or (lambda s: None)
     out = check_out_dir(out)
     methods = list(DEFAULT_METHODS) if methods is None else methods
@@ -122,7 +138,8 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
             run_gym(evals[0], ev, log=say, bar=bar, **ex)
     finally:
         bar.close()
-    summary = pd.concat([summary_table(Store(ev), c) for c in evals], ignore_index=True)
+    summary = pd.concat([summary_table(Store(ev), c, policies=True) for c in evals],
+                        ignore_index=True)
     tuning = json.loads((out / "tune" / "tuning.json").read_text())
     table = verdict_table(summary)
     cross = _crossover(table, evals) if len(evals) > 1 else []
@@ -130,7 +147,50 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
     for line in (out / "verdict.md").read_text().splitlines():
         if line.startswith("- At H"):
             say(line[2:])
-    return table, paths
+    return table, paths, summary
+
+
+def compare_policies(env: str, out: str | Path, policies: Sequence[str] | str, *,
+                     sets: Sequence[str] = (), log: Callable[[str], None] | None = None,
+                     **kw) -> tuple[pd.DataFrame, list[dict], list[Path]]:
+    """:func:`compare` once per policy class (``OUT/POLICY/``: each tuned on the tuning
+    seeds for that policy, as the follow-up tuned per horizon), then the d axis over
+    their evaluations: ``OUT/policies.csv``, ``crossover-d.csv``, ``map.png`` and
+    ``policies.md``.  Returns (the policy table, the d* rows, the files written)."""
+    specs = parse_policies(policies)
+    if any(s.startswith("run.policy=") for s in sets):
+        raise ConfigError("--set run.policy", [s for s in sets if s.startswith("run.policy=")],
+                          "--policies names the policies; leave run.policy out")
+    out = check_out_dir(out)
+    subs, summaries = [], []
+    for spec in specs:
+        sub = out / (spec.slug or "linear")
+        if log:
+            log(f"=== policy {spec.text}: {sub}")
+        _, _, summary = _compare(env, sub, sets=[*sets, f"run.policy={spec.text}"], log=log,
+                                 **{**COMPARE_DEFAULTS, **kw})
+        subs.append(sub)
+        summaries.append(summary)
+    table = daxis.policy_table(pd.concat(summaries, ignore_index=True))
+    cross = daxis.crossover_d(table, action_size(env, kw.get("env_kwargs")))
+    atomic_write_text(out / "policies.csv", table.to_csv(index=False))
+    atomic_write_text(out / "crossover-d.csv", pd.DataFrame(cross).to_csv(index=False))
+    daxis.plot_map(table, out / "map.png", env)
+    lines = [f"# How big may the policy be? {env}", "",
+             "Each policy class was compared on its own (tuned on the tuning seeds, then "
+             "evaluated): " + ", ".join(f"[{sp.text}]({sub.name}/verdict.md)"
+                                        for sp, sub in zip(specs, subs, strict=True)) + ".",
+             "", *(f"- {daxis.crossover_d_sentence(r)}" for r in cross), "",
+             "![which exploration is ahead](map.png)", ""]
+    atomic_write_text(out / "policies.md", "\n".join(lines))
+    return table, cross, [out / "policies.md", out / "policies.csv", out / "crossover-d.csv",
+                          out / "map.png"]
+
+
+COMPARE_DEFAULTS = dict(env_kwargs=None, horizons=None, methods=None, seeds=5,
+                        tuning_seeds=None, budget=None, tuning_budget=None, grid="default",
+                        protocol="faithful", executor="inline", workers=None,
+                        ray_address=None, command="", progress=True, preset="gym", widen=2)
 
 
 def _base_preset(out: Path, preset: str, cfg, sets, horizons: list[int] | None,
@@ -353,6 +413,12 @@ def compare_flags(p) -> None:
                    help="the settings tuning starts from: gym (default), followup (the "
                         "follow-up's MuJoCo protocol: no bias, 100 evaluation episodes, N = "
                         "b = 1) or a FILE.toml")
+    pg = p.add_mutually_exclusive_group()
+    pg.add_argument("--policy", default=None, metavar="linear|mlp:W1,W2,...|FILE.py:NAME",
+                    help="the policy class (default linear; as for `run gym`)")
+    pg.add_argument("--policies", default=None, metavar="linear,mlp:8,mlp:32x32,...",
+                    help="compare with each policy class (tuned for each) and map which "
+                         "exploration is ahead as d grows: OUT/policies.md, map.png")
     set_flag(p, "run.KEY: see `run gym --help`")
     p.add_argument("--out", default="results/compare", help="output directory")
     executor_flags(p, "inline")
@@ -365,14 +431,24 @@ def compare_command(args) -> int:
     if ts is not None:
         ts = seeds_arg(ts)
     horizons = int_list("--horizons", args.horizons)
-    table, paths = compare(args.env, args.out, env_kwargs=args.env_kwargs, horizons=horizons,
-                           methods=args.methods, seeds=args.seeds, tuning_seeds=ts,
-                           budget=args.budget, tuning_budget=args.tuning_budget,
-                           grid=args.grid, protocol=args.protocol, sets=args.sets,
-                           executor=args.executor, workers=args.workers,
-                           ray_address=args.ray_address, log=cli_log(args.quiet),
-                           command=command_line(), progress=not args.quiet,
-                           preset=args.preset, widen=args.widen)
+    sets = list(args.sets) + ([f"run.policy={parse_policy(args.policy).text}"]
+                              if args.policy else [])
+    kw = dict(env_kwargs=args.env_kwargs, horizons=horizons, methods=args.methods,
+              seeds=args.seeds, tuning_seeds=ts, budget=args.budget,
+              tuning_budget=args.tuning_budget, grid=args.grid, protocol=args.protocol,
+              sets=sets, executor=args.executor, workers=args.workers,
+              ray_address=args.ray_address, log=cli_log(args.quiet), command=command_line(),
+              progress=not args.quiet, preset=args.preset, widen=args.widen)
+    if args.policies is not None:
+        table, cross, paths = compare_policies(args.env, args.out, args.policies, **kw)
+        with pd.option_context("display.width", 160):
+            print(table.to_string(index=False))
+        for r in cross:
+            print(daxis.crossover_d_sentence(r))
+        for p in paths:
+            print(p)
+        return 0
+    table, paths = compare(args.env, args.out, **kw)
     with pd.option_context("display.width", 160):
         print(table.drop(columns=["std"]).to_string(index=False))
     for p in paths:

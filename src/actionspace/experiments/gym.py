@@ -68,7 +68,7 @@ from ..host import check_host_sizes, check_policy, checkpoint_id, run_one
 from ..methods import build_episodic, methods_in
 from ..pipeline import Checkpoint, Spec, run_plan
 from ..policy import policy_path, write_policy
-from ..policyspec import parse_policy, policy_code
+from ..policyspec import parse_policies, parse_policy, policy_code
 from ..problems.protocols import EpisodicProtocol
 from ..settings import (
     check_tuning_seeds,
@@ -80,6 +80,7 @@ from ..settings import (
 from ..stoprules import EXPLODE, exploded
 from ..store import Store, atomic_write_text, check_out_dir, expect_metrics, varying_settings
 from ..sweep import Progress
+from . import daxis
 from .base import Experiment
 from .horizons import (
     crossover,
@@ -438,10 +439,13 @@ def run_gym_horizons(cfgs: Sequence[GymConfig], out: str | Path,
     return table, cross
 
 
-def summary_table(store: Store, cfg: GymConfig | None = None) -> pd.DataFrame:
+def summary_table(store: Store, cfg: GymConfig | None = None,
+                  policies: bool = False) -> pd.DataFrame:
     """One row per stored run (of ``cfg`` only, if given), with a column for each setting
     that differs between runs of one method at one horizon (``hp.step_size``, ...): runs
-    that differ in a setting are never told apart by their config hash alone."""
+    that differ in a setting are never told apart by their config hash alone.  The
+    columns ``policy`` and ``d`` (its parameter count) are there when a run's policy is
+    not linear, or ``policies``."""
     rows, settings = [], []
     runs = [r for r in store.read_runs() if r.get("experiment") == EXPERIMENT and (
         cfg is None or (r["experiment_id"] == cfg.experiment_id
@@ -465,13 +469,40 @@ def summary_table(store: Store, cfg: GymConfig | None = None) -> pd.DataFrame:
                      "episodes": r.get("episodes", math.nan),
                      "episodes_to_threshold": r.get("episodes_to_threshold"),
                      "wall_s": r["wall_s"], "config_hash": r["config_hash"],
+                     "policy": c.get("policy", "linear"), "d": _policy_dim(r),
                      **varying.get(id(r), {})})
         settings += [k for k in varying.get(id(r), {}) if k not in settings]
-    cols = ["env", "horizon", "protocol", "method", *settings, "seed", "status", "metric",
+    policies = policies or any(r["policy"] != "linear" for r in rows)
+    cols = ["env", "horizon", *(["policy", "d"] if policies else []), "protocol", "method",
+            *settings, "seed", "status", "metric",
             "final", "samples_used", "updates", "samples_to_threshold", "episodes",
             "episodes_to_threshold", "wall_s", "config_hash"]
     return pd.DataFrame(rows, columns=cols).sort_values(["env", "protocol", "method", "seed"],
                                                         ignore_index=True)
+
+
+def _policy_dim(rec: dict) -> int:
+    """d of a run (recorded since policy classes; before, the linear gain's size)."""
+    if rec.get("policy_dim") is not None:
+        return int(rec["policy_dim"])
+    gain = (rec.get("policy") or {}).get("gain") or [[]]
+    return len(gain) * len(gain[0])
+
+
+def action_size(env: str, env_kwargs: dict | str | None) -> int:
+    """m, the size of the environment's actions (``env_kwargs`` a dict or JSON)."""
+    kw = json.loads(env_kwargs) if isinstance(env_kwargs, str) else env_kwargs
+    e = make_env(env, kw)
+    try:
+        return int(e.action_space.shape[0])
+    finally:
+        e.close()
+
+
+def run_gym_policies(cfgs: Sequence[GymConfig], out: str | Path, **kw):
+    """A sweep over policy classes (and horizons): ``daxis.run_gym_policies``."""
+    return daxis.run_gym_policies(cfgs, out, _run_configs, lambda store, c: summary_table(
+        store, c, policies=True), action_size(cfgs[0].env, cfgs[0].env_kwargs), **kw)
 
 
 # ---------------------------------------------------------------------------------------
@@ -489,9 +520,13 @@ def _flags(p) -> None:
                    help="episode length H (default: the environment's limit)")
     h.add_argument("--horizons", default=None, metavar="H1,H2,...",
                    help="a sweep over horizons (horizons.csv, crossover.csv, horizons.png)")
-    p.add_argument("--policy", default=None, metavar="linear|mlp:W1,W2,...|FILE.py:NAME",
-                   help="the policy class (default linear; run.policy): an MLP with tanh "
-                        "hidden layers of these widths, or your own (init, apply) pair")
+    pg = p.add_mutually_exclusive_group()
+    pg.add_argument("--policy", default=None, metavar="linear|mlp:W1,W2,...|FILE.py:NAME",
+                    help="the policy class (default linear; run.policy): an MLP with tanh "
+                         "hidden layers of these widths, or your own (init, apply) pair")
+    pg.add_argument("--policies", default=None, metavar="linear,mlp:8,mlp:32x32,...",
+                    help="a sweep over policy classes, an MLP's widths joined by x "
+                         "(policies.csv, crossover-d.csv, map.png); with --horizons too")
     p.add_argument("--num-envs", type=integer, default=None,
                    help="episodes stepped at once (default: one update's batch); results do "
                         "not depend on it")
@@ -514,6 +549,18 @@ def _command(args) -> int:
     out = args.out or "results/gym"
     log = cli_log(args.quiet)
     ex = dict(executor=args.executor, workers=args.workers, ray_address=args.ray_address)
+    if args.policies is not None:  # the d axis, at one horizon or a sweep of them
+        kw.pop("policy")
+        cfgs = [gym_config(args.env, args.env_kwargs, h, policy=pol.text, **kw)
+                for pol in parse_policies(args.policies) for h in (sweep or [args.horizon])]
+        table, cross = run_gym_policies(cfgs, out, log=log, **ex)
+        print(table.to_string(index=False))
+        for r in cross:
+            print(daxis.crossover_d_sentence(r))
+        if log:
+            log(f"wrote {out}/policies.csv, {out}/crossover-d.csv, {out}/map.png, "
+                f"{out}/summary.csv, {out}/runs/ and {out}/policies/")
+        return 0
     if sweep is not None:  # every config is checked before the first run starts
         cfgs = [gym_config(args.env, args.env_kwargs, h, **kw) for h in sweep]
         table, cross = run_gym_horizons(cfgs, out, log=log, **ex)
@@ -544,14 +591,19 @@ def _tune_flags(p) -> None:
     p.add_argument("--horizons", default=None, metavar="H1,H2,...",
                    help="tune at each of these horizons (default: the preset's, or the "
                         "environment's limit)")
+    p.add_argument("--policy", default=None, metavar="linear|mlp:W1,W2,...|FILE.py:NAME",
+                   help="tune for this policy class (tuned.toml records it; `compare "
+                        "--policies` tunes each of several)")
 
 
 def _tune_configs(env=None, env_kwargs=None, horizons=None, methods=None, seeds=3,
-                  threshold=None, protocol="faithful", sets=(), preset=None, **_):
+                  threshold=None, protocol="faithful", sets=(), preset=None, policy=None,
+                  **_):
     hs = gym_horizons(preset or "gym", int_list("--horizons", horizons)
                       if isinstance(horizons, str) else horizons) or [None]
     return [gym_config(env, env_kwargs, h, methods=methods, seeds=list(seeds),
-                       protocol=protocol, sets=sets, preset=preset or "gym", budget=threshold)
+                       protocol=protocol, sets=sets, preset=preset or "gym", budget=threshold,
+                       policy=policy)
             for h in hs]
 
 

@@ -172,8 +172,7 @@ def plot_gym(root: str | Path, experiment: str = "gym") -> Path | None:
     metric = df["metric"].iloc[0]
     ax.set_xlabel("environment steps")
     ax.set_ylabel("J(K)" if metric == "cost" else "mean evaluation return")
-    env = str(df["env"].iloc[0])
-    env = Path(env.split(":")[0]).name + ":" + env.split(":")[-1] if ".py:" in env else env
+    env = short_env(str(df["env"].iloc[0]))
     ax.set_title(f"{env}, H = {int(df['horizon'].iloc[0])} "
                  f"({df['protocol'].iloc[0]})")
     if metric == "cost":
@@ -185,6 +184,11 @@ def plot_gym(root: str | Path, experiment: str = "gym") -> Path | None:
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def short_env(env: str) -> str:
+    """An environment's name in a figure: a file class as file.py:Class, not its path."""
+    return Path(env.split(":")[0]).name + ":" + env.split(":")[-1] if ".py:" in env else env
 
 
 def never_improved(curves: pd.DataFrame, cfg, preset: str) -> list[str]:

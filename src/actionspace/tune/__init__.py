@@ -300,6 +300,9 @@ def _finish(spec, out, plan_list, all_jobs, plan_of, finished, seeds, budget, gr
         "criterion": _criterion(spec, budget, horizons[0]), "tie_rule": TIE_RULE,
         "command": command, "wall_s": wall, "tuning_samples": int(table["samples_used"].sum()),
         "runs": int(sum(e["runs"] for e in entries)), "plans": entries}
+    policy = getattr(plan_list[0].cfg, "policy", "linear")
+    if policy != "linear":  # the settings were tuned for this policy class
+        summary["policy"] = policy
     if len(horizons) == 1:  # one choice per method: keyed by method, as before
         summary["methods"] = {e["method"]: e for e in entries}
     atomic_write_text(out / "tuning.json", json.dumps(summary, indent=1, default=str))

@@ -145,7 +145,8 @@ def plan_entry(plan, t: pd.DataFrame, n_seeds: int, higher_is_better: bool) -> d
 
 
 def summary_markdown(s: dict) -> str:
-    title = s["experiment"] + (f" on {s['env']}" if s.get("env") else "")
+    title = s["experiment"] + (f" on {s['env']}" if s.get("env") else "") + (
+        f", policy {s['policy']}" if s.get("policy") else "")
     lines = [f"# Tuning: {title}", "",
              f"- criterion: {s['criterion']}",
              f"- tuning seeds: {', '.join(map(str, s['tuning_seeds']))} (disjoint from the "
@@ -219,6 +220,8 @@ def write_tuned_preset(path: Path, spec, summary: dict, plans: list, preset: str
         table[plan.method] = chosen
     if per_h and summary.get("swept"):  # `run --preset tuned.toml` runs these horizons
         p.setdefault("experiment", {})["horizons"] = summary["horizons"]
+    if summary.get("policy"):  # and with the policy class they were tuned for
+        p.setdefault("experiment", {})["policy"] = summary["policy"]
     p["tuning"] = {"seeds": summary["tuning_seeds"], "grid": summary["grid"],
                    "criterion": summary["criterion"], "threshold": summary["threshold"],
                    "protocol": summary["protocol"], "tuning_samples": summary["tuning_samples"],

@@ -1,4 +1,4 @@
-"""Episodic estimators on a linear policy: ARS, REINFORCE and ExAct.
+"""Episodic estimators on any policy class: ARS, REINFORCE and ExAct.
 
 Each sees only the oracle of its information level (``problems/episodic.py``) and
 runs unchanged on a JAX problem (the LQR system, inside the compiled loop) and on a
@@ -13,8 +13,11 @@ gymnasium environment (``problems/gym.py``, host side).  Every estimator has
 
 ``key_alg`` drives the learner's randomness (directions, action noise), ``key_env`` the
 environment's (start states, process noise): separate streams (Q27).  The policy is
-a = K phi(x): phi(x) = x for LQR; for a gymnasium environment optionally the running
-ARS filter (x - mean) / std and a constant 1 (a bias), see :class:`LinearPolicy`.
+a policy class of ``estimators/policies.py``, its parameters written K below: the linear
+a = K phi(x) (phi(x) = x for LQR; for a gymnasium environment optionally the running ARS
+filter (x - mean) / std and a constant 1, a bias), or a flat vector theta of an MLP or a
+class of yours, a = mu_theta(x).  Where the linear update reads eps phi(x)', any other
+class reads J(x)' eps, J = d mu_theta(x) / d theta, its vector-Jacobian product.
 """
 
 from __future__ import annotations
@@ -78,7 +81,8 @@ class Reinforce:
     """Gaussian REINFORCE: a ~ N(K phi(x), exp(log_std)^2), Adam ascent on (K, log_std)
     (PROTOCOL 5A.2; Williams 1992).  A batch is ``trajectories`` rollouts of H steps.
 
-    With eps_t = (a_t - K phi_t) / s the scores are eps phi' / s (for K) and eps^2 - 1
+    With eps_t = (a_t - K phi_t) / s the scores are eps phi' / s (for K; any other policy
+    class mu_theta: J(x_t)' eps_t / s, through ``jax.vjp``) and eps^2 - 1
     (for log_std; the code drops the -1, Q21).  The estimate (paper eq. J(theta)) is
         g = sum_{n,t} (G_{n,t} - b_t) score_{n,t} / (steps   or   n),
     G_{n,t} = the trajectory's whole return (code) or its reward to go, b_t = 0 (code) or
@@ -189,7 +193,9 @@ class ExAct:
     exactly the policy gradient), with the base's process noise (common) or fresh.
     The action-space estimate g_a = sum_top (r+ - r-) delta_k / (b sigma_R) is chained
     through the policy Jacobian at the visited states (the paper's X u_H):
-        K <- K + alpha sum_t g_a,t phi(x_t)'.
+        K <- K + alpha sum_t g_a,t phi(x_t)'
+    (eq. action_space_rl; any other policy class: theta <- theta + alpha sum_t J(x_t)'
+    g_a,t, its vector-Jacobian product at each visited state).
     Two-point: 2NH + H samples; one-point (r+ - r_0): NH + H.  ``replay``:
     "closed_loop" / "open_loop"; ``noise``: "common" / "fresh".
     """

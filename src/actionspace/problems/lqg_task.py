@@ -1,0 +1,35 @@
+"""The paper's LQG system as a JAX episodic problem: ``run gym`` and ``compare`` on it
+with any policy class, every update and evaluation compiled.
+
+    actionspace run gym --env actionspace.problems.lqg_task:LQGTask \
+        --env-kwargs '{"dim": 100, "horizon": 40}' --policy mlp:16 --methods ars_v1t,exact
+
+The system is ``actionspace/LQR-v0``'s (``envs/lqr.LQREnv``) for the same ``seed`` and
+protocol, that is the ``lqr`` experiment's, and the same for every run seed.  The reward
+is -(x'Qx + a'Ra); ``optimal_cost`` is J* at ``horizon`` (the Riccati recursion), so a
+run's return is comparable with -J*: ``run.target_return = -(1 + 0.05) J*`` stops a run
+within 5% of the optimum, as ``run lqr`` does with the exact J(K) of a linear gain (an
+MLP has no exact J, so here every policy is judged by its evaluation episodes).
+"""
+
+from __future__ import annotations
+
+from ..config import LQR_SEEDS
+from ..envs.lqr import LQREnv
+from .lqr import LQRProblem
+
+
+class LQGTask(LQRProblem):
+    """LQG for ``run gym``: sizes, ``horizon``, ``make_instance`` (the one system)."""
+
+    def __init__(self, dim: int = 100, action_dim: int = 1, horizon: int = 40,
+                 seed: int = LQR_SEEDS[0], protocol: str = "faithful"):
+        env = LQREnv(dim=dim, action_dim=action_dim, horizon=horizon, seed=seed,
+                     protocol=protocol)
+        super().__init__(env.protocol.policy_cost, env.protocol.cost_noise)
+        self.obs_dim, self.action_dim, self.horizon = env.dim, env.action_dim, horizon
+        self.system = env.system
+        self.optimal_cost = env.optimal_cost
+
+    def make_instance(self, key):
+        return self.system

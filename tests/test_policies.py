@@ -285,3 +285,23 @@ def test_compare_tunes_each_policy_and_maps_them(tmp_path):
     assert all(p.exists() for p in paths)
     with pytest.raises(ConfigError, match="--policies names the policies"):
         compare_policies(POINT, tmp_path, "linear", sets=["run.policy=mlp:4"])
+
+
+def test_an_mlp_runs_compiled_on_the_lqg_task(tmp_path):
+    """The compiled backend (a JAX episodic problem): every update and evaluation of an
+    MLP policy runs through the problem's JaxOracle; J* is the LQR environment's."""
+    from actionspace.envs.lqr import LQREnv
+    from actionspace.problems.lqg_task import LQGTask
+
+    assert LQGTask(dim=3, horizon=5).optimal_cost == LQREnv(dim=3, horizon=5).optimal_cost
+    methods = ["ars_v1t", "reinforce", "exact"]
+    cfg = gym_config("actionspace.problems.lqg_task:LQGTask", {"dim": 3, "horizon": 5},
+                     methods=methods, seeds=[0], budget=300, policy="mlp:4",
+                     sets=_small(methods))
+    summary = run_gym(cfg, tmp_path)
+    assert set(summary.status) == {"finished"} and summary.final.notna().all()
+    assert (summary.d == 3 * 4 + 4 + 4 + 1).all()
+    for _, r in summary.iterrows():
+        per = build_episodic(r.method, cfg.methods[r.method], cfg.protocol,
+                             compiled=False).samples_per_update(5)
+        assert r.samples_used % per == 0

@@ -293,7 +293,10 @@ def test_an_mlp_runs_compiled_on_the_lqg_task(tmp_path):
     from actionspace.envs.lqr import LQREnv
     from actionspace.problems.lqg_task import LQGTask
 
-    assert LQGTask(dim=3, horizon=5).optimal_cost == LQREnv(dim=3, horizon=5).optimal_cost
+    # J* with the process noise's cost, which sampled returns pay (as "corrected" counts it)
+    assert LQGTask(dim=3, horizon=5).optimal_cost == pytest.approx(
+        LQREnv(dim=3, horizon=5, protocol="corrected").optimal_cost, rel=0.2)
+    assert LQGTask(dim=3, horizon=5).optimal_cost > LQREnv(dim=3, horizon=5).optimal_cost
     methods = ["ars_v1t", "reinforce", "exact"]
     cfg = gym_config("actionspace.problems.lqg_task:LQGTask", {"dim": 3, "horizon": 5},
                      methods=methods, seeds=[0], budget=300, policy="mlp:4",

@@ -6,8 +6,9 @@ with any policy class, every update and evaluation compiled.
 
 The system is ``actionspace/LQR-v0``'s (``envs/lqr.LQREnv``) for the same ``seed`` and
 protocol, that is the ``lqr`` experiment's, and the same for every run seed.  The reward
-is -(x'Qx + a'Ra); ``optimal_cost`` is J* at ``horizon`` (the Riccati recursion), so a
-run's return is comparable with -J*: ``run.target_return = -(1 + 0.05) J*`` stops a run
+is -(x'Qx + a'Ra); ``optimal_cost`` is J* at ``horizon`` (the Riccati recursion) with the
+process noise's cost included whatever the protocol says (a sampled return pays it), so
+a run's return is comparable with -J*: ``run.target_return = -(1 + 0.05) J*`` stops a run
 within 5% of the optimum, as ``run lqr`` does with the exact J(K) of a linear gain (an
 MLP has no exact J, so here every policy is judged by its evaluation episodes).
 """
@@ -16,7 +17,7 @@ from __future__ import annotations
 
 from ..config import LQR_SEEDS
 from ..envs.lqr import LQREnv
-from .lqr import LQRProblem
+from .lqr import LQRProblem, optimal_costs
 
 
 class LQGTask(LQRProblem):
@@ -29,7 +30,8 @@ class LQGTask(LQRProblem):
         super().__init__(env.protocol.policy_cost, env.protocol.cost_noise)
         self.obs_dim, self.action_dim, self.horizon = env.dim, env.action_dim, horizon
         self.system = env.system
-        self.optimal_cost = env.optimal_cost
+        # the sampled returns pay the process noise: J* with it, under either protocol
+        self.optimal_cost = float(optimal_costs(self.system, horizon, True)[-1])
 
     def make_instance(self, key):
         return self.system

@@ -37,8 +37,10 @@ from .horizons import finals, short_env
 
 def policy_table(summary: pd.DataFrame) -> pd.DataFrame:
     """Per (method, policy, d, H): seeds, mean final return, its 95% bootstrap interval,
-    median, diverged (left out of the mean)."""
+    median, diverged (left out of the mean); with a target (``run.target_return``) also
+    the runs that reached it and their median samples to it."""
     rows = []
+    target = "samples_to_threshold" in summary and summary.status.eq("reached").any()
     for (m, pol, d, h), g in summary.groupby(["method", "policy", "d", "horizon"]):
         ok = finals(g)
         mean, lo, hi = bootstrap_ci(ok)
@@ -46,6 +48,10 @@ def policy_table(summary: pd.DataFrame) -> pd.DataFrame:
                      "seeds": len(g), "mean": mean, "ci_lo": lo, "ci_hi": hi,
                      "median": float(np.median(ok)) if ok.size else math.nan,
                      "diverged": int(len(g) - ok.size)})
+        if target:
+            hit = g.samples_to_threshold[g.status == "reached"].astype(float)
+            rows[-1].update(reached=int(hit.size), median_samples_to_target=float(
+                np.median(hit)) if hit.size else math.nan)
     return pd.DataFrame(rows).sort_values(["horizon", "method", "d"], ignore_index=True)
 
 

@@ -142,8 +142,13 @@ def test_a_saved_mlp_acts_with_numpy_alone_as_it_trained(mlp_runs):
     with np.load(f) as z:
         assert str(z["policy"]) == "mlp:4" and int(z["format"]) == 2
         assert z["final_layer0_weight"].shape == (4, 2) and z["final_layer1_bias"].shape == (1,)
-    rec = json.loads(next((out / "runs").rglob("ars_v2t/*.json")).read_text())
+    run = next((out / "runs").rglob("ars_v2t/*.json"))
+    rec = json.loads(run.read_text())
     pol = load_policy(f)
+    from actionspace.policy import policy_of_run
+
+    x0 = np.array([0.1, 0.2])
+    np.testing.assert_array_equal(policy_of_run(run)(x0), pol.act(x0))
     mlp = make_policy("mlp:4", 2, 1, True)
     x = np.array([0.4, -1.0])
     ps = tuple(np.asarray(v) for v in rec["policy"]["filter"])
@@ -297,6 +302,8 @@ def test_an_mlp_runs_compiled_on_the_lqg_task(tmp_path):
     assert LQGTask(dim=3, horizon=5).optimal_cost == pytest.approx(
         LQREnv(dim=3, horizon=5, protocol="corrected").optimal_cost, rel=0.2)
     assert LQGTask(dim=3, horizon=5).optimal_cost > LQREnv(dim=3, horizon=5).optimal_cost
+    with pytest.raises(ConfigError, match="start = 'k0'"):
+        LQGTask(dim=3, start="k0")
     methods = ["ars_v1t", "reinforce", "exact"]
     cfg = gym_config("actionspace.problems.lqg_task:LQGTask", {"dim": 3, "horizon": 5},
                      methods=methods, seeds=[0], budget=300, policy="mlp:4",

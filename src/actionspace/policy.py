@@ -384,6 +384,14 @@ def policy_of_run(path: str | Path) -> Callable[[np.ndarray], np.ndarray]:
     """The trained policy of a run file: ``act(obs) -> action`` (NumPy), as evaluated."""
     rec = json.loads(Path(path).read_text())
     pol = rec["policy"]
-    K = np.asarray(pol["gain"], np.float64)
     ps = None if pol["filter"] is None else tuple(np.asarray(v) for v in pol["filter"])
+    if "gain" not in pol:  # any other policy class: as its saved file acts
+        arrays = record_arrays(pol, pol)
+        spec = pol["spec"]
+        p = Policy(gain=None, obs_mean=None if ps is None else ps[0],
+                   obs_std=None if ps is None else ps[1], bias=bool(pol["bias"]),
+                   env_id=rec["config"]["env"], spec=spec, arrays=arrays,
+                   dims=(pol["obs_dim"], pol["act_dim"]))
+        return p.act
+    K = np.asarray(pol["gain"], np.float64)
     return lambda obs: linear_action(K, np.asarray(obs, np.float64), ps, pol["bias"])

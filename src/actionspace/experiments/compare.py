@@ -48,7 +48,7 @@ from ..stats import diff_ci
 from ..store import Store, atomic_write_text, check_out_dir
 from ..sweep import Progress
 from ..tune.grids import tuning_seeds as tuning_seed_list
-from . import daxis
+from .daxis import crossover_d, crossover_d_sentence, plot_map, policy_table
 from .gym import GYM, action_size, gym_config, run_gym, run_gym_horizons, summary_table
 from .horizons import crossover, crossover_sentence, finals, horizon_table
 from .sizing import TuningStage
@@ -171,16 +171,16 @@ def compare_policies(env: str, out: str | Path, policies: Sequence[str] | str, *
                                  **{**COMPARE_DEFAULTS, **kw})
         subs.append(sub)
         summaries.append(summary)
-    table = daxis.policy_table(pd.concat(summaries, ignore_index=True))
-    cross = daxis.crossover_d(table, action_size(env, kw.get("env_kwargs")))
+    table = policy_table(pd.concat(summaries, ignore_index=True))
+    cross = crossover_d(table, action_size(env, kw.get("env_kwargs")))
     atomic_write_text(out / "policies.csv", table.to_csv(index=False))
     atomic_write_text(out / "crossover-d.csv", pd.DataFrame(cross).to_csv(index=False))
-    daxis.plot_map(table, out / "map.png", env)
+    plot_map(table, out / "map.png", env)
     lines = [f"# How big may the policy be? {env}", "",
              "Each policy class was compared on its own (tuned on the tuning seeds, then "
              "evaluated): " + ", ".join(f"[{sp.text}]({sub.name}/verdict.md)"
                                         for sp, sub in zip(specs, subs, strict=True)) + ".",
-             "", *(f"- {daxis.crossover_d_sentence(r)}" for r in cross), "",
+             "", *(f"- {crossover_d_sentence(r)}" for r in cross), "",
              "![which exploration is ahead](map.png)", ""]
     atomic_write_text(out / "policies.md", "\n".join(lines))
     return table, cross, [out / "policies.md", out / "policies.csv", out / "crossover-d.csv",
@@ -444,7 +444,7 @@ def compare_command(args) -> int:
         with pd.option_context("display.width", 160):
             print(table.to_string(index=False))
         for r in cross:
-            print(daxis.crossover_d_sentence(r))
+            print(crossover_d_sentence(r))
         for p in paths:
             print(p)
         return 0

@@ -57,7 +57,6 @@ from ..config import (
     _positive,
     check_budget,
     coerce,
-    config_hash,
     index_seeds,
     load_preset,
     tuning_seeds_index,
@@ -77,11 +76,13 @@ from ..settings import (
     load_run_preset,
     resolve_episodic,
 )
-from ..stoprules import EXPLODE, exploded
-from ..store import Store, atomic_write_text, check_out_dir, expect_metrics, varying_settings
+from ..stoprules import EXPLODE
+from ..store import Store, atomic_write_text, check_out_dir, expect_metrics
 from ..sweep import Progress
-from . import daxis
 from .base import Experiment
+from .daxis import crossover_d_sentence
+from .daxis import run_gym_policies as _run_policies
+from .gymsummary import EXPERIMENT, summary_table
 from .horizons import (
     crossover,
     crossover_sentence,
@@ -95,7 +96,7 @@ RUN_KEYS = ("bias", "eval_every", "eval_episodes", "threshold", "budget_per_step
             "target_return", "reward_shift", "eval_updates", "explode", "checkpoint_every",
             "budget_rule", "policy")
 BUDGET_RULES = ("worst_case", "used")
-EXPERIMENT = "gym"  # its name in the registry (experiments/) and in stored runs
+# EXPERIMENT ("gym"): its name in the registry (experiments/) and in stored runs
 expect_metrics(EXPERIMENT, "return", "cost")  # cost: an environment with exact costs
 
 
@@ -439,56 +440,6 @@ def run_gym_horizons(cfgs: Sequence[GymConfig], out: str | Path,
     return table, cross
 
 
-def summary_table(store: Store, cfg: GymConfig | None = None,
-                  policies: bool = False) -> pd.DataFrame:
-    """One row per stored run (of ``cfg`` only, if given), with a column for each setting
-    that differs between runs of one method at one horizon (``hp.step_size``, ...): runs
-    that differ in a setting are never told apart by their config hash alone.  The
-    columns ``policy`` and ``d`` (its parameter count) are there when a run's policy is
-    not linear, or ``policies``."""
-    rows, settings = [], []
-    runs = [r for r in store.read_runs() if r.get("experiment") == EXPERIMENT and (
-        cfg is None or (r["experiment_id"] == cfg.experiment_id
-                        and r["protocol"] == cfg.protocol_name
-                        and r["method"] in cfg.methods and r["seed"] in cfg.seeds
-                        and r["config_hash"] == config_hash(cfg.method_config(r["method"]))))]
-    varying = varying_settings(runs)
-    for r in runs:
-        c = r["config"]
-        vals = [v for v in r["values"] if v is not None]
-        status = r["status"]
-        if status != "diverged" and r["metric"] == "return" and len(vals) > 1 and any(
-                exploded(v, vals[0], c.get("explode", EXPLODE)) for v in vals[1:]):
-            status, vals = "diverged", vals[:1]  # stored before the rule: judged by it
-        rows.append({"env": c["env"], "horizon": c["horizon"], "protocol": r["protocol"],
-                     "method": r["method"], "seed": r["seed"], "status": status,
-                     "metric": r["metric"],
-                     "final": vals[-1] if vals and status != "diverged" else math.nan,
-                     "samples_used": r["samples_used"], "updates": r["updates"],
-                     "samples_to_threshold": r["samples_to_threshold"],
-                     "episodes": r.get("episodes", math.nan),
-                     "episodes_to_threshold": r.get("episodes_to_threshold"),
-                     "wall_s": r["wall_s"], "config_hash": r["config_hash"],
-                     "policy": c.get("policy", "linear"), "d": _policy_dim(r),
-                     **varying.get(id(r), {})})
-        settings += [k for k in varying.get(id(r), {}) if k not in settings]
-    policies = policies or any(r["policy"] != "linear" for r in rows)
-    cols = ["env", "horizon", *(["policy", "d"] if policies else []), "protocol", "method",
-            *settings, "seed", "status", "metric",
-            "final", "samples_used", "updates", "samples_to_threshold", "episodes",
-            "episodes_to_threshold", "wall_s", "config_hash"]
-    return pd.DataFrame(rows, columns=cols).sort_values(["env", "protocol", "method", "seed"],
-                                                        ignore_index=True)
-
-
-def _policy_dim(rec: dict) -> int:
-    """d of a run (recorded since policy classes; before, the linear gain's size)."""
-    if rec.get("policy_dim") is not None:
-        return int(rec["policy_dim"])
-    gain = (rec.get("policy") or {}).get("gain") or [[]]
-    return len(gain) * len(gain[0])
-
-
 def action_size(env: str, env_kwargs: dict | str | None) -> int:
     """m, the size of the environment's actions (``env_kwargs`` a dict or JSON)."""
     kw = json.loads(env_kwargs) if isinstance(env_kwargs, str) else env_kwargs
@@ -501,7 +452,7 @@ def action_size(env: str, env_kwargs: dict | str | None) -> int:
 
 def run_gym_policies(cfgs: Sequence[GymConfig], out: str | Path, **kw):
     """A sweep over policy classes (and horizons): ``daxis.run_gym_policies``."""
-    return daxis.run_gym_policies(cfgs, out, _run_configs, lambda store, c: summary_table(
+    return _run_policies(cfgs, out, _run_configs, lambda store, c: summary_table(
         store, c, policies=True), action_size(cfgs[0].env, cfgs[0].env_kwargs), **kw)
 
 
@@ -556,7 +507,7 @@ def _command(args) -> int:
         table, cross = run_gym_policies(cfgs, out, log=log, **ex)
         print(table.to_string(index=False))
         for r in cross:
-            print(daxis.crossover_d_sentence(r))
+            print(crossover_d_sentence(r))
         if log:
             log(f"wrote {out}/policies.csv, {out}/crossover-d.csv, {out}/map.png, "
                 f"{out}/summary.csv, {out}/runs/ and {out}/policies/")

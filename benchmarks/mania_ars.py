@@ -50,7 +50,7 @@ from pathlib import Path
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from ars_benchmark import COLUMNS, H, SETTINGS  # noqa: E402
+from ars_benchmark import COLUMNS, SETTINGS, H  # noqa: E402
 
 EDITS = [
     ("ars.py", "import parser\n", ""),

@@ -18,9 +18,9 @@ def summary_table(store: Store, cfg=None,
                   policies: bool = False) -> pd.DataFrame:
     """One row per stored run (of ``cfg``, a ``GymConfig``, only, if given), with a column
     for each setting that differs between runs of one method at one horizon
-    (``hp.step_size``, ...): runs that differ in a setting are never told apart by their config hash alone.  The
-    columns ``policy`` and ``d`` (its parameter count) are there when a run's policy is
-    not linear, or ``policies``."""
+    (``hp.step_size``, ...): runs that differ in a setting are never told apart by their
+    config hash alone.  The columns ``policy`` and ``d`` (its parameter count) are there
+    when a run's policy is not linear, or ``policies``."""
     rows, settings = [], []
     runs = [r for r in store.read_runs() if r.get("experiment") == EXPERIMENT and (
         cfg is None or (r["experiment_id"] == cfg.experiment_id

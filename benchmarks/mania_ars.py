@@ -26,7 +26,10 @@ The edits, all forced by the APIs that moved since 2018 but the last:
 5. ``ob, reward, done, _ = self.env.step(action)`` -> the five-value step, done =
    terminated or truncated;
 6. ``self.env.spec.timestep_limit`` -> ``self.env.spec.max_episode_steps`` (1000);
-7. not an API edit: the training loop stops after the evaluation that reaches the
+7. policies.py: ``np.asarray([self.weights, mu, std])`` -> the same with
+   ``dtype=object`` (NumPy 1.24 refuses a ragged list without it; their code saves it
+   every evaluation);
+8. not an API edit: the training loop stops after the evaluation that reaches the
    threshold (``train`` raises ``_Reached`` there, caught here), so a seed that gets
    there does not run on to the cap; nothing before that evaluation changes.
 
@@ -65,6 +68,8 @@ EDITS = [
      '                logz.dump_tabular()\n'
      '                if np.mean(rewards) >= REACH[0]:\n'
      '                    raise _Reached(i + 1)\n'),
+    ("policies.py", "aux = np.asarray([self.weights, mu, std])",
+     "aux = np.asarray([self.weights, mu, std], dtype=object)"),
     ("ars.py", "class ARSLearner(object):",
      "REACH = [float('inf')]\n\n\nclass _Reached(Exception):\n    pass\n\n\n"
      "class ARSLearner(object):"),

@@ -208,6 +208,7 @@ def test_bad_policy_lists_files_and_sizes_are_refused_before_any_work(tmp_path):
         parse_policies("linear,mlp:8,8")
     assert [s.text for s in parse_policies("linear,mlp:8,mlp:32x32")] == [
         "linear", "mlp:8", "mlp:32,32"]
+    assert parse_policy("mlp:32x32").text == parse_policy("mlp:32,32").text == "mlp:32,32"
     (tmp_path / "none.py").write_text("x = 1\n")
     with pytest.raises(ConfigError, match="has no make"):
         _cfg(f"{tmp_path / 'none.py'}:make", ["ars_v1t"])

@@ -74,7 +74,8 @@ def parse_policy(text, setting: str = "policy") -> PolicySpec:
     if t == LINEAR:
         return PolicySpec(LINEAR)
     if t.startswith("mlp:") or t == "mlp":
-        parts = t[4:].split(",") if t.startswith("mlp:") else [""]
+        # widths comma-separated, or joined by x as in a --policies list (mlp:64x64)
+        parts = t[4:].replace("x", ",").split(",") if t.startswith("mlp:") else [""]
         widths = []
         for p in parts:
             p = p.strip()

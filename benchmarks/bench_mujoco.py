@@ -94,7 +94,6 @@ def ours(env_id: str, method: str, H: int, updates: int) -> float:
     from actionspace.envs.make import EnvFactory
     from actionspace.estimators.episodic import ExActParams, LinearPolicy
     from actionspace.estimators.parameter import ARSParams
-    from actionspace.host import _update_keys
     from actionspace.methods import build_episodic
     from actionspace.problems.gym import EnvList, GymOracle
     from actionspace.problems.protocols import EpisodicProtocol
@@ -109,11 +108,18 @@ def ours(env_id: str, method: str, H: int, updates: int) -> float:
     est = build_episodic(method, hp, EpisodicProtocol(), policy=LinearPolicy(bias=False),
                          compiled=False)
     orc = GymOracle(lambda k: EnvList([factory] * k), est.samples_per_update(1), d, m, env_id)
-    st = est.init(jnp.zeros((m, d)))
-    # each update's keys as a run makes them (host.HostRun.update): inside the estimator's
-    # own compiled calls where it has a host form of its update (ARS), else one compiled
-    # call (host._update_keys); an op-by-op jax.random.key per update costs more than a
-    # MuJoCo episode at H = 1
+    return update_rate(est, orc, est.init(jnp.zeros((m, d))), H, updates)
+
+
+def update_rate(est, orc, st, H: int, updates: int) -> float:
+    """Environment steps per second of ``updates`` learning updates of ``est`` from state
+    ``st`` through the oracle ``orc`` (closed afterwards), the first (compiling) one
+    excluded.  Each update's keys as a run makes them (host.HostRun.update): inside the
+    estimator's own compiled calls where it has a host form of its update (ARS), else one
+    compiled call (host._update_keys); an op-by-op jax.random.key per update costs more
+    than a MuJoCo episode at H = 1."""
+    from actionspace.host import _update_keys
+
     k_alg, k_env = jax.random.key(0), jax.random.key(1)
     fast = getattr(est, "host_update", None)
 

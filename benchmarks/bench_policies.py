@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import sys
 import time
 from pathlib import Path
 
@@ -38,11 +39,13 @@ from actionspace.envs.make import EnvFactory
 from actionspace.estimators.episodic import LQRReinforceParams
 from actionspace.estimators.parameter import ARSParams
 from actionspace.estimators.policies import make_policy
-from actionspace.host import _update_keys
 from actionspace.methods import build_episodic
 from actionspace.policyspec import mlp_forward
 from actionspace.problems.gym import EnvList, GymOracle
 from actionspace.problems.protocols import EpisodicProtocol
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_mujoco import update_rate  # noqa: E402
 
 COLUMNS = ["env", "client", "policy", "d", "setting", "steps_per_s", "step_us", "policy_us",
            "vs_plain"]
@@ -89,23 +92,7 @@ def ours(env_id: str, method: str, spec: str, H: int, updates: int) -> float:
     est = build_episodic(method, hp, EpisodicProtocol(), policy=pol, compiled=False)
     orc = GymOracle(lambda k: EnvList([factory] * k), est.samples_per_update(1), d, m, env_id)
     theta0 = jnp.zeros((m, d + 1)) if spec == "linear" else pol.init(jax.random.key(0))
-    st = est.init(theta0)
-    k_alg, k_env = jax.random.key(0), jax.random.key(1)
-    fast = getattr(est, "host_update", None)
-
-    def update(st, e):
-        if fast is not None:
-            return fast(st, orc, k_alg, k_env, e, H)
-        return est.update(st, orc, *_update_keys(k_alg, k_env, e), H)
-
-    st, _ = update(st, updates)  # compile
-    steps, t0 = 0, time.perf_counter()
-    for e in range(updates):
-        st, k = update(st, e)
-        steps += k
-    rate = steps / (time.perf_counter() - t0)
-    orc.close()
-    return rate
+    return update_rate(est, orc, est.init(theta0), H, updates)
 
 
 def main(argv=None) -> int:

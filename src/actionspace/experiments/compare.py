@@ -26,6 +26,7 @@ run is shortened to fit, and refused if that is shorter than one update.
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
 from collections.abc import Callable, Sequence
@@ -167,8 +168,8 @@ def compare_policies(env: str, out: str | Path, policies: Sequence[str] | str, *
         sub = out / (spec.slug or "linear")
         if log:
             log(f"=== policy {spec.text}: {sub}")
-        _, _, summary = _compare(env, sub, sets=[*sets, f"run.policy={spec.text}"], log=log,
-                                 **{**COMPARE_DEFAULTS, **kw})
+        _, _, summary = _compare(env, sub, **{**COMPARE_DEFAULTS, **kw, "log": log,
+                                              "sets": [*sets, f"run.policy={spec.text}"]})
         subs.append(sub)
         summaries.append(summary)
     table = policy_table(pd.concat(summaries, ignore_index=True))
@@ -187,10 +188,9 @@ def compare_policies(env: str, out: str | Path, policies: Sequence[str] | str, *
                           out / "map.png"]
 
 
-COMPARE_DEFAULTS = dict(env_kwargs=None, horizons=None, methods=None, seeds=5,
-                        tuning_seeds=None, budget=None, tuning_budget=None, grid="default",
-                        protocol="faithful", executor="inline", workers=None,
-                        ray_address=None, command="", progress=True, preset="gym", widen=2)
+# compare's keyword defaults, which compare_policies passes on to _compare
+COMPARE_DEFAULTS = {k: p.default for k, p in inspect.signature(compare).parameters.items()
+                    if p.kind is inspect.Parameter.KEYWORD_ONLY}
 
 
 def _base_preset(out: Path, preset: str, cfg, sets, horizons: list[int] | None,

@@ -490,6 +490,17 @@ def _flags(p) -> None:
     set_flag(p, ", ".join(RUN_KEYS))
 
 
+def _sweep_end(table, cross, sentence, files, out, log) -> int:
+    """A sweep's table and crossover sentences printed, the files it wrote logged."""
+    print(table.to_string(index=False))
+    for r in cross:
+        print(sentence(r))
+    if log:
+        log("wrote " + ", ".join(f"{out}/{f}" for f in files)
+            + f", {out}/summary.csv, {out}/runs/ and {out}/policies/")
+    return 0
+
+
 def _command(args) -> int:
     preset = args.preset or "gym"
     sweep = None if args.horizon is not None else gym_horizons(
@@ -504,24 +515,12 @@ def _command(args) -> int:
         kw.pop("policy")
         cfgs = [gym_config(args.env, args.env_kwargs, h, policy=pol.text, **kw)
                 for pol in parse_policies(args.policies) for h in (sweep or [args.horizon])]
-        table, cross = run_gym_policies(cfgs, out, log=log, **ex)
-        print(table.to_string(index=False))
-        for r in cross:
-            print(crossover_d_sentence(r))
-        if log:
-            log(f"wrote {out}/policies.csv, {out}/crossover-d.csv, {out}/map.png, "
-                f"{out}/summary.csv, {out}/runs/ and {out}/policies/")
-        return 0
+        return _sweep_end(*run_gym_policies(cfgs, out, log=log, **ex), crossover_d_sentence,
+                          ("policies.csv", "crossover-d.csv", "map.png"), out, log)
     if sweep is not None:  # every config is checked before the first run starts
         cfgs = [gym_config(args.env, args.env_kwargs, h, **kw) for h in sweep]
-        table, cross = run_gym_horizons(cfgs, out, log=log, **ex)
-        print(table.to_string(index=False))
-        for r in cross:
-            print(crossover_sentence(r))
-        if log:
-            log(f"wrote {out}/horizons.csv, {out}/crossover.csv, {out}/horizons.png, "
-                f"{out}/summary.csv, {out}/runs/ and {out}/policies/")
-        return 0
+        return _sweep_end(*run_gym_horizons(cfgs, out, log=log, **ex), crossover_sentence,
+                          ("horizons.csv", "crossover.csv", "horizons.png"), out, log)
     cfg = gym_config(args.env, args.env_kwargs, args.horizon, **kw)
     summary = run_gym(cfg, out, log=log, **ex)
     for line in never_improved(Store(out).curves(), cfg, preset) if log else ():

@@ -255,6 +255,7 @@ def cases(tmp: Path):
         add(("eval", name, argv, lambda t: bad_npz.write_bytes(b"not a zip"), "clean"))
     c += user_environment_cases(tmp, out)
     c += beyond_the_list_cases(tmp, out)
+    c += policy_cases(tmp, out)
     # reproduce: the MNIST data and seeds
     for name, extra in [("--mnist-dir missing", ["--mnist-dir", str(tmp / "no-mnist")]),
                         ("--mnist-seeds 0", ["--mnist-seeds", "0"]),
@@ -422,6 +423,57 @@ def user_environment_cases(tmp: Path, out: str) -> list:
                           '{"max_episode_steps": 10000000000}', "--budget",
                           "1000000000000000"])]:
         c.append((group, f"run gym: {name}", pend + extra, None, "clean"))
+    return c
+
+
+def policy_cases(tmp: Path, out: str) -> list:
+    """--policy and --policies on run gym, tune gym and compare: names that mean no
+    policy class, a user's policy file that is missing, does not import or does not give
+    an (init, apply) pair, and sizes past memory."""
+    own = tmp / "own_policy.py"
+
+    def files(t):
+        own.write_text("import jax.numpy as jnp\n\n"
+                       "def not_a_pair():\n    return 3\n\n"
+                       "def raises():\n    raise RuntimeError('boom')\n\n"
+                       "def wrong_shape():\n"
+                       "    return (lambda key, o, a: jnp.zeros(2)), (lambda p, x: p)\n")
+
+    names = [("mlp (no widths)", "mlp"), ("mlp: (empty widths)", "mlp:"),
+             ("mlp:0", "mlp:0"), ("mlp:-3", "mlp:-3"), ("mlp:8, (trailing comma)", "mlp:8,"),
+             ("mlp:abc", "mlp:abc"), ("mlp:1.5", "mlp:1.5"), ("Linear (case)", "Linear"),
+             ("unknown class", "cnn:3"), ("empty", ""),
+             ("mlp:100000,100000 (past the width cap)", "mlp:100000,100000"),
+             ("mlp:65536,65536,65536 (memory)", "mlp:65536x65536x65536"),
+             ("missing file", f"{tmp / 'nope.py'}:make"),
+             ("file without :NAME", str(own)), ("no such NAME", f"{own}:nothing"),
+             ("NAME not a pair", f"{own}:not_a_pair"), ("NAME raises", f"{own}:raises"),
+             ("apply gives the wrong shape", f"{own}:wrong_shape")]
+    gym = GYM + ["--env-kwargs", SMALL_LQR, "--out", out]
+    c = [("policies", f"run gym --policy {name}", gym + ["--policy", v], files, "clean")
+         for name, v in names]
+    for name, v in [("linear,linear (twice)", "linear,linear"), ("empty item", "linear,,mlp:4"),
+                    (",", ","), ("mlp:4,8 (widths need x in a list)", "mlp:4,mlp:4,8"),
+                    ("unknown item", "linear,foo")]:
+        c.append(("policies", f"run gym --policies {name}", gym + ["--policies", v], None,
+                  "clean"))
+    c.append(("policies", "run gym --policy with --policies",
+              gym + ["--policy", "linear", "--policies", "linear,mlp:4"], None, "clean"))
+    c.append(("policies", "run lqr --policy (gym only)",
+              LQR + ["--policy", "mlp:4", "--out", out], None, "clean"))
+    tune = ["tune", "gym", "--env", "actionspace/LQR-v0", "--env-kwargs", SMALL_LQR,
+            "--horizons", "4", "--tuning-seeds", "1", "--methods", "ars_v1t", "--quiet",
+            "--out", out]
+    cmp = ["compare", "--env", "actionspace/LQR-v0", "--env-kwargs", SMALL_LQR, "--methods",
+           "ars_v1t,reinforce", "--budget", "2000", "--seeds", "1", "--quiet", "--out", out]
+    for name, v in [("mlp:0", "mlp:0"), ("missing file", f"{tmp / 'nope.py'}:make"),
+                    ("NAME not a pair", f"{own}:not_a_pair")]:
+        c.append(("policies", f"tune gym --policy {name}", tune + ["--policy", v], files,
+                  "clean"))
+        c.append(("policies", f"compare --policy {name}", cmp + ["--policy", v], files,
+                  "clean"))
+    c.append(("policies", "compare --policies linear,linear",
+              cmp + ["--policies", "linear,linear"], None, "clean"))
     return c
 
 

@@ -194,7 +194,7 @@ def test_old_linear_policy_files_keep_loading(mlp_runs, tmp_path):
 @pytest.mark.parametrize("bad, match", [
     ("mlp:0", "hidden widths"), ("mlp:-3", "hidden widths"), ("mlp:abc", "hidden widths"),
     ("mlp:", "hidden widths"), ("mlp", "hidden widths"), ("conv:3", "unknown policy class"),
-    ("", "name a policy"), ("mlp:8,,8", "hidden widths")])
+    ("", "name a policy"), ("mlp:8,,8", "hidden widths"), ("own.py", "needs :NAME")])
 def test_a_bad_policy_name_is_refused_with_its_value(bad, match):
     with pytest.raises(ConfigError, match=match) as err:
         parse_policy(bad)
@@ -206,6 +206,8 @@ def test_bad_policy_lists_files_and_sizes_are_refused_before_any_work(tmp_path):
         parse_policies("linear,mlp:8,mlp:8")
     with pytest.raises(ConfigError, match="join an MLP's widths with x"):
         parse_policies("linear,mlp:8,8")
+    with pytest.raises(ConfigError, match="'linear,,mlp:8': an empty item"):
+        parse_policies("linear,,mlp:8")
     assert [s.text for s in parse_policies("linear,mlp:8,mlp:32x32")] == [
         "linear", "mlp:8", "mlp:32,32"]
     assert parse_policy("mlp:32x32").text == parse_policy("mlp:32,32").text == "mlp:32,32"

@@ -88,6 +88,9 @@ def parse_policy(text, setting: str = "policy") -> PolicySpec:
     file, _, name = t.rpartition(":")
     if file.endswith(".py") and name.isidentifier():
         return PolicySpec("file", file=file, name=name)
+    if t.endswith(".py"):
+        raise ConfigError(setting, text, "a policy file needs :NAME, the function in it that "
+                                         "returns (init, apply): path/to/file.py:NAME")
     raise ConfigError(setting, text, "unknown policy class; allowed: " + allowed)
 
 
@@ -111,6 +114,9 @@ def _split(text, setting: str) -> list[str]:
     out = []
     for item in text.split(","):
         item = item.strip()
+        if not item:
+            raise ConfigError(setting, text, "an empty item; a comma list of policies, e.g. "
+                                             "linear,mlp:8,mlp:32x32")
         if out and item.isdigit() and out[-1].startswith("mlp:"):
             raise ConfigError(setting, text, "join an MLP's widths with x in a list "
                                              "(mlp:64x64), commas separate policies")

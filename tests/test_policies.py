@@ -293,6 +293,36 @@ def test_compare_tunes_each_policy_and_maps_them(tmp_path):
     assert all(p.exists() for p in paths)
     with pytest.raises(ConfigError, match="--policies names the policies"):
         compare_policies(POINT, tmp_path, "linear", sets=["run.policy=mlp:4"])
+    (tmp_path / "bad.py").write_text("def make():\n    return 3\n")
+    with pytest.raises(ConfigError, match="make.. must return"):  # the second: no work
+        compare_policies(POINT, tmp_path / "bad", f"linear,{tmp_path / 'bad.py'}:make",
+                         env_kwargs={"horizon": 6}, methods=["ars_v1t"], budget=240)
+    assert not (tmp_path / "bad").exists()
+
+
+def test_tune_gym_tunes_each_policy_in_its_folder(tmp_path, capsys):
+    import pandas as pd
+
+    from actionspace.cli import main
+
+    grid = tmp_path / "grid.toml"
+    grid.write_text("[ars_v1t]\nstep_size = [0.01, 0.1]\n")
+    (tmp_path / "bad.py").write_text("def make():\n    return 3\n")
+    argv = ["tune", "gym", "--env", POINT, "--env-kwargs", '{"horizon": 6}', "--methods",
+            "ars_v1t", "--horizons", "6", "--grid", str(grid), "--tuning-seeds", "1",
+            "--threshold", "240", *sum((["--set", s] for s in _small(["ars_v1t"])), []),
+            "--quiet", "--out"]
+    bad = ["--policies", f"linear,{tmp_path / 'bad.py'}:make"]  # the second class: no work
+    assert main(argv + [str(tmp_path / "bad"), *bad]) == 2
+    assert "make() must return" in capsys.readouterr().err and not (tmp_path / "bad").exists()
+    assert main(argv + [str(tmp_path / "t"), "--policies", "linear,mlp:4"]) == 0
+    t = pd.read_csv(tmp_path / "t" / "tuning.csv")
+    assert sorted(set(t.policy)) == ["linear", "mlp:4"] and len(t) == 4
+    assert 'policy = "mlp:4"' in (tmp_path / "t" / "mlp4" / "tuned.toml").read_text()
+    assert "mlp4/tuned.toml" in (tmp_path / "t" / "tuning.md").read_text()
+    single = pd.read_csv(tmp_path / "t" / "mlp4" / "tuning.csv")
+    pd.testing.assert_frame_equal(t[t.policy == "mlp:4"].drop(columns="policy")
+                                  .reset_index(drop=True), single)
 
 
 def test_an_mlp_runs_compiled_on_the_lqg_task(tmp_path):

@@ -92,6 +92,16 @@ def plugin_flag(parser) -> None:
                              "--methods); repeatable")
 
 
+def policy_flags(parser, policy_help: str, policies_help: str) -> None:
+    """``--policy`` or ``--policies`` (one of them), as run gym, tune gym and compare take
+    them."""
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("--policy", default=None, metavar="linear|mlp:W1,W2,...|FILE.py:NAME",
+                   help=policy_help)
+    g.add_argument("--policies", default=None, metavar="linear,mlp:8,mlp:32x32,...",
+                   help=policies_help)
+
+
 def set_flag(parser, keys: str) -> None:
     parser.add_argument("--set", dest="sets", action="append", default=[],
                         metavar="SECTION.KEY=VALUE",

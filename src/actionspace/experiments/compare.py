@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 import tomli_w
 
-from ..cliargs import command_line, executor_flags, int_list, integer, set_flag
+from ..cliargs import command_line, executor_flags, int_list, integer, policy_flags, set_flag
 from ..cliargs import log as cli_log
 from ..cliargs import seeds as seeds_arg
 from ..config import ConfigError, load_preset, parse_sets
@@ -84,10 +84,10 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
 
 def _compare(env, out, *, env_kwargs, horizons, methods, seeds, tuning_seeds, budget,
              tuning_budget, grid, protocol, sets, executor, workers, ray_address, log,
-             command, progress, preset, widen):
-    """:func:`compare`, and the evaluation runs' summary (``gym.summary_table``)."""
+             command, progress, preset, widen, check_only=False):
+    """:func:`compare`, and the evaluation runs' summary (``gym.summary_table``).
+    ``check_only``: refuse bad settings as the real call would, then return None."""
     say = log or (lambda s: None)
-    out = check_out_dir(out)
     methods = list(DEFAULT_METHODS) if methods is None else methods
     if isinstance(methods, str):
         methods = [m.strip() for m in methods.split(",") if m.strip()]
@@ -107,6 +107,9 @@ def _compare(env, out, *, env_kwargs, horizons, methods, seeds, tuning_seeds, bu
     hs = [c.horizon for c in cfgs]
     tseeds = tuning_seed_list(GYM, tuning_seeds)
     stage = TuningStage(cfgs, tseeds, grid, sets, tuning_budget, preset, widen)
+    if check_only:
+        return None
+    out = check_out_dir(out)
     say(f"compare {env}: {len(cfgs[0].methods)} methods x {len(hs)} horizon(s); tuning on "
         f"seeds {', '.join(map(str, tseeds))}: {stage.runs} runs at {stage.steps:,} steps "
         f"({stage.cap:,} planned in all, widening rounds included; each run may pass its "
@@ -162,14 +165,16 @@ def compare_policies(env: str, out: str | Path, policies: Sequence[str] | str, *
     if any(s.startswith("run.policy=") for s in sets):
         raise ConfigError("--set run.policy", [s for s in sets if s.startswith("run.policy=")],
                           "--policies names the policies; leave run.policy out")
+    args = {k: v for k, v in {**COMPARE_DEFAULTS, **kw, "log": log}.items() if k != "sets"}
+    for spec in specs:  # every class checked (a file of yours called) before any work
+        _compare(env, out, **args, sets=[*sets, f"run.policy={spec.text}"], check_only=True)
     out = check_out_dir(out)
     subs, summaries = [], []
     for spec in specs:
         sub = out / (spec.slug or "linear")
         if log:
             log(f"=== policy {spec.text}: {sub}")
-        _, _, summary = _compare(env, sub, **{**COMPARE_DEFAULTS, **kw, "log": log,
-                                              "sets": [*sets, f"run.policy={spec.text}"]})
+        _, _, summary = _compare(env, sub, **args, sets=[*sets, f"run.policy={spec.text}"])
         subs.append(sub)
         summaries.append(summary)
     table = policy_table(pd.concat(summaries, ignore_index=True))
@@ -413,12 +418,9 @@ def compare_flags(p) -> None:
                    help="the settings tuning starts from: gym (default), followup (the "
                         "follow-up's MuJoCo protocol: no bias, 100 evaluation episodes, N = "
                         "b = 1) or a FILE.toml")
-    pg = p.add_mutually_exclusive_group()
-    pg.add_argument("--policy", default=None, metavar="linear|mlp:W1,W2,...|FILE.py:NAME",
-                    help="the policy class (default linear; as for `run gym`)")
-    pg.add_argument("--policies", default=None, metavar="linear,mlp:8,mlp:32x32,...",
-                    help="compare with each policy class (tuned for each) and map which "
-                         "exploration is ahead as d grows: OUT/policies.md, map.png")
+    policy_flags(p, "the policy class (default linear; as for `run gym`)",
+                 "compare with each policy class (tuned for each) and map which exploration "
+                 "is ahead as d grows: OUT/policies.md, map.png")
     set_flag(p, "run.KEY: see `run gym --help`")
     p.add_argument("--out", default="results/compare", help="output directory")
     executor_flags(p, "inline")

@@ -49,7 +49,7 @@ from typing import Any, ClassVar
 
 import pandas as pd
 
-from ..cliargs import common_flags, int_list, integer, set_flag
+from ..cliargs import common_flags, int_list, integer, policy_flags, set_flag
 from ..cliargs import log as cli_log
 from ..config import (
     ConfigError,
@@ -471,13 +471,10 @@ def _flags(p) -> None:
                    help="episode length H (default: the environment's limit)")
     h.add_argument("--horizons", default=None, metavar="H1,H2,...",
                    help="a sweep over horizons (horizons.csv, crossover.csv, horizons.png)")
-    pg = p.add_mutually_exclusive_group()
-    pg.add_argument("--policy", default=None, metavar="linear|mlp:W1,W2,...|FILE.py:NAME",
-                    help="the policy class (default linear; run.policy): an MLP with tanh "
-                         "hidden layers of these widths, or your own (init, apply) pair")
-    pg.add_argument("--policies", default=None, metavar="linear,mlp:8,mlp:32x32,...",
-                    help="a sweep over policy classes, an MLP's widths joined by x "
-                         "(policies.csv, crossover-d.csv, map.png); with --horizons too")
+    policy_flags(p, "the policy class (default linear; run.policy): an MLP with tanh hidden "
+                    "layers of these widths, or your own (init, apply) pair",
+                 "a sweep over policy classes, an MLP's widths joined by x (policies.csv, "
+                 "crossover-d.csv, map.png); with --horizons too")
     p.add_argument("--num-envs", type=integer, default=None,
                    help="episodes stepped at once (default: one update's batch); results do "
                         "not depend on it")
@@ -541,9 +538,9 @@ def _tune_flags(p) -> None:
     p.add_argument("--horizons", default=None, metavar="H1,H2,...",
                    help="tune at each of these horizons (default: the preset's, or the "
                         "environment's limit)")
-    p.add_argument("--policy", default=None, metavar="linear|mlp:W1,W2,...|FILE.py:NAME",
-                   help="tune for this policy class (tuned.toml records it; `compare "
-                        "--policies` tunes each of several)")
+    policy_flags(p, "tune for this policy class (tuned.toml records it)",
+                 "tune each of these policy classes on its own, in OUT/POLICY/ (each with "
+                 "its tuned.toml); OUT/tuning.csv joins their tables")
 
 
 def _tune_configs(env=None, env_kwargs=None, horizons=None, methods=None, seeds=3,

@@ -33,6 +33,7 @@ as evaluation seeds.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import time
 from collections.abc import Callable, Sequence
@@ -47,6 +48,7 @@ from ..cliargs import seeds as seeds_arg
 from ..config import ConfigError, config_hash, parse_sets
 from ..experiments import experiment as experiment_spec
 from ..experiments.bandit import n_params as model_params
+from ..policyspec import parse_policies
 from ..store import atomic_write_text, check_out_dir
 from ..sweep import Job, Progress, check_executor, execute
 from .grids import (
@@ -65,7 +67,7 @@ from .tables import TIE_RULE, plan_entry, plan_table, select, summary_markdown, 
 
 __all__ = ["GRID_SOURCES", "check_disjoint", "default_grid", "expand", "grid_tables",
            "load_grid", "select", "structure", "traced", "tune", "tune_command", "tune_flags",
-           "tune_gym", "tuning_seeds"]
+           "tune_gym", "tune_policies", "tuning_seeds"]
 
 JOB_MEMORY = 1 << 30  # bytes of perturbed parameters one job may hold (sets points per job)
 
@@ -211,14 +213,16 @@ def tune(experiment, out: str | Path, *, methods: Sequence[str] | str | None = N
          preset: str | None = None, executor: str = "processes", workers: int | None = None,
          ray_address: str | None = None, points_per_job: int | None = None,
          progress: bool | Progress = True, log: Callable[[str], None] | None = None,
-         command: str = "", **coords) -> pd.DataFrame:
+         command: str = "", check_only: bool = False, **coords) -> pd.DataFrame | None:
     """Tune ``experiment`` (a name, "file.py:Class" or an Experiment): run the grid
     (skipping finished jobs in ``out``), select, write the outputs; returns
     ``tuning.csv``'s table.  ``coords`` are the experiment's own settings (``dim``,
     ``horizon`` or ``horizons``, ``env``, ``env_kwargs``); ``threshold`` the samples of
     each tuning run (default: 100,000; LQG its budget; gym its preset's budget).
     ``tuned.toml`` is written when every plan chose a setting without divergence.
-    ``progress``: a bar of these jobs, or a ``Progress`` of a larger whole to advance."""
+    ``progress``: a bar of these jobs, or a ``Progress`` of a larger whole to advance.
+    ``check_only``: refuse bad settings as a real call would, then return None (no work,
+    nothing written)."""
     say = log or (lambda s: None)
     spec = experiment if hasattr(experiment, "tune_configs") else experiment_spec(experiment)
     if spec.tune_configs is None:
@@ -230,6 +234,8 @@ def tune(experiment, out: str | Path, *, methods: Sequence[str] | str | None = N
                              protocol=protocol, sets=sets, preset=preset, **coords)
     budget = cfgs[0].budget
     plan_list = plans(spec, cfgs, grid, sets)
+    if check_only:
+        return None
     out = check_out_dir(out)
     all_jobs, plan_of = [], {}
     for plan in plan_list:
@@ -319,6 +325,41 @@ def _finish(spec, out, plan_list, all_jobs, plan_of, finished, seeds, budget, gr
     return table
 
 
+def tune_policies(experiment, out: str | Path, policies: Sequence[str] | str, *,
+                  log: Callable[[str], None] | None = None, **kw) -> pd.DataFrame:
+    """:func:`tune` once per policy class (the d axis of PROTOCOL 5C.1's per-horizon
+    tuning): ``OUT/POLICY/`` holds each class's tuning.csv, tuning.md and tuned.toml (for
+    ``run gym --preset OUT/POLICY/tuned.toml``); ``OUT/tuning.csv`` their rows with a
+    ``policy`` column, ``OUT/tuning.md`` an index.  Every class's settings are checked
+    before any class is tuned.  Returns the joined table."""
+    specs = parse_policies(policies)
+    if kw.get("policy") is not None:
+        raise ConfigError("policy", kw["policy"], "--policies names the policies; leave "
+                                                  "--policy out")
+    kw.pop("policy", None)
+    if any(str(s).startswith("run.policy=") for s in kw.get("sets", ())):
+        raise ConfigError("--set run.policy", list(kw["sets"]), "--policies names the "
+                                                                 "policies; leave run.policy out")
+    for sp in specs:  # a file of yours that does not load stops here, before any work
+        tune(experiment, out, policy=sp.text, check_only=True, **kw)
+    out = check_out_dir(out)
+    tables, lines = [], ["# Tuning per policy class", ""]
+    for sp in specs:
+        sub = out / (sp.slug or "linear")
+        if log:
+            log(f"=== policy {sp.text}: {sub}")
+        t = tune(experiment, sub, policy=sp.text, log=log, **kw)
+        tables.append(t.assign(policy=sp.text)[["policy", *t.columns]])
+        rerun = (f"; `actionspace run gym --preset {sub / 'tuned.toml'}` runs it"
+                 if (sub / "tuned.toml").exists() else "; no tuned.toml (a method diverged "
+                                                       "at every point)")
+        lines.append(f"- `{sp.text}`: [{sub.name}/tuning.md]({sub.name}/tuning.md){rerun}")
+    table = pd.concat(tables, ignore_index=True)
+    atomic_write_text(out / "tuning.csv", table.to_csv(index=False))
+    atomic_write_text(out / "tuning.md", "\n".join(lines + [""]))
+    return table
+
+
 def tune_gym(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
              horizons: Sequence[int] | None = None, methods: Sequence[str] | str | None = None,
              grid: str = "code", seeds: int | Sequence[int] | None = None,
@@ -385,7 +426,9 @@ def tune_command(args) -> int:
     spec = args.spec
     out = args.out or f"results/tune-{Path(spec.name.split(':')[0]).stem}"
     coords = {k: v for k, v in vars(args).items() if k not in COMMON}
-    tune(spec, out, methods=args.methods, grid=args.grid, tuning_seeds=args.tuning_seeds,
+    policies = coords.pop("policies", None)
+    run = tune if policies is None else functools.partial(tune_policies, policies=policies)
+    run(spec, out, methods=args.methods, grid=args.grid, tuning_seeds=args.tuning_seeds,
          threshold=args.threshold, protocol=getattr(args, "protocol", "faithful"),
          sets=args.sets, preset=args.preset, executor=args.executor, workers=args.workers,
          ray_address=args.ray_address, points_per_job=getattr(args, "points_per_job", None),

@@ -57,6 +57,11 @@ def test_compare_tunes_evaluates_and_gives_a_verdict_that_resumes(compared, tmp_
     # rule are in its [experiment] (compare.toml, which it builds on)
     tuned = out / "tune" / "tuned.toml"
     assert 'budget_rule = "used"' in tuned.read_text()
+    # under the protocol it was tuned under (compare's default, corrected), unless told
+    assert gym_config(ENV, horizon=10, preset=str(tuned)).protocol_name == "corrected"
+    assert gym_config(ENV, horizon=10, preset=str(tuned),
+                      protocol="faithful").protocol_name == "faithful"
+    assert "Protocol `corrected`" in md
     again = run_gym(gym_config(ENV, horizon=10, preset=str(tuned)), tmp_path / "rerun")
     mine = ev[ev.horizon == 10].sort_values(["method", "seed"]).final.to_numpy()
     np.testing.assert_array_equal(again.sort_values(["method", "seed"]).final.to_numpy(), mine)

@@ -15,7 +15,7 @@ import pytest
 
 from actionspace import api
 from actionspace.cli import main
-from actionspace.config import ConfigError, coerce
+from actionspace.config import ConfigError, coerce, parse_value
 from actionspace.data import IDX_FILES, write_idx
 from actionspace.experiments import bandit
 from actionspace.store import Store, atomic_write_text
@@ -339,6 +339,9 @@ def test_coerce_converts_only_what_is_exact():
     assert coerce("x", "int", 1e5) == 100000 and isinstance(coerce("x", "int", 1e5), int)
     assert coerce("x", "int | None", None) is None
     assert coerce("x", "str", "a") == "a"
+    # --set protocol.reinforce_baseline=none: the text none reads as None, a str field's
+    # choice named "none" gets it back
+    assert coerce("x", "str", parse_value("none")) == "none"
     for ftype, value in [("int", 1.5), ("int", True), ("float", "1"), ("str", 1),
                          ("float", None), ("int", float("inf"))]:
         with pytest.raises(ConfigError):

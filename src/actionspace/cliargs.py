@@ -123,7 +123,8 @@ def common_flags(parser, *, methods: str, seeds_help: str, budget: str | None,
     if protocol:
         parser.add_argument("--protocol", default=None, choices=["faithful", "corrected"],
                             help="faithful = what the authors' code did; corrected = the "
-                                 "paper's text with the defects fixed (default faithful)")
+                                 "paper's text with the defects fixed (default: the one a tuned "
+                                 "--preset was tuned under, else faithful)")
     parser.add_argument("--out", default=None, help=f"output directory (default {out})")
     if preset:
         parser.add_argument("--preset", default=None, metavar="FILE.toml",

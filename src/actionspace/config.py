@@ -377,6 +377,8 @@ def coerce(setting: str, ftype: str, value: Any) -> Any:
     if value is None:
         if "None" in kinds:
             return None
+        if "str" in kinds:  # --set KEY=none for a choice whose name is "none"
+            return "none"
     elif isinstance(value, bool):
         if "bool" in kinds:
             return value

@@ -33,6 +33,19 @@ def horizon_values(p: dict, horizon: int, hps: dict, where: str) -> dict:
     return out
 
 
+def run_protocol(flag: str | None, preset: str) -> str:
+    """The protocol a run uses: ``--protocol`` if given, else the one a preset written by
+    ``actionspace tune`` (or ``compare``) was tuned under (its ``[tuning] protocol``), so
+    ``run --preset tuned.toml`` reruns what was tuned; else ``faithful``."""
+    if flag:
+        return flag
+    try:
+        tuned = load_preset(preset).get("tuning", {}).get("protocol")
+    except ConfigError:  # the run's own preset loader names what is wrong, before any work
+        return "faithful"
+    return tuned if tuned in ("faithful", "corrected") else "faithful"
+
+
 def check_tuning_seeds(seeds, tuning: dict | None) -> None:
     """A tuned preset records its tuning seeds: evaluating on them is refused (Q30)."""
     used = set((tuning or {}).get("seeds", []))

@@ -61,7 +61,7 @@ def compare(env: str, out: str | Path, *, env_kwargs: dict | str | None = None,
             horizons: Sequence[int] | None = None, methods: Sequence[str] | str | None = None,
             seeds: int | Sequence[int] = 5, tuning_seeds: int | Sequence[int] | None = None,
             budget: int | None = None, tuning_budget: int | None = None,
-            grid: str = "default", protocol: str = "faithful", sets: Sequence[str] = (),
+            grid: str = "default", protocol: str = "corrected", sets: Sequence[str] = (),
             executor: str = "inline", workers: int | None = None,
             ray_address: str | None = None, log: Callable[[str], None] | None = None,
             command: str = "", progress: bool = True, preset: str = "gym",
@@ -349,7 +349,8 @@ def write_verdict(out: Path, env: str, table: pd.DataFrame, summary: pd.DataFram
     eval_steps = int(summary["samples_used"].sum())
     lines = [f"# {env}: exploring in parameter or in action space", "",
              f"Command: `{command}`" if command else "", "",
-             f"Tuned on seeds {', '.join(map(str, tuning['tuning_seeds']))} "
+             f"Protocol `{tuning['protocol']}` (docs/protocol.md). Tuned on seeds "
+             f"{', '.join(map(str, tuning['tuning_seeds']))} "
              f"({tuning['runs']} runs, {tuning['tuning_samples']:,} environment steps, "
              f"grid `{tuning['grid']}`); evaluated on seeds "
              f"{', '.join(map(str, evals[0].seeds))} ({len(summary)} runs, {eval_steps:,} "
@@ -410,7 +411,10 @@ def compare_flags(p) -> None:
     p.add_argument("--grid", default="default",
                    help="default (log-spaced around the preset's), code (the follow-up's "
                         "grids) or FILE.toml")
-    p.add_argument("--protocol", default="faithful", choices=["faithful", "corrected"])
+    p.add_argument("--protocol", default="corrected", choices=["faithful", "corrected"],
+                   help="corrected (default): the estimators as the paper states them; "
+                        "faithful: with the authors' LQG code's defects (REINFORCE's biased "
+                        "sigma score, docs/protocol.md Q21), for reproducing their figures")
     p.add_argument("--widen", type=integer, default=2, metavar="ROUNDS",
                    help="rounds that add a value beyond each edge of the default grid where "
                         "a chosen point sits, within the tuning budget (default 2; 0: none)")

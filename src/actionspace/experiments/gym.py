@@ -75,6 +75,7 @@ from ..settings import (
     horizon_values,
     load_run_preset,
     resolve_episodic,
+    run_protocol,
 )
 from ..stoprules import EXPLODE
 from ..store import Store, atomic_write_text, check_out_dir, expect_metrics
@@ -209,10 +210,12 @@ class GymConfig:
 def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | None = None,
                methods: Sequence[str] | str | None = None,
                seeds: int | Sequence[int] | None = None, budget: int | None = None,
-               protocol: str = "faithful", sets: Sequence[str] = (), preset: str = "gym",
+               protocol: str | None = None, sets: Sequence[str] = (), preset: str = "gym",
                num_envs: int | None = None, vector: str = "sync",
                policy: str | None = None) -> GymConfig:
-    """Resolve the gym preset, the environment and ``--set`` overrides into a config."""
+    """Resolve the gym preset, the environment and ``--set`` overrides into a config
+    (``protocol`` None: ``settings.run_protocol``)."""
+    protocol = run_protocol(protocol, preset)
     if not isinstance(env, str) or not env:
         raise ConfigError("env", env, "a gymnasium id (e.g. Pendulum-v1) or module:Class")
     if isinstance(env_kwargs, str):
@@ -503,7 +506,7 @@ def _command(args) -> int:
     sweep = None if args.horizon is not None else gym_horizons(
         preset, None if args.horizons is None else int_list("--horizons", args.horizons))
     kw = dict(methods=args.methods, seeds=args.seeds, budget=args.budget,
-              protocol=args.protocol or "faithful", sets=args.sets, preset=preset,
+              protocol=args.protocol, sets=args.sets, preset=preset,
               num_envs=args.num_envs, vector=args.vector or "sync", policy=args.policy)
     out = args.out or "results/gym"
     log = cli_log(args.quiet)

@@ -20,7 +20,7 @@ from ..config import (
     tuning_seeds_paper,
 )
 from ..problems.linreg import LinReg, LinRegProtocol
-from ..settings import load_run_preset
+from ..settings import load_run_preset, run_protocol
 from ..store import expect_metrics
 from .bandit import (
     GRID_KEYS,
@@ -51,11 +51,13 @@ def _nearest_preset_dim(preset: dict, dim: int) -> int:
 
 
 def linreg_config(dim: int, methods: Sequence[str] | None = None, seeds: int | Sequence[int] = 10,
-                  budget: int | None = None, protocol: str = "faithful",
+                  budget: int | None = None, protocol: str | None = None,
                   sets: Sequence[str] | Sequence[tuple[str, str, Any]] = (),
                   grid: str | None = None, grid_points: int | None = None,
                   preset: str = "linreg", xscale: str | None = None) -> RunConfig:
-    """Resolve the linear-regression preset for ``dim`` into a validated RunConfig."""
+    """Resolve the linear-regression preset for ``dim`` into a validated RunConfig
+    (``protocol`` None: ``settings.run_protocol``)."""
+    protocol = run_protocol(protocol, preset)
     if not isinstance(dim, int) or isinstance(dim, bool) or dim < 1:
         raise ConfigError("dim", dim, "must be a positive integer")
     _check_protocol(protocol)
@@ -80,7 +82,7 @@ def _flags(p) -> None:
 def _command(args) -> int:
     dim = 100 if args.dim is None else args.dim
     cfg = linreg_config(dim, args.methods, 10 if args.seeds is None else args.seeds, args.budget,
-                        args.protocol or "faithful", args.sets, args.grid, args.grid_points,
+                        args.protocol, args.sets, args.grid, args.grid_points,
                         xscale=args.xscale, preset=args.preset or "linreg")
     pre = [] if cfg.extra.get("preset_dim") == cfg.dim else [
         f"no preset for d = {cfg.dim}: using the hyperparameters of d = "

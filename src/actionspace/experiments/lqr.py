@@ -53,7 +53,7 @@ from ..pipeline import Spec, run_plan, run_record
 from ..plots import figure_paths, plot_lqr_costs, plot_lqr_samples
 from ..problems.lqr import LQRProblem, make_system, spectral_radius
 from ..problems.protocols import LQRProtocol
-from ..settings import check_tuning_seeds, code_identity, resolve_episodic
+from ..settings import check_tuning_seeds, code_identity, resolve_episodic, run_protocol
 from ..store import Store, atomic_write_text, check_out_dir, expect_metrics
 from ..sweep import check_executor
 from ..train import Threshold, seed_stream, threshold_loop
@@ -177,9 +177,11 @@ def _int_list(name: str, value) -> tuple[int, ...]:
 def lqr_config(horizons: Sequence[int] | str | None = None, dim: int | None = None,
                action_dim: int | None = None, methods: Sequence[str] | str | None = None,
                seeds: int | Sequence[int] = 10, budget: int | None = None,
-               protocol: str = "faithful", sets: Sequence[str] = (),
+               protocol: str | None = None, sets: Sequence[str] = (),
                preset: str = "lqr") -> LQRConfig:
-    """Resolve the LQR preset (plus ``--set`` overrides) into a validated LQRConfig."""
+    """Resolve the LQR preset (plus ``--set`` overrides) into a validated LQRConfig
+    (``protocol`` None: ``settings.run_protocol``)."""
+    protocol = run_protocol(protocol, preset)
     p, hps, proto, top = resolve_episodic(preset, LQR, LQRProtocol, protocol, methods,
                                           LQR_METHODS, sets,
                                           ("divergence_factor", "rng", "curve_horizon"))
@@ -499,7 +501,7 @@ def _flags(p) -> None:
 def _command(args) -> int:
     cfg = lqr_config(args.horizons, args.dim, args.action_dim, args.methods,
                      10 if args.seeds is None else args.seeds, args.budget,
-                     args.protocol or "faithful", args.sets, preset=args.preset or "lqr")
+                     args.protocol, args.sets, preset=args.preset or "lqr")
     out = args.out or "results/lqr"
     log = cli_log(args.quiet)
     summary = run_lqr(cfg, out, log=log, executor=args.executor, workers=args.workers,

@@ -15,7 +15,7 @@ from ..config import evaluation_seeds, replace_fields, require_protocol, tuning_
 from ..data import load
 from ..problems.mnist import MNIST as MNISTProblem
 from ..problems.mnist import MNISTProtocol
-from ..settings import load_run_preset
+from ..settings import load_run_preset, run_protocol
 from ..store import expect_metrics
 from .bandit import (
     GRID_KEYS,
@@ -36,7 +36,7 @@ expect_metrics(MNISTProblem.name, MNISTProblem.metric)  # what its run files mus
 
 
 def mnist_config(methods: Sequence[str] | None = None, seeds: int | Sequence[int] = 10,
-                 budget: int | None = None, protocol: str = "faithful",
+                 budget: int | None = None, protocol: str | None = None,
                  sets: Sequence[str] | Sequence[tuple[str, str, Any]] = (),
                  grid: str | None = None, grid_points: int | None = None,
                  preset: str = "mnist", xscale: str | None = None,
@@ -44,8 +44,9 @@ def mnist_config(methods: Sequence[str] | None = None, seeds: int | Sequence[int
     """Resolve the MNIST preset into a validated RunConfig.
 
     ``mnist_dir`` None uses the built-in 5,000-image subset; else the IDX files there
-    (checked now, before any work starts).
+    (checked now, before any work starts); ``protocol`` None: ``settings.run_protocol``.
     """
+    protocol = run_protocol(protocol, preset)
     _check_protocol(protocol)
     p = load_run_preset(preset, MNIST, MNISTProtocol)
     fig = p.get("figure", {})
@@ -70,7 +71,7 @@ def _flags(p) -> None:
 
 def _command(args) -> int:
     cfg = mnist_config(args.methods, 10 if args.seeds is None else args.seeds, args.budget,
-                       args.protocol or "faithful", args.sets, args.grid, args.grid_points,
+                       args.protocol, args.sets, args.grid, args.grid_points,
                        xscale=args.xscale, mnist_dir=args.mnist_dir,
                        preset=args.preset or "mnist")
     return run_bandit_command(args, cfg, args.out or "results/mnist", style=_style)

@@ -61,7 +61,8 @@ def test_compare_tunes_evaluates_and_gives_a_verdict_that_resumes(compared, tmp_
     assert gym_config(ENV, horizon=10, preset=str(tuned)).protocol_name == "corrected"
     assert gym_config(ENV, horizon=10, preset=str(tuned),
                       protocol="faithful").protocol_name == "faithful"
-    assert "Protocol `corrected`" in md
+    assert "Protocol `corrected` (docs/protocol.md; REINFORCE's baseline `batch_mean`)" in md
+    assert 'reinforce_baseline = "batch_mean"' in (out / "compare.toml").read_text()
     again = run_gym(gym_config(ENV, horizon=10, preset=str(tuned)), tmp_path / "rerun")
     mine = ev[ev.horizon == 10].sort_values(["method", "seed"]).final.to_numpy()
     np.testing.assert_array_equal(again.sort_values(["method", "seed"]).final.to_numpy(), mine)

@@ -88,6 +88,7 @@ def _compare(env, out, *, env_kwargs, horizons, methods, seeds, tuning_seeds, bu
     """:func:`compare`, and the evaluation runs' summary (``gym.summary_table``).
     ``check_only``: refuse bad settings as the real call would, then return None."""
     say = log or (lambda s: None)
+    sets = _protocol_sets(protocol, sets)
     methods = list(DEFAULT_METHODS) if methods is None else methods
     if isinstance(methods, str):
         methods = [m.strip() for m in methods.split(",") if m.strip()]
@@ -196,6 +197,22 @@ def compare_policies(env: str, out: str | Path, policies: Sequence[str] | str, *
 # compare's keyword defaults, which compare_policies passes on to _compare
 COMPARE_DEFAULTS = {k: p.default for k, p in inspect.signature(compare).parameters.items()
                     if p.kind is inspect.Parameter.KEYWORD_ONLY}
+
+
+# What compare adds to the corrected protocol unless --set says otherwise: REINFORCE
+# subtracts the batch's mean return, the usual baseline (ARS and ExAct normalise by
+# sigma_R; docs/protocol.md 5C.1 has what it changes on InvertedPendulum-v5)
+COMPARE_PROTOCOL = {"reinforce_baseline": "batch_mean"}
+
+
+def _protocol_sets(protocol: str, sets: Sequence[str]) -> list[str]:
+    """``sets`` with ``COMPARE_PROTOCOL``'s values the user did not set (under
+    ``corrected`` only: ``faithful`` stays the authors' code)."""
+    if protocol != "corrected":
+        return list(sets)
+    given = {str(x).split("=", 1)[0].strip() for x in sets}
+    return [*sets, *(f"protocol.{k}={v}" for k, v in COMPARE_PROTOCOL.items()
+                     if f"protocol.{k}" not in given)]
 
 
 def _base_preset(out: Path, preset: str, cfg, sets, horizons: list[int] | None,
@@ -349,7 +366,9 @@ def write_verdict(out: Path, env: str, table: pd.DataFrame, summary: pd.DataFram
     eval_steps = int(summary["samples_used"].sum())
     lines = [f"# {env}: exploring in parameter or in action space", "",
              f"Command: `{command}`" if command else "", "",
-             f"Protocol `{tuning['protocol']}` (docs/protocol.md). Tuned on seeds "
+             f"Protocol `{tuning['protocol']}` (docs/protocol.md"
+             + (f"; REINFORCE's baseline `{evals[0].protocol.reinforce_baseline}`"
+                if "reinforce" in evals[0].methods else "") + "). Tuned on seeds "
              f"{', '.join(map(str, tuning['tuning_seeds']))} "
              f"({tuning['runs']} runs, {tuning['tuning_samples']:,} environment steps, "
              f"grid `{tuning['grid']}`); evaluated on seeds "

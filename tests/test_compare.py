@@ -114,6 +114,10 @@ def test_the_verdict_reads_intervals_and_seeds():
     close = summary.assign(final=[1.0, 5, 2, 8, 3, 2.0, 4, 1, 7, 3])
     (g,) = gap_rows(verdict_table(close), close)
     assert "not separated at 5 seeds; about" in g["sentence"]
+    solved = summary.assign(final=1000.0)  # both at the task's ceiling on every seed
+    (g,) = gap_rows(verdict_table(solved), solved)
+    assert g["sentence"] == ("at H = 15, parameter and action space tie: both reach 1000 on "
+                             "every seed")
     one = summary[summary.seed == 0]
     (g,) = gap_rows(verdict_table(one), one)
     assert g["sentence"].endswith("one seed, no interval to tell them apart")

@@ -318,6 +318,9 @@ def gap_rows(table: pd.DataFrame, summary: pd.DataFrame) -> list[dict]:
 
 
 def _sentence(h: int, d: float, lo: float, hi: float, xa, xp) -> str:
+    if np.array_equal(np.sort(xa), np.sort(xp)) and np.unique(xa).size == 1:
+        return (f"at H = {h}, parameter and action space tie: both reach {xa[0]:.4g} on "
+                f"every seed")
     ahead = "parameter space" if d > 0 else "action space"
     if d < 0:  # the interval of the lead: action - parameter
         lo, hi = -hi, -lo

@@ -114,6 +114,10 @@ def test_the_verdict_reads_intervals_and_seeds():
     close = summary.assign(final=[1.0, 5, 2, 8, 3, 2.0, 4, 1, 7, 3])
     (g,) = gap_rows(verdict_table(close), close)
     assert "not separated at 5 seeds; about" in g["sentence"]
+    idle = summary.assign(final=[-1e-9 * (s + 1) for s in range(5)] + [0.0] * 5)
+    (g,) = gap_rows(verdict_table(idle), idle)  # both at the do-nothing return: no winner
+    assert "tie: the difference, " in g["sentence"] and "below 1e-06 of the returns' scale" \
+        in g["sentence"]
     solved = summary.assign(final=1000.0)  # both at the task's ceiling on every seed
     (g,) = gap_rows(verdict_table(solved), solved)
     assert g["sentence"] == ("at H = 15, parameter and action space tie: both reach 1000 on "

@@ -317,10 +317,17 @@ def gap_rows(table: pd.DataFrame, summary: pd.DataFrame) -> list[dict]:
     return rows
 
 
+TIE = 1e-6  # a difference (and its interval) this small next to the returns is a tie
+
+
 def _sentence(h: int, d: float, lo: float, hi: float, xa, xp) -> str:
     if np.array_equal(np.sort(xa), np.sort(xp)) and np.unique(xa).size == 1:
         return (f"at H = {h}, parameter and action space tie: both reach {xa[0]:.4g} on "
                 f"every seed")
+    scale = max(1.0, float(np.max(np.abs(np.concatenate([xa, xp])))))
+    if abs(d) <= TIE * scale and max(abs(lo), abs(hi)) <= TIE * scale:
+        return (f"at H = {h}, parameter and action space tie: the difference, {d:.4g} "
+                f"[{lo:.4g}, {hi:.4g}], is below {TIE:g} of the returns' scale")
     ahead = "parameter space" if d > 0 else "action space"
     if d < 0:  # the interval of the lead: action - parameter
         lo, hi = -hi, -lo

@@ -228,3 +228,23 @@ def test_the_default_grid_widens_where_the_chosen_point_sits_at_its_edge(tmp_pat
     assert sorted((tmp_path / "w" / "tune" / "jobs").glob("*.json")) == jobs
     assert tomllib.loads((tmp_path / "w" / "tune" / "grid.toml").read_text()) == grid
     assert not any("job(s) in" in x for x in again)  # no tuning job ran
+
+
+def test_a_method_that_learned_nothing_is_named_not_sent_to_an_edge(tmp_path):
+    from types import SimpleNamespace
+
+    from actionspace.experiments.compare import _edges, _flat
+
+    rows = [{"experiment": "gym", "metric": "return", "method": m, "seed": s, "samples": x,
+             "value": v, "horizon": 5, "config_hash": m}
+            for s in (0, 1) for m, vals in (("ars_v1t", (1.0, 2.0, 3.0)),
+                                           ("exact", (1.0, 1.0, 0.5)))
+            for x, v in zip((0, 10, 20), vals)]
+    pd.DataFrame(rows).to_csv(tmp_path / "curves.csv", index=False)
+    flat = _flat(tmp_path / "curves.csv", [SimpleNamespace(horizon=5, methods={
+        "ars_v1t": None, "exact": None})])
+    assert flat == {("exact", 5): 1.0}
+    tuning = {"plans": [{"method": m, "horizon": 5, "edges": ["step_size = 2 (largest of 3)"]}
+                        for m in ("ars_v1t", "exact")]}
+    assert _edges(tuning, skip=set(flat)) == ["ars_v1t at H = 5: step_size = 2 (largest of 3)"]
+    assert _flat(tmp_path / "none.csv", []) == {}

@@ -51,7 +51,7 @@ from ..sweep import Progress
 from ..tune.grids import tuning_seeds as tuning_seed_list
 from .daxis import crossover_d, crossover_d_sentence, plot_map, policy_table
 from .gym import GYM, action_size, gym_config, run_gym, run_gym_horizons, summary_table
-from .horizons import crossover, crossover_sentence, finals, horizon_table
+from .horizons import crossover, crossover_sentence, finals, horizon_table, improved
 from .sizing import TuningStage
 
 DEFAULT_METHODS = ("ars_v1t", "ars_v2t", "reinforce", "exact")
@@ -358,9 +358,23 @@ def _crossover(table: pd.DataFrame, evals) -> list[dict]:
     return crossover(table, d + int(e.bias), m)
 
 
-def _edges(tuning: dict) -> list[str]:
+def _flat(curves: Path, evals) -> dict[tuple[str, int], float]:
+    """(method, H) -> the starting return, for each evaluated method whose mean return
+    never rose above its start at that horizon."""
+    c = pd.read_csv(curves) if curves.exists() else pd.DataFrame()
+    if c.empty:
+        return {}
+    return {(m, int(e.horizon)): start for e in evals for m, (up, start, _) in improved(
+        c[c.horizon == e.horizon], e.methods).items() if not up}
+
+
+def _edges(tuning: dict, skip: set = frozenset()) -> list[str]:
+    """A line per chosen point at an edge of its grid, but for the (method, H) in
+    ``skip`` (those that learned nothing: their edge is no direction)."""
     out = []
     for p in tuning.get("plans", []):
+        if (p["method"], p.get("horizon")) in skip:
+            continue
         for edge in p.get("edges") or []:
             at = "" if p.get("horizon") is None else f" at H = {p['horizon']}"
             out.append(f"{p['method']}{at}: {edge}")
@@ -391,10 +405,14 @@ def write_verdict(out: Path, env: str, table: pd.DataFrame, summary: pd.DataFram
         "- No parameter-space and action-space method both finished: no comparison."]
     lines += ["", *[f"- {crossover_sentence(r)}" for r in cross]]
     lines += ["", *[f"- Note: {n}." for n in notes]] if notes else []
-    edges = _edges(tuning)
+    flat = _flat(out / "eval" / "curves.csv", evals)
+    edges = _edges(tuning, skip=set(flat))
     lines += ["", "## Tuning at the edge of its grid", ""]
     lines += [f"- {e}: widen the grid there (`--grid FILE.toml`)" for e in edges] or [
         "- No method's chosen point is at an edge of its grid."]
+    lines += [f"- {m} at H = {h} never improved on its starting return ({start:.4g}) in the "
+              "evaluation: no point of its grid learned here, so an edge it sits at is no "
+              "direction to widen" for (m, h), start in flat.items()]
     lines += ["", "## Final return per method (mean of the seeds, 95% bootstrap interval)",
               "", "| H | rank | method | space | seeds | mean | 95% interval | diverged |",
               "|---|---|---|---|---|---|---|---|"]

@@ -191,20 +191,29 @@ def short_env(env: str) -> str:
     return Path(env.split(":")[0]).name + ":" + env.split(":")[-1] if ".py:" in env else env
 
 
-def never_improved(curves: pd.DataFrame, cfg, preset: str) -> list[str]:
-    """One line per method of ``cfg`` whose mean evaluation return never rose above its
-    start while another method's did (untuned settings, most likely): it points at
-    ``compare`` and ``tune``.  Nothing when a preset of the user's set them."""
-    if preset != "gym" or curves.empty or "config_hash" not in curves:
-        return []
+def improved(curves: pd.DataFrame, methods) -> dict[str, tuple[bool, float, float]]:
+    """method -> (whether its mean evaluation return ever rose above its start, the
+    start, the best mean), for the ``methods`` with a finite start in ``curves``."""
+    if curves.empty or "config_hash" not in curves:
+        return {}
     c = curves[(curves.experiment == "gym") & (curves.metric == "return")]
     rose = {}
     for (m, _), g in c.groupby(["method", "config_hash"]):
-        if m not in cfg.methods:
+        if m not in methods:
             continue
         mean = g.groupby("samples")["value"].mean().sort_index()
         if len(mean) > 1 and np.isfinite(mean.iloc[0]):
             rose[m] = (bool((mean.iloc[1:] > mean.iloc[0]).any()), mean.iloc[0], mean.max())
+    return rose
+
+
+def never_improved(curves: pd.DataFrame, cfg, preset: str) -> list[str]:
+    """One line per method of ``cfg`` whose mean evaluation return never rose above its
+    start while another method's did (untuned settings, most likely): it points at
+    ``compare`` and ``tune``.  Nothing when a preset of the user's set them."""
+    if preset != "gym":
+        return []
+    rose = improved(curves, cfg.methods)
     better = [m for m, (up, *_) in rose.items() if up]
     if not better:
         return []

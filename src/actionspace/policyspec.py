@@ -107,6 +107,14 @@ def parse_policies(text, setting: str = "policies") -> list[PolicySpec]:
     return specs
 
 
+def check_sweep_sets(sets) -> None:
+    """A sweep over ``--policies`` sets ``run.policy`` itself: refuse a ``--set`` of it."""
+    given = [str(x) for x in sets if str(x).startswith("run.policy=")]
+    if given:
+        raise ConfigError("--set run.policy", given, "--policies names the policies; leave "
+                                                     "run.policy out")
+
+
 def _split(text, setting: str) -> list[str]:
     if not isinstance(text, str) or not text.strip():
         raise ConfigError(setting, text, "a comma list of policies, e.g. "

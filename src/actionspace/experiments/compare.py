@@ -44,7 +44,7 @@ from ..envs.faults import check_reset, check_step
 from ..envs.make import JaxEpisodicEnv, make_env
 from ..html import to_html
 from ..methods import METHODS
-from ..policyspec import parse_policies, parse_policy
+from ..policyspec import check_sweep_sets, parse_policies, parse_policy
 from ..stats import diff_ci
 from ..store import Store, atomic_write_text, check_out_dir
 from ..sweep import Progress
@@ -163,9 +163,7 @@ def compare_policies(env: str, out: str | Path, policies: Sequence[str] | str, *
     their evaluations: ``OUT/policies.csv``, ``crossover-d.csv``, ``map.png`` and
     ``policies.md``.  Returns (the policy table, the d* rows, the files written)."""
     specs = parse_policies(policies)
-    if any(s.startswith("run.policy=") for s in sets):
-        raise ConfigError("--set run.policy", [s for s in sets if s.startswith("run.policy=")],
-                          "--policies names the policies; leave run.policy out")
+    check_sweep_sets(sets)
     args = {k: v for k, v in {**COMPARE_DEFAULTS, **kw, "log": log}.items() if k != "sets"}
     for spec in specs:  # every class checked (a file of yours called) before any work
         _compare(env, out, **args, sets=[*sets, f"run.policy={spec.text}"], check_only=True)
@@ -321,7 +319,7 @@ TIE = 1e-6  # a difference (and its interval) this small next to the returns is 
 
 
 def _sentence(h: int, d: float, lo: float, hi: float, xa, xp) -> str:
-    if np.array_equal(np.sort(xa), np.sort(xp)) and np.unique(xa).size == 1:
+    if np.unique(np.concatenate([xa, xp])).size == 1:
         return (f"at H = {h}, parameter and action space tie: both reach {xa[0]:.4g} on "
                 f"every seed")
     scale = max(1.0, float(np.max(np.abs(np.concatenate([xa, xp])))))

@@ -48,7 +48,7 @@ from ..cliargs import seeds as seeds_arg
 from ..config import ConfigError, config_hash, parse_sets
 from ..experiments import experiment as experiment_spec
 from ..experiments.bandit import n_params as model_params
-from ..policyspec import parse_policies
+from ..policyspec import check_sweep_sets, parse_policies
 from ..store import atomic_write_text, check_out_dir
 from ..sweep import Job, Progress, check_executor, execute
 from .grids import (
@@ -337,9 +337,7 @@ def tune_policies(experiment, out: str | Path, policies: Sequence[str] | str, *,
         raise ConfigError("policy", kw["policy"], "--policies names the policies; leave "
                                                   "--policy out")
     kw.pop("policy", None)
-    if any(str(s).startswith("run.policy=") for s in kw.get("sets", ())):
-        raise ConfigError("--set run.policy", list(kw["sets"]), "--policies names the "
-                                                                 "policies; leave run.policy out")
+    check_sweep_sets(kw.get("sets", ()))
     for sp in specs:  # a file of yours that does not load stops here, before any work
         tune(experiment, out, policy=sp.text, check_only=True, **kw)
     out = check_out_dir(out)

@@ -17,7 +17,7 @@ from ..plots import LABELS, band_stats
 from ..stats import summary as stat_summary
 from ..store import Store
 from .claims import lqr_checks, mean_at, ordering_check
-from .published import PUBLISHED_SEEDS, READ_TOLERANCE
+from .published import PUBLISHED_SEEDS, READ_TOLERANCE, read_at
 
 
 def _fmt(m: float, s: float) -> str:
@@ -26,7 +26,20 @@ def _fmt(m: float, s: float) -> str:
     return f"{m:.3g} ± {s:.2g}"
 
 
-def comparison_table(df: pd.DataFrame, published: dict, methods: list[str]) -> str:
+def _cell(g: pd.DataFrame, x: float, tol: float) -> str:
+    """Mean ± std over seeds at ``x``, read as the published check reads it
+    (``read_at``): across a grid step where the curve moves more than its seeds' spread
+    a straight line is no measurement, so the cell says so instead of showing one."""
+    vals, why = read_at(g, x, tol)
+    if why:
+        return "not measured"
+    if not np.all(np.isfinite(vals)):
+        return _fmt(math.nan, math.nan)
+    return _fmt(float(vals.mean()), float(vals.std()))
+
+
+def comparison_table(df: pd.DataFrame, published: dict, methods: list[str],
+                     tol: float) -> str:
     budget = float(df["samples"].max())
     keep = [i for i, x in enumerate(published["samples"]) if x <= budget]
     xs = [published["samples"][i] for i in keep]
@@ -38,12 +51,16 @@ def comparison_table(df: pd.DataFrame, published: dict, methods: list[str]) -> s
         g = df[df.method == m]
         if g.empty:
             continue
-        ours = [_fmt(*mean_at(g, x)[:2]) for x in xs]
+        ours = [_cell(g, x, tol) for x in xs]
         rows.append(f"| {LABELS.get(m, m)} (ours) | " + " | ".join(ours) + " |")
         if m in published:
             pub = ["–" if (isinstance(v, float) and math.isnan(v)) else f"{v:g}"
                    for v in published[m]]
             rows.append(f"| {LABELS.get(m, m)} (published) | " + " | ".join(pub) + " |")
+    if any("not measured" in r for r in rows):
+        rows += ["", "not measured: the run has no evaluation near that count, and the two "
+                 "around it differ by more than the seeds' spread and the reading error "
+                 "(`published_check.csv` gives both)."]
     return "\n".join(rows)
 
 
@@ -193,7 +210,8 @@ def _mnist_md(df: pd.DataFrame, figures, protocols, mnist_dir=None) -> str:
         lines += [f"### MNIST ({proto})", "", f"![mnist, {proto}]({path.name})", "",
                   f"Mean ± std over seeds at the published sample counts up to the budget "
                   f"(published: `{pub['source']}`, 60,000 training images):", "",
-                  comparison_table(g, pub, list(dict.fromkeys(g.method))), ""]
+                  comparison_table(g, pub, list(dict.fromkeys(g.method)),
+                                   READ_TOLERANCE["mnist"]), ""]
     lines += ["MNIST tables: `mnist/curves.csv`, `mnist/runs.csv`, `mnist/runs/**.json`.", ""]
     return "\n".join(lines)
 
@@ -278,7 +296,8 @@ def _report_md(df, summary, figures, sizes, protocols, wall, quick, store_dir) -
         p = pub.get(f"d{dim}")
         if p:
             lines += [f"Mean ± std over seeds at the published sample counts "
-                      f"(published: `{p['source']}`):", "", comparison_table(g, p, methods), ""]
+                      f"(published: `{p['source']}`):", "",
+                      comparison_table(g, p, methods, READ_TOLERANCE["linreg"]), ""]
     lines += ["## Final metrics", "", markdown_table(summary), ""]
     lines += ["Tables: `summary.csv` (final metrics), `linreg/curves.csv` (every curve), "
               "`linreg/runs.csv` (one row per run), `linreg/runs/**.json` (each run's config "

@@ -204,13 +204,17 @@ def test_a_published_point_between_coarse_evaluations_is_not_measured():
     vals, _ = read_at(df, 10_150)  # within 2% of an evaluation: read there
     assert vals.mean() == pytest.approx(0.88 + 0.02)
     assert "1 more are not measured" in _published_md([row])
-    # the report's mean +- std table reads its cells the same way: no straight line there
+    # the report's mean +- std table says "not measured" where the check does
     from actionspace.report.render import comparison_table
     table = comparison_table(df, {"samples": [5000, 25_000], "sgd": [0.8, 0.93]}, ["sgd"],
                              0.01)
     ours = next(r for r in table.splitlines() if r.startswith("| SGD (ours)"))
     assert ours.split("|")[2].strip() == "not measured"
     assert float(ours.split("|")[3].split("±")[0]) == pytest.approx(0.9525, abs=6e-4)
+    near = comparison_table(df, {"samples": [10_150], "sgd": [0.9]}, ["sgd"], 0.01)
+    ours = next(r for r in near.splitlines() if r.startswith("| SGD (ours)"))
+    # a measured cell is the interpolated mean, as before: 0.88075 + 0.02, not 0.90
+    assert float(ours.split("|")[2].split("±")[0]) == pytest.approx(0.90075, abs=6e-4)
     assert "not measured: the run has no evaluation near that count" in table
 
 

@@ -27,15 +27,13 @@ def _fmt(m: float, s: float) -> str:
 
 
 def _cell(g: pd.DataFrame, x: float, tol: float) -> str:
-    """Mean ± std over seeds at ``x``, read as the published check reads it
-    (``read_at``): across a grid step where the curve moves more than its seeds' spread
-    a straight line is no measurement, so the cell says so instead of showing one."""
-    vals, why = read_at(g, x, tol)
-    if why:
+    """Mean ± std over seeds at ``x`` (interpolated between evaluations), unless the
+    published check (``read_at``) would not read the run there: across a grid step where
+    the curve moves more than its seeds' spread a straight line is no measurement, so
+    the cell says so instead of showing one."""
+    if read_at(g, x, tol)[1]:
         return "not measured"
-    if not np.all(np.isfinite(vals)):
-        return _fmt(math.nan, math.nan)
-    return _fmt(float(vals.mean()), float(vals.std()))
+    return _fmt(*mean_at(g, x)[:2])
 
 
 def comparison_table(df: pd.DataFrame, published: dict, methods: list[str],

@@ -45,17 +45,19 @@ def comparison_table(df: pd.DataFrame, published: dict, methods: list[str],
                  for k, v in published.items()}
     head = "| method | " + " | ".join(f"{x:,}" for x in xs) + " |"
     rows = [head, "|" + "---|" * (len(xs) + 1)]
+    unmeasured = False
     for m in methods:
         g = df[df.method == m]
         if g.empty:
             continue
         ours = [_cell(g, x, tol) for x in xs]
+        unmeasured = unmeasured or "not measured" in ours
         rows.append(f"| {LABELS.get(m, m)} (ours) | " + " | ".join(ours) + " |")
         if m in published:
             pub = ["–" if (isinstance(v, float) and math.isnan(v)) else f"{v:g}"
                    for v in published[m]]
             rows.append(f"| {LABELS.get(m, m)} (published) | " + " | ".join(pub) + " |")
-    if any("not measured" in r for r in rows):
+    if unmeasured:
         rows += ["", "not measured: the run has no evaluation near that count, and the two "
                  "around it differ by more than the seeds' spread and the reading error "
                  "(`published_check.csv` gives both)."]

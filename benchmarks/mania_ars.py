@@ -29,7 +29,11 @@ The edits, all forced by the APIs that moved since 2018 but the last:
 7. policies.py: ``np.asarray([self.weights, mu, std])`` -> the same with
    ``dtype=object`` (NumPy 1.24 refuses a ragged list without it; their code saves it
    every evaluation);
-8. not an API edit: the training loop stops after the evaluation that reaches the
+8. filter.py: ``RunningStat(shape=None)`` -> ``shape=()``: NumPy 2 refuses ``None`` as a
+   shape, where older NumPy made the same 0-d array that ``()`` makes (only
+   ``RunningStat.copy`` builds one without a shape, and overwrites its fields; only V2's
+   ``MeanStdFilter`` reaches it);
+9. not an API edit: the training loop stops after the evaluation that reaches the
    threshold (``train`` raises ``_Reached`` there, caught here), so a seed that gets
    there does not run on to the cap; nothing before that evaluation changes.
 
@@ -70,6 +74,7 @@ EDITS = [
      '                    raise _Reached(i + 1)\n'),
     ("policies.py", "aux = np.asarray([self.weights, mu, std])",
      "aux = np.asarray([self.weights, mu, std], dtype=object)"),
+    ("filter.py", "def __init__(self, shape=None):", "def __init__(self, shape=()):"),
     ("ars.py", "class ARSLearner(object):",
      "REACH = [float('inf')]\n\n\nclass _Reached(Exception):\n    pass\n\n\n"
      "class ARSLearner(object):"),

@@ -8,10 +8,12 @@ Their code is not part of this repository: ``--ars-dir`` is a checkout of it (co
 4c8e24e was used).  This script copies its ``code/`` folder to a temporary one, makes
 the edits below there (each must match exactly once, or it stops), and runs their
 ``ARSLearner`` with their Table 9 settings for the environment (``SETTINGS`` of
-``ars_benchmark.py``: Swimmer N = b = 1, alpha 0.02, nu 0.01, no filter; HalfCheetah
-V2-t ...), one Ray worker, seeds 0, 1, ..., for at most ``--max-episodes`` training
-episodes.  Their own schedule and count: an evaluation every 10 iterations, on 100
-episodes with the current weights and no shift; a training episode is one of the 2N
+``ars_benchmark.py``: Swimmer V1-t, N = b = 1, alpha 0.02, nu 0.01, no filter;
+HalfCheetah V2-t, N = 32, b = 4, alpha 0.02, nu 0.03, their MeanStdFilter; Hopper V2-t,
+N = 8, b = 4, alpha 0.01, nu 0.025, shift 1), one Ray worker, seeds ``--first-seed``,
+..., for at most ``--max-episodes`` training episodes.  Their own schedule and count: an
+evaluation every 10 iterations, on 100 episodes with the current weights, no shift and
+(V2) the filter snapshot that iteration's rollouts used; a training episode is one of the 2N
 rollouts of an iteration.  A seed's count is 2N (i + 1) at the first evaluation whose
 mean return reaches the threshold ("reached"), else the episodes run ("censored").
 

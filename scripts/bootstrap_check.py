@@ -19,11 +19,9 @@ from pathlib import Path
 
 import jax
 import numpy as np
-import pandas as pd
 
-from actionspace.cli import main as cli
 from actionspace.config import KEY_EVAL, KEY_INIT
-from actionspace.data import load
+from actionspace.experiments.bandit import run_config
 from actionspace.experiments.mnist import mnist_config
 from actionspace.problems.mnist import MNIST
 from actionspace.train import seed_key
@@ -35,17 +33,13 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--points", type=int, default=50)
     args = ap.parse_args(argv)
+    # one config for the run and for the recomputation: the same data, protocol and seeds
+    cfg = mnist_config(["sgd"], args.seeds, 64 * args.points, "faithful", ["sgd.lr=1e-30"],
+                       grid_points=args.points, mnist_dir=args.mnist_dir)
     with tempfile.TemporaryDirectory() as tmp:
-        run = ["run", "mnist", "--methods", "sgd", "--set", "sgd.lr=1e-30", "--protocol",
-               "faithful", "--seeds", str(args.seeds), "--budget", str(64 * args.points),
-               "--grid-points", str(args.points), "--out", tmp, "--quiet"]
-        if args.mnist_dir:
-            run += ["--mnist-dir", args.mnist_dir]
-        if cli(run) != 0:
-            return 2
-        curves = pd.read_csv(Path(tmp) / "curves.csv")
-    proto = mnist_config(["sgd"], 1, 64, "faithful").protocol
-    prob = MNIST(proto, load(args.mnist_dir))
+        curves = run_config(cfg, Path(tmp))
+    prob = MNIST.from_config(cfg)
+    proto = prob.protocol
     inst = prob.bind(prob.shared_data(), ())
     n, bad = len(prob.data.test_y), 0
     for seed, g in curves.groupby("seed"):

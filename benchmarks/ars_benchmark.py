@@ -17,6 +17,9 @@ on ``--eval-episodes`` episodes; a run stops when that mean reaches the threshol
   code (and ours) takes ``np.std`` (ddof 0), so at the same alpha its step is
   sqrt((2b - 1) / 2b) as long (1 / sqrt 2 at b = 1); ``--sigma sb3`` scales alpha by that
   factor, which is sb3-contrib's update exactly (up to its 1e-6 guard).
+  ``--eval-filter rollout`` runs V2-t's evaluations as Mania et al.'s code does, with the
+  filter snapshot the iteration's rollouts used (``run.eval_filter``), not the filter
+  with the iteration's states pushed (ours by default).
 * ``--sb3``: sb3-contrib's ``ARS`` with its ``LinearPolicy`` on the same environment,
   the same settings (``alive_bonus_offset`` = -shift, ``VecNormalize`` observations for
   V2), the same evaluation schedule (a callback after every iteration), one process.
@@ -73,7 +76,19 @@ def _sets(s: dict, method: str, args) -> list[str]:
         sets += [f"run.target_return={s['threshold']}", f"run.eval_every={args.eval_every}"]
     if s["shift"]:
         sets.append(f"run.reward_shift={s['shift']}")
+    if method == "ars_v2t" and args.eval_filter != "updated":
+        sets.append(f"run.eval_filter={args.eval_filter}")
     return sets
+
+
+def _client(method: str, args) -> str:
+    """Our client's name in the rows: with the non-default ARS arithmetic it ran with."""
+    if not method.startswith("ars"):
+        return "actionspace"
+    notes = (["sb3's sigma_R"] if args.sigma == "sb3" else []) + (
+        [f"{args.eval_filter} filter"] if method == "ars_v2t" and args.eval_filter !=
+        "updated" else [])
+    return "actionspace" + (f" ({', '.join(notes)})" if notes else "")
 
 
 def ours(env: str, method: str, seed: int, budget_steps: int, args) -> dict:
@@ -86,9 +101,7 @@ def ours(env: str, method: str, seed: int, budget_steps: int, args) -> dict:
     t0 = time.perf_counter()
     r = run_one(cfg, method, seed)
     vals = [v for v in r["values"] if v is not None]
-    client = "actionspace" + (" (sb3's sigma_R)" if args.sigma == "sb3"
-                              and method.startswith("ars") else "")
-    return {"env": env, "client": client, "method": method, "seed": seed,
+    return {"env": env, "client": _client(method, args), "method": method, "seed": seed,
             "status": r["status"],
             "episodes": r["episodes_to_threshold"] if r["status"] == "reached"
             else r["episodes"], "final_return": vals[-1] if vals else math.nan,
@@ -191,6 +204,9 @@ def main(argv=None) -> int:
     ap.add_argument("--others", action="store_true", help="REINFORCE and ExAct beside")
     ap.add_argument("--sigma", choices=["mania", "sb3"], default="mania",
                     help="ours with Mania et al.'s sigma_R (np.std) or sb3-contrib's (ddof 1)")
+    ap.add_argument("--eval-filter", choices=["updated", "rollout"], default="updated",
+                    help="ours' V2-t evaluations with the filter after the iteration's push "
+                         "(ours) or its rollouts' snapshot (Mania et al.'s code)")
     ap.add_argument("--skip-ours", action="store_true", help="only the other clients")
     ap.add_argument("--append", action="store_true", help="add to the rows already in --out")
     ap.add_argument("--out", default="benchmarks/ars_benchmark.csv")
@@ -220,11 +236,11 @@ def main(argv=None) -> int:
     # with --append, a (env, client, method, seed) already in --out is not run again, so
     # raising --seeds adds only the new seeds
     have = {(r["env"], r["client"], r["method"], int(r["seed"])) for r in rows}
-    ours_client = "actionspace" + (" (sb3's sigma_R)" if args.sigma == "sb3" else "")
     for env in envs:
         s = SETTINGS[env]
         for seed in range(args.seeds):
-            if not args.skip_ours and (env, ours_client, s["method"], seed) not in have:
+            if not args.skip_ours and (env, _client(s["method"], args), s["method"],
+                                       seed) not in have:
                 add(ours(env, s["method"], seed, args.max_episodes * H, args), env)
             if args.sb3 and (env, "sb3-contrib", s["method"], seed) not in have:
                 add(sb3(env, seed, args), env)

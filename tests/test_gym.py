@@ -617,3 +617,72 @@ def test_linear_regression_is_an_h1_episodic_problem_for_the_one_runner(tmp_path
     assert summary.loc["exact", "final"] > first["exact"]
     with pytest.raises(ConfigError, match="dim"):
         gym_config(spec, {"dim": 0})
+
+
+def test_eval_filter_rollout_evaluates_with_the_filter_the_last_update_rolled_out_with(
+        tmp_path, monkeypatch):
+    """run.eval_filter: the same training either way; "rollout" evaluates (and saves) the
+    policy with the filter snapshot the last update's rollouts applied (Mania et al.'s
+    evaluation), "updated" with that update's states pushed; a "rollout" run interrupted
+    halfway continues from its checkpoint to the same numbers."""
+    import actionspace.host as gymrun
+    from actionspace.host import HostRun, episode_returns
+
+    env = f"{ROOT / 'examples' / 'point_mass.py'}:PointMass"
+    sets = ["run.eval_every=100", "run.eval_episodes=2", "run.checkpoint_every=0"]
+    cfgs = {f: gym_config(env, {"horizon": 6}, methods=["ars_v2t", "reinforce"], seeds=[4],
+                          budget=1200, sets=sets + [f"run.eval_filter={f}"])
+            for f in ("updated", "rollout")}
+    update, seen = HostRun.update, []
+
+    def spy(run, e):  # the filter each update's rollouts apply, then the one it leaves
+        seen.append(run._pstate(run.state))
+        out = update(run, e)
+        seen.append(run.est.pstate(out[0]))
+        return out
+
+    monkeypatch.setattr(HostRun, "update", spy)
+    rec = {f: run_one(cfg, "ars_v2t", 4) for f, cfg in cfgs.items()}
+    monkeypatch.setattr(HostRun, "update", update)
+    a, b = rec["updated"], rec["rollout"]
+    n = a["updates"]
+    assert n >= 4 and len(seen) == 4 * n
+    for k in ("samples", "samples_used", "updates", "episodes"):
+        assert a[k] == b[k], k
+    assert a["policy"]["gain"] == b["policy"]["gain"]  # the same training
+    assert a["values"][0] == b["values"][0] and a["values"] != b["values"]
+    np.testing.assert_array_equal(b["policy"]["filter"], np.asarray(seen[-2]))
+    np.testing.assert_array_equal(a["policy"]["filter"], np.asarray(seen[-1]))
+    run = HostRun(cfgs["rollout"], "ars_v2t", 4)
+    K = np.asarray(b["policy"]["gain"])
+    got = np.mean(episode_returns(run.env, K, tuple(np.asarray(seen[-2])), run.policy,
+                                  run.eval_seeds, 6, env))
+    assert b["values"][-1] == pytest.approx(got, rel=1e-12)
+    run.close()
+    # only the filtered method's run id changes
+    ca, cb = cfgs["updated"], cfgs["rollout"]
+    assert ca.method_config("reinforce") == cb.method_config("reinforce")
+    assert cb.method_config("ars_v2t") == {**ca.method_config("ars_v2t"),
+                                           "eval_filter": "rollout"}
+    # interrupted halfway, resumed from the checkpoint: the same record
+    cfg = dataclasses.replace(cfgs["rollout"], checkpoint_every=1e-9)
+
+    def stop_halfway(run, e):
+        if e == n // 2:
+            raise KeyboardInterrupt
+        return update(run, e)
+
+    monkeypatch.setattr(gymrun.HostRun, "update", stop_halfway)
+    with pytest.raises(KeyboardInterrupt):
+        run_one(cfg, "ars_v2t", 4, store_root=tmp_path)
+    monkeypatch.setattr(gymrun.HostRun, "update", update)
+    resumed = run_one(cfg, "ars_v2t", 4, store_root=tmp_path)
+    assert resumed["resumes"] == 1
+    for k in set(b) - {"wall_s", "resumes"}:
+        assert resumed[k] == b[k], k
+    with pytest.raises(ConfigError, match="run.eval_filter.*allowed: updated, rollout"):
+        gym_config(env, {"horizon": 6}, methods=["ars_v2t"], seeds=[4], budget=1200,
+                   sets=["run.eval_filter=lagged"])
+    with pytest.raises(ConfigError, match="run.eval_filter.*observation filter"):
+        gym_config(env, {"horizon": 6}, methods=["reinforce"], seeds=[4], budget=1200,
+                   sets=["run.eval_filter=rollout"])

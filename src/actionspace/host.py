@@ -140,6 +140,11 @@ class HostRun:
         self.elapsed, self.resumes, self.next_eval = 0.0, 0, 0
         self.episodes = est.samples_per_update(1)  # training episodes per update
         self.snap = None
+        # run.eval_filter = "rollout": the filter the last update's rollouts applied, which
+        # evaluations and saved policies use instead of the state's (None: the state's)
+        self.rollout = getattr(cfg, "eval_filter", "updated") == "rollout" and bool(
+            getattr(est, "use_filter", False))
+        self.eval_ps = None
 
     def evaluate(self, state) -> float:
         est = self.est
@@ -149,7 +154,7 @@ class HostRun:
         K = np.asarray(est.gain(state))
         if self.exact is not None:
             return float(self.exact[0](K))
-        ps = self._pstate(state)
+        ps = self._eval_pstate(state)
         return float(np.mean(episode_returns(self.env, K, ps, self.policy, self.eval_seeds,
                                               self.cfg.horizon, self.cfg.env)))
 
@@ -157,12 +162,16 @@ class HostRun:
         ps = self.est.pstate(state) if hasattr(self.est, "pstate") else None
         return None if ps is None else tuple(np.asarray(v) for v in ps)
 
+    def _eval_pstate(self, state):
+        """The filter the evaluated (and saved) policy applies (``run.eval_filter``)."""
+        return self.eval_ps if self.eval_ps is not None else self._pstate(state)
+
     def keep_best(self, v: float) -> None:
         best = self.best
         if math.isfinite(v) and (best["K"] is None or (v < best["value"] if self.lower
                                                        else v > best["value"])):
             best.update(value=v, samples=self.used, K=np.asarray(self.est.gain(self.state)),
-                        ps=self._pstate(self.state))
+                        ps=self._eval_pstate(self.state))
 
     def blown(self, v: float) -> bool:
         """The divergence rule (``stoprules``): non-finite, or (a return) exploded below
@@ -175,7 +184,7 @@ class HostRun:
         part = ckpt.load(self.state)
         if part is None:
             return
-        self.state, meta, self.samples, self.values, best_arrays = part
+        self.state, meta, self.samples, self.values, best_arrays, self.eval_ps = part
         self.used, self.e, self.next_eval = meta["used"], meta["e"], meta["next_eval"]
         self.elapsed, self.resumes = meta["elapsed"], meta["resumes"] + 1
         self.best.update(value=meta["best_value"], samples=meta["best_samples"],
@@ -211,7 +220,7 @@ class HostRun:
             if ckpt is not None:  # the loop's state between updates: consistent
                 self.snap = ckpt.snapshot(self.state, self.used, self.e, self.next_eval,
                                           self.samples, self.values, self.best, self.oracle,
-                                          time.time() - self.t0, self.resumes)
+                                          time.time() - self.t0, self.resumes, self.eval_ps)
                 if time.monotonic() - last_save >= cfg.checkpoint_every:
                     ckpt.save(self.snap)
                     last_save = time.monotonic()
@@ -224,6 +233,8 @@ class HostRun:
                 self.status = "censored" if self.exact is not None or \
                     cfg.target_return is not None else "finished"
                 return
+            if self.rollout:  # the snapshot this update's rollouts apply (bind: pstate)
+                self.eval_ps = self._pstate(self.state)
             self.state, n = self.update(self.e)
             self.used += int(n)
             self.e += 1
@@ -262,7 +273,7 @@ class HostRun:
 
     def record(self) -> dict[str, Any]:
         cfg, best, status = self.cfg, self.best, self.status
-        K, ps = np.asarray(self.est.gain(self.state)), self._pstate(self.state)
+        K, ps = np.asarray(self.est.gain(self.state)), self._eval_pstate(self.state)
         mcfg = cfg.method_config(self.method)
         return run_record(
             cfg.experiment, cfg.experiment_id, cfg.protocol_name, self.method, self.seed,
@@ -302,7 +313,7 @@ class RunCheckpoint:
                                 "seed": self.seed})
 
     def snapshot(self, state, used, e, next_eval, samples, values, best, oracle, elapsed,
-                 resumes) -> tuple:
+                 resumes, eval_ps=None) -> tuple:
         """What :meth:`save` writes, taken between updates (a tuple of references: it is
         taken at every update).  The lists are only appended to, so their lengths now mark
         this point; ``best``'s entries are replaced, never changed in place."""
@@ -310,28 +321,30 @@ class RunCheckpoint:
                 best["value"], best["samples"], best["K"], best["ps"],
                 None if oracle is None else (oracle.check_steps,
                                              getattr(oracle, "_checked", False)),
-                elapsed, resumes)
+                elapsed, resumes, eval_ps)
 
     def save(self, snap) -> None:
         (state, used, e, next_eval, samples, ns, values, nv, best_value, best_samples, K, ps,
-         check, elapsed, resumes) = snap
+         check, elapsed, resumes, eval_ps) = snap
         samples, values = samples[:ns], values[:nv]
         leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(state)]
         extra = [] if K is None else [np.asarray(K)] + ([] if ps is None else list(ps))
+        lag = [] if eval_ps is None else [np.asarray(v) for v in eval_ps]
         meta = {"next": int(e), "used": int(used), "e": int(e), "next_eval": int(next_eval),
                 "best_value": float(best_value), "best_samples": int(best_samples),
                 "check_steps": 0 if check is None else int(check[0]),
                 "checked": False if check is None else bool(check[1]),
                 "elapsed": float(elapsed), "resumes": int(resumes),
-                "n_state": len(leaves), "best": len(extra)}
-        self.ckpt.save(leaves + extra, [(np.asarray(values, np.float64),
+                "n_state": len(leaves), "best": len(extra), "eval_ps": len(lag)}
+        self.ckpt.save(leaves + extra + lag, [(np.asarray(values, np.float64),
                                          np.asarray(samples, np.int64))], meta)
 
     def drop(self) -> None:
         self.ckpt.drop()
 
     def load(self, template):
-        """(state, counters, samples, values, (best K, best filter)) or None."""
+        """(state, counters, samples, values, (best K, best filter), the evaluations'
+        filter or None) or None."""
         want = [np.shape(x) for x in jax.tree_util.tree_leaves(template)]
 
         def check(meta, leaves, outputs):
@@ -347,9 +360,11 @@ class RunCheckpoint:
         n = meta["n_state"]
         treedef = jax.tree_util.tree_structure(template)
         state = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(x) for x in leaves[:n]])
-        extra = leaves[n:]
+        nb, nl = meta.get("best", len(leaves) - n), meta.get("eval_ps", 0)
+        extra, lag = leaves[n:n + nb], leaves[n + nb:n + nb + nl]
         best = (extra[0] if extra else None, tuple(extra[1:]) if len(extra) > 1 else None)
-        return (state, meta, [int(x) for x in samples], [float(v) for v in values], best)
+        return (state, meta, [int(x) for x in samples], [float(v) for v in values], best,
+                tuple(lag) or None)
 
 
 def checkpoint_id(cfg, method: str, seed: int) -> str:

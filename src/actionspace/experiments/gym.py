@@ -95,8 +95,9 @@ from .horizons import (
 
 RUN_KEYS = ("bias", "eval_every", "eval_episodes", "threshold", "budget_per_step",
             "target_return", "reward_shift", "eval_updates", "explode", "checkpoint_every",
-            "budget_rule", "policy")
+            "budget_rule", "policy", "eval_filter")
 BUDGET_RULES = ("worst_case", "used")
+EVAL_FILTERS = ("updated", "rollout")
 # EXPERIMENT ("gym"): its name in the registry (experiments/) and in stored runs
 expect_metrics(EXPERIMENT, "return", "cost")  # cost: an environment with exact costs
 
@@ -142,6 +143,10 @@ class GymConfig:
     # the last update may pass it by less than one update, and on an environment whose
     # episodes end early no run stops while most of its budget is left
     budget_rule: str = "worst_case"
+    # the input filter of an ARS V2 / V2-t evaluation (and saved policy): "updated", with
+    # the last update's states pushed, or "rollout", the snapshot that update's rollouts
+    # used (Mania et al.'s code evaluates before it syncs the filters)
+    eval_filter: str = "updated"
 
     def validate(self) -> None:
         check_budget(self.budget)
@@ -158,6 +163,7 @@ class GymConfig:
             _positive("num-envs", self.num_envs, integer=True)
         _choice("vector", self.vector, ("sync", "async"))
         _choice("run.budget_rule", self.budget_rule, BUDGET_RULES)
+        _choice("run.eval_filter", self.eval_filter, EVAL_FILTERS)
         if self.eval_updates is not None:
             _positive("run.eval_updates", self.eval_updates, integer=True)
         _positive("run.explode", self.explode)
@@ -172,12 +178,22 @@ class GymConfig:
                                   or not math.isfinite(v)):
                 raise ConfigError(f"run.{k}", v, "a finite number")
         validate_run_parts(self.methods, self.seeds, self.protocol)
+        if self.eval_filter != "updated" and not any(map(self.filtered, self.methods)):
+            raise ConfigError("run.eval_filter", self.eval_filter,
+                              "a choice for methods with an observation filter (ars_v2, "
+                              f"ars_v2t); none of {', '.join(self.methods)} has one: leave "
+                              "it \"updated\"")
         for name, hp in self.methods.items():
             est = build_episodic(name, hp, self.protocol, compiled=False)
             if est.samples_per_update(self.horizon) > self.budget:
                 raise ConfigError("budget", self.budget,
                                   f"{name} needs up to {est.samples_per_update(self.horizon)} "
                                   f"samples per update at H = {self.horizon}")
+
+    def filtered(self, method: str) -> bool:
+        """Whether ``method``'s policy applies an observation filter (ARS V2, V2-t)."""
+        return bool(getattr(build_episodic(method, self.methods[method], self.protocol,
+                                           compiled=False), "use_filter", False))
 
     def method_config(self, method: str) -> dict[str, Any]:
         return {**code_identity(method), **env_code(self.env), "experiment": EXPERIMENT,
@@ -197,6 +213,8 @@ class GymConfig:
                 **({"explode": self.explode} if self.explode != EXPLODE else {}),
                 **({"budget_rule": self.budget_rule}
                    if self.budget_rule != "worst_case" else {}),
+                **({"eval_filter": self.eval_filter}
+                   if self.eval_filter != "updated" and self.filtered(method) else {}),
                 **({"policy": self.policy, **policy_code(self.policy)}
                    if self.policy != "linear" else {})}
 
@@ -233,7 +251,7 @@ def gym_config(env: str, env_kwargs: dict | str | None = None, horizon: int | No
     types = {"bias": "bool", "eval_every": "int", "eval_episodes": "int", "threshold": "float",
              "budget_per_step": "int", "target_return": "float", "reward_shift": "float",
              "eval_updates": "int", "explode": "float", "checkpoint_every": "float",
-             "budget_rule": "str", "policy": "str"}
+             "budget_rule": "str", "policy": "str", "eval_filter": "str"}
     run = {k: (v if types[k] == "bool" else coerce(f"run.{k}", types[k], v))
            for k, v in run.items()}
     if policy is not None:
@@ -301,10 +319,6 @@ def gym_horizons(preset: str = "gym", horizons: Sequence[int] | None = None) -> 
     if not hs or any(h < 1 for h in hs) or len(set(hs)) != len(hs):
         raise ConfigError("horizons", list(horizons), "distinct positive integers")
     return sorted(hs)
-
-
-# ---------------------------------------------------------------------------------------
-# One run
 
 
 # ---------------------------------------------------------------------------------------

@@ -82,3 +82,36 @@ def test_every_markdown_file_named_is_in_the_repository():
                for name in re.findall(r"\b([A-Z][A-Z_-]*\.md)\b", text)
                if name not in shipped}
     assert not missing, sorted(missing)
+
+
+def _quirk_bullets() -> dict[str, list[str]]:
+    """Section 9's bullets (each joined to one line), by experiment."""
+    sec = DOC[DOC.index("## 9. "):DOC.index("## 10. ")]
+    names = {"MNIST": "mnist", "Linear regression": "linreg", "LQG": "lqr"}
+    out: dict[str, list[str]] = {}
+    for part in re.split(r"^### ", sec, flags=re.M)[1:]:
+        title, _, body = part.partition("\n")
+        if title.strip() in names:
+            out[names[title.strip()]] = [" ".join(b.split()) for b in
+                                         re.split(r"^- ", body, flags=re.M)[1:]]
+    return out
+
+
+def test_every_measured_quirk_effect_the_doc_quotes_is_the_stored_reports():
+    """A section-9 bullet that names a field of docs/paper/protocol_effects.csv quotes
+    that row's effect and interval as the report writes them (a rerun of the report
+    that moves a number fails here until the doc says the new one)."""
+    import pandas as pd
+
+    from actionspace.effects import effect_text
+
+    bullets = _quirk_bullets()
+    assert set(bullets) == {"mnist", "linreg", "lqr"}
+    checked = 0
+    for r in pd.read_csv(ROOT / "docs" / "paper" / "protocol_effects.csv").itertuples():
+        named = [b for b in bullets[r.experiment]
+                 if f"`protocol.{r.field}`" in b or f"`{r.field}`" in b]
+        for b in named:
+            assert effect_text(r) in b, (r.experiment, r.field, effect_text(r), b[:120])
+            checked += 1
+    assert checked >= 12

@@ -154,13 +154,19 @@ HEADLINE_TEXT = {
 }
 
 
+def effect_text(r) -> str:
+    """A row's effect as the report writes it: "x 1.21 [0.846, 1.7]" (a ratio) or
+    "+ 0.184 [0.0034, 0.364]" (a difference), its 95% interval in brackets."""
+    e = f"{r.effect:.3g} [{r.effect_lo:.3g}, {r.effect_hi:.3g}]"
+    return ("x " if r.effect_kind == "ratio" else "+ ") + e
+
+
 def markdown(df: pd.DataFrame, unused: list[tuple[str, str, str]]) -> str:
     lines = ["| experiment | field | faithful -> corrected | headline, faithful | headline, "
              "this field flipped | effect (95% interval) | matters |",
              "|---|---|---|---|---|---|---|"]
     for r in df.itertuples():
-        e = f"{r.effect:.3g} [{r.effect_lo:.3g}, {r.effect_hi:.3g}]"
-        e = ("x " if r.effect_kind == "ratio" else "+ ") + e
+        e = effect_text(r)
         lines.append(f"| {r.experiment} | `{r.field}` | {r.faithful} -> {r.corrected} | "
                      f"{r.headline_faithful:.3g} | {r.headline_flipped:.3g} | {e} | "
                      f"{r.matters} |")

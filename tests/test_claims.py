@@ -216,6 +216,14 @@ def test_a_published_point_between_coarse_evaluations_is_not_measured():
     # a measured cell is the interpolated mean, as before: 0.88075 + 0.02, not 0.90
     assert float(ours.split("|")[2].split("±")[0]) == pytest.approx(0.90075, abs=6e-4)
     assert "not measured: the run has no evaluation near that count" in table
+    # a run whose every seed diverged before the step is diverged there, not unmeasured:
+    # the known gap names why (the code's SGD rate at d = 1000)
+    blown = pd.DataFrame([{"method": "sgd", "seed": s, "samples": x, "value": v}
+                          for s in range(3) for x, v in ((0, 5.0), (9_000, np.inf),
+                                                         (12_000, np.nan))])
+    (row,) = published_rows(blown, {"samples": [10_000], "sgd": [2.3]}, "linreg", 1000)
+    assert row["near"].startswith("no: the code's SGD learning rate") and \
+        row["diverged"] == 3 and "nan" not in row["near"]
 
 
 def test_published_check_heavy_tails():

@@ -38,8 +38,11 @@ def read_at(g: pd.DataFrame, x: float, tol: float = 0.0) -> tuple[np.ndarray | N
         return None, f"not measured: no evaluation around {x:,.0f} samples"
     a, b = float(below[-1]), float(above[0])
     va, vb = _per_seed_at(g, a), _per_seed_at(g, b)
-    change = abs(float(np.nanmean(vb)) - float(np.nanmean(va)))
-    spread = max(float(np.nanstd(va, ddof=1)), float(np.nanstd(vb, ddof=1))) \
+    va, vb = va[np.isfinite(va)], vb[np.isfinite(vb)]
+    if not va.size or not vb.size:  # every seed diverged by one of the two: so at x
+        return _per_seed_at(g, x), ""
+    change = abs(float(np.mean(vb)) - float(np.mean(va)))
+    spread = max(float(np.std(va, ddof=1)), float(np.std(vb, ddof=1))) \
         if min(va.size, vb.size) > 1 else 0.0
     if change <= max(spread, tol):
         return _per_seed_at(g, x), ""

@@ -142,7 +142,7 @@ class HostRun:
         self.snap = None
         # run.eval_filter = "rollout": the filter the last update's rollouts applied, which
         # evaluations and saved policies use instead of the state's (None: the state's)
-        self.rollout = getattr(cfg, "eval_filter", "updated") == "rollout" and bool(
+        self.lag_filter = cfg.eval_filter == "rollout" and bool(
             getattr(est, "use_filter", False))
         self.eval_ps = None
 
@@ -233,7 +233,7 @@ class HostRun:
                 self.status = "censored" if self.exact is not None or \
                     cfg.target_return is not None else "finished"
                 return
-            if self.rollout:  # the snapshot this update's rollouts apply (bind: pstate)
+            if self.lag_filter:  # the snapshot this update's rollouts apply (bind: pstate)
                 self.eval_ps = self._pstate(self.state)
             self.state, n = self.update(self.e)
             self.used += int(n)

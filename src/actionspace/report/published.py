@@ -39,8 +39,8 @@ def read_at(g: pd.DataFrame, x: float, tol: float = 0.0) -> tuple[np.ndarray | N
     a, b = float(below[-1]), float(above[0])
     va, vb = _per_seed_at(g, a), _per_seed_at(g, b)
     va, vb = va[np.isfinite(va)], vb[np.isfinite(vb)]
-    if not va.size or not vb.size:  # every seed diverged by one of the two: so at x
-        return _per_seed_at(g, x), ""
+    if not va.size or not vb.size:  # every seed had diverged at a or at b: no curve to
+        return _per_seed_at(g, x), ""  # read across; the values at x say diverged
     change = abs(float(np.mean(vb)) - float(np.mean(va)))
     spread = max(float(np.std(va, ddof=1)), float(np.std(vb, ddof=1))) \
         if min(va.size, vb.size) > 1 else 0.0
